@@ -227,7 +227,9 @@ def test_validate_takeoff_count_and_shape() -> None:
     ("neighbours__timeout_ticks", 0), ("agent__batch_size", 0), ("agent__target_update", 0),
     ("world__width", -5.0), ("world__dt", 0.0), ("world__step_size", -1.0),
     ("agent__lr", 0.0), ("agent__gamma", 1.5), ("agent__eps_end", 1.1),
-    ("agent__hidden", []), ("agent__hidden", [64, 0]), ("run__approach", "maddpg"),
+    ("agent__hidden", []), ("agent__hidden", [64, 0]), ("run__approach", "maddpg-x"),
+    ("maddpg__tau", 0.0), ("maddpg__critic_hidden", []), ("maddpg__noise_start", -0.1),
+    ("radio__coverage_radius", -1.0),
     ("scenario__name", "nowhere"), ("neighbours__comm_range", 0.0),
     ("radio__beta", float("nan")),
 ])

@@ -23,6 +23,7 @@ from zuav.mesh.messages import (
     Control,
     Episode,
     Obs,
+    Share,
     WorldState,
 )
 
@@ -46,6 +47,11 @@ def _world(n: int = 4, m: int | None = 6, seed: int = 0) -> WorldState:
         user_xy=None if m is None else rng.uniform(0, 3000, (m, 2)).astype(np.float32))
 
 
+def _share(uav: int = 3) -> Share:
+    return Share(RUN, 0, 5, uav, np.array([0.1, 0.2, 0.3, 1.0, 0.9, 0.5], dtype=np.float32),
+                 np.array([-1.0, 0.25], dtype=np.float32), np.array([1.0, -0.5], dtype=np.float32))
+
+
 def samples() -> list[tuple[Any, str | None]]:
     """One message of every kind, with the key it travels on."""
     return [
@@ -54,6 +60,9 @@ def samples() -> list[tuple[Any, str | None]]:
         (Action(RUN, 0, 5, 3, -20.0, 0.0, 1), keys.action(RUN, 3)),
         (Action(RUN, 1, 0, 0, 12.0, -16.0, -1), keys.action(RUN, 0)),
         (Beacon(RUN, 0, 5, 3, 1500.0, 200.0, 17, 160.25, 50), keys.beacon(RUN, 1, 0, 3)),
+        (_share(), keys.share(RUN, 3)),
+        (Obs(RUN, 1, 0, 2, 0.0, 0.0, 120.0, 0, 0.0, 0, 0.0, True, True, 1.0, [0, 5], 31,
+             0.75, [0, 1, 4]), keys.obs(RUN, 2)),
         (_world(), keys.world(RUN)),
         (_world(m=None), keys.world(RUN)),
         (_world(n=0, m=0), keys.world(RUN)),
@@ -280,6 +289,27 @@ def test_action_range() -> None:
     assert _reason(act(0.1, 0.0), Action, max_step=0.0) == "action_out_of_range"
 
 
+def _array(values: list[float]) -> dict:
+    a = np.array(values, dtype="<f4")
+    return {"dtype": "<f4", "shape": [len(values)], "data": a.tobytes()}
+
+
+@pytest.mark.parametrize("name,value", [
+    ("action", _array([0.0, 1.5])), ("target", _array([-1.01, 0.0])),
+    ("action", _array([0.0, 0.0, 0.0])), ("target", _array([math.nan, 0.0])),
+    ("obs", _array([math.inf])), ("obs", [0.1, 0.2])])
+def test_share_bad_fields(name: str, value: Any) -> None:
+    """A share's actions are two numbers in [-1, 1]; every array finite."""
+    p = _tamper(encode(_share()), **{name: value})
+    assert _reason(p, Share, keys.share(RUN, 3)) == f"bad_field:{name}"
+
+
+def test_obs_fairness_at_most_one() -> None:
+    msg, key = samples()[0]
+    assert _reason(_tamper(encode(msg), fairness=1.0001), Obs, key) == "bad_field:fairness"
+    assert _reason(_tamper(encode(msg), live=[1, -2]), Obs, key) == "bad_field:live"
+
+
 @pytest.mark.parametrize("name,value", [("x", -1.0), ("neighbourhood", -1), ("energy", math.inf),
                                         ("connected", True)])
 def test_beacon_bad_fields(name: str, value: Any) -> None:
@@ -294,6 +324,7 @@ def test_uav_id_must_match_the_key() -> None:
         (Action(RUN, 0, 0, 3, 0.0, 0.0, 4), keys.action(RUN, 2)),
         (AgentStats(RUN, 3, 0, {}), keys.agent_stats(RUN, 30)),
         (Beacon(RUN, 0, 0, 3, 10.0, 10.0, 0, 0.0, 0), keys.beacon(RUN, 0, 0, 4)),
+        (_share(3), keys.share(RUN, 4)),
     ]
     for msg, key in cases:
         assert _reason(encode(msg), type(msg), key) == "id_mismatch"

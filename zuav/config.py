@@ -26,7 +26,7 @@ import numpy as np
 
 from zuav.errors import ConfigError, read_user_text
 
-APPROACHES = ("dacemad", "cmad", "mad", "hover", "random")
+APPROACHES = ("dacemad", "cmad", "mad", "maddpg", "hover", "random")
 STATIC_SCENARIOS = ("clusters", "cross", "edge")
 SCENARIOS = ("city", *STATIC_SCENARIOS)
 """What --scenario offers; "file" (--users) and "sumo" (--sumo-net) come with a file."""
@@ -78,6 +78,10 @@ class RadioSettings:
     noise_dbm: float = _f(-130.0, "noise power sigma^2, dBm")
     sinr_threshold_db: float = _f(5.0, "a user is connected when its best SINR exceeds this, dB")
     bandwidth_hz: float = _f(1e6, "bandwidth Bw of a user's link, Hz")
+    coverage_radius: float = _f(0.0, "distance-only coverage (MADDPG's reward, Liu et al.): a "
+                                "user this close to a UAV, horizontally, counts as covered; "
+                                "0 = sqrt(width x height / (pi x uavs)), a fair share of the "
+                                "area per UAV. Never used by the SINR metrics")
 
 
 @dataclass
@@ -143,6 +147,22 @@ class AgentSettings:
 
 
 @dataclass
+class MaddpgSettings:
+    """The MADDPG baseline (Lowe et al. 2017, as Liu et al. 2020 fly it); replay size,
+    batch, gamma, train_every and the decay span are the agent section's."""
+
+    actor_hidden: list = _f([64, 64], "hidden layer widths of each actor (ReLU; tanh out)")
+    critic_hidden: list = _f([128, 64], "hidden layer widths of each centralised critic")
+    actor_lr: float = _f(1e-4, "Adam learning rate of the actor")
+    critic_lr: float = _f(1e-3, "Adam learning rate of the critic")
+    tau: float = _f(0.01, "soft update of the target networks after every update")
+    noise_start: float = _f(0.5, "std of the Gaussian exploration noise at the first episode "
+                            "(actions live in [-1, 1]^2)")
+    noise_end: float = _f(0.05, "noise std at the last decay episode")
+    border_penalty: float = _f(10.0, "reward lost for a move that would leave the area")
+
+
+@dataclass
 class MeshSettings:
     """The distributed runtime (`zuav up`): lockstep deadlines and failure detection."""
 
@@ -184,6 +204,7 @@ class Settings:
     scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
     neighbours: NeighbourSettings = field(default_factory=NeighbourSettings)
     agent: AgentSettings = field(default_factory=AgentSettings)
+    maddpg: MaddpgSettings = field(default_factory=MaddpgSettings)
     mesh: MeshSettings = field(default_factory=MeshSettings)
     chaos: ChaosSettings = field(default_factory=ChaosSettings)
 
@@ -255,6 +276,19 @@ class Settings:
         _check(0 <= a.eps_end <= a.eps_start <= 1, "agent.eps_start",
                "need 0 <= eps_end <= eps_start <= 1")
         _check(a.eps_episodes >= 0, "agent.eps_episodes", "must be >= 0")
+        dd = self.maddpg
+        for key in ("actor_hidden", "critic_hidden"):
+            v = getattr(dd, key)
+            _check(bool(v) and all(isinstance(h, int) and h > 0 for h in v), f"maddpg.{key}",
+                   "must be a non-empty list of positive integers")
+        for key in ("actor_lr", "critic_lr"):
+            _check(getattr(dd, key) > 0, f"maddpg.{key}", "must be positive")
+        _check(0 < dd.tau <= 1, "maddpg.tau", "must be in (0, 1]")
+        _check(0 <= dd.noise_end <= dd.noise_start, "maddpg.noise_start",
+               "need 0 <= noise_end <= noise_start")
+        _check(dd.border_penalty >= 0, "maddpg.border_penalty", "must be >= 0")
+        _check(self.radio.coverage_radius >= 0, "radio.coverage_radius",
+               "must be >= 0 (0: a fair share of the area per UAV)")
         m = self.mesh
         for key in ("deadline_ms", "beacon_wait_ms", "start_timeout_s"):
             _check(getattr(m, key) > 0, f"mesh.{key}", "must be positive")

@@ -27,19 +27,26 @@ from zuav.scenarios import build_user_source
 
 def lockstep_tick(agents: list[Agent], tick: Tick, last: bool,
                   drop: tuple[int, float] = (0, 0.0)) -> list[np.ndarray | None]:
-    """One tick of every agent: beacons out, beacons in, act. Returns the moves.
+    """One tick of every agent: beacons and shares out, beacons and shares in, act.
+    Returns the moves.
 
-    `drop` is (seed, share) of beacons the links lose (`link_drops`).
+    `drop` is (seed, share) of beacons the links lose (`link_drops`); shares, which go
+    to the whole fleet, are not dropped.
     """
     obs = [LocalObs.from_tick(tick, j, last) for j in range(len(agents))]
     beacons = [a.beacon(o) for a, o in zip(agents, obs, strict=True)]
-    seed, share = drop
+    shared = [a.share(o) for a, o in zip(agents, obs, strict=True)]
+    seed, lost = drop
     for j, a in enumerate(agents):
         if a.communicates:
             for k, b in enumerate(beacons):
                 if b is not None and k != j and not link_drops(
-                        seed, j, k, tick.episode, tick.tick, share):
+                        seed, j, k, tick.episode, tick.tick, lost):
                     a.hear(b)
+        if a.shares:
+            for k, sh in enumerate(shared):
+                if sh is not None and k != j:
+                    a.gather(sh)
     return [a.act(o) for a, o in zip(agents, obs, strict=True)]
 
 

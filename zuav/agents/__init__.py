@@ -7,12 +7,14 @@ from zuav.agents.cmad import CmadAgent
 from zuav.agents.dacemad import DacemadAgent
 from zuav.agents.hover import HoverAgent, RandomAgent
 from zuav.agents.mad import MadAgent
+from zuav.agents.maddpg import MaddpgAgent
 from zuav.config import Settings
 
 REGISTRY: dict[str, type[Agent]] = {
     "dacemad": DacemadAgent,
     "cmad": CmadAgent,
     "mad": MadAgent,
+    "maddpg": MaddpgAgent,
     "hover": HoverAgent,
     "random": RandomAgent,
 }

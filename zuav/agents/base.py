@@ -4,8 +4,11 @@ An agent is one UAV's brain. Per tick, in this order, for both `zuav sim` and a
 `zuav agent` process:
 
 1. ``beacon(obs)``: the agent takes its own measurements of tick t and returns the
-   beacon it tells its neighbours (None for an approach without communication);
-2. ``hear(beacon)`` for every beacon of tick t that reached it;
+   beacon it tells its neighbours (None for an approach without communication), and
+   ``share(obs)``: what it shares with the whole fleet (None unless the approach trains a
+   centralised critic, `Agent.shares`);
+2. ``hear(beacon)`` for every beacon of tick t that reached it, and ``gather(shared)``
+   for every other UAV's share of tick t;
 3. ``act(obs)``: builds the state s_t, stores the transition (s_{t-1}, a_{t-1}, r, s_t),
    and returns the move (dx, dy) for tick t (None on the episode's last tick);
 4. ``learn()``: at most one training update, after the move was sent.
@@ -48,6 +51,10 @@ class LocalObs:
     """The episode's last tick: store the transition, no move wanted."""
     terminal: bool = False
     """The battery is empty: a terminal state."""
+    covered: int = 0
+    """Users within the coverage radius, by distance alone (`zuav.model.coverage`)."""
+    fairness: float = 0.0
+    """Jain's index of the users' coverage so far in the episode."""
 
     @classmethod
     def from_tick(cls, tick: Any, uav: int, last: bool) -> LocalObs:
@@ -57,8 +64,24 @@ class LocalObs:
             x=float(tick.uav_xy[uav, 0]), y=float(tick.uav_xy[uav, 1]), h=float(tick.altitude),
             connected=int(tick.connected[uav]), energy=float(tick.energy[uav]),
             users=tick.n_users, battery=float(tick.battery[uav]), last=last,
-            terminal=bool(tick.battery[uav] <= 0.0),
+            terminal=bool(tick.battery[uav] <= 0.0), covered=int(tick.covered[uav]),
+            fairness=float(tick.fairness),
         )
+
+
+@dataclass(frozen=True)
+class Shared:
+    """What a UAV of a centralised-critic approach tells the whole fleet each tick."""
+
+    uav: int
+    tick: int
+    obs: np.ndarray
+    """(d,) float32: the sender's own observation vector of this tick."""
+    action: np.ndarray
+    """(2,) float32 in [-1, 1]: the action it took at the previous tick."""
+    target: np.ndarray
+    """(2,) float32 in [-1, 1]: its target policy's action for `obs` (the critic's
+    bootstrap at the previous tick's transition)."""
 
 
 class Agent(ABC):
@@ -66,6 +89,9 @@ class Agent(ABC):
 
     communicates: bool = True
     """Whether the approach sends and reads beacons."""
+    shares: bool = False
+    """Whether the approach trains on every UAV's observation and action (a centralised
+    critic): each tick it shares its own with the fleet and gathers everyone's."""
     learns: bool = True
     last_action: int = -1
     """Index of the last discrete action chosen, or -1 (hover default, continuous)."""
@@ -97,6 +123,14 @@ class Agent(ABC):
         """A neighbour's beacon of the current tick."""
         if self.communicates:
             self.neighbours.hear(beacon, self._own_xy, self._tick)
+
+    def share(self, obs: LocalObs) -> Shared | None:
+        """What this UAV shares with the whole fleet this tick (None: nothing). It may
+        read the networks, so a runner finishes the last `learn` before calling it."""
+        return None
+
+    def gather(self, shared: Shared) -> None:  # noqa: B027 - nothing to gather by default
+        """Another UAV's share of the current tick."""
 
     def neighbourhood_total(self, own_connected: int) -> int:
         """C_o: connected users of this UAV and its neighbours."""

@@ -93,9 +93,15 @@ def double_dqn_targets(rewards: torch.Tensor, next_obs: torch.Tensor, terminals:
 def epsilon(episode: int, settings: AgentSettings, episodes: int) -> float:
     """Linear from eps_start at episode 0 to eps_end at the last decay episode (a decay
     over a single episode stays at eps_start: that episode explores)."""
-    span = (settings.eps_episodes or episodes) - 1
-    frac = 0.0 if span <= 0 else min(1.0, episode / span)
-    return settings.eps_start + frac * (settings.eps_end - settings.eps_start)
+    return linear_schedule(episode, settings.eps_start, settings.eps_end,
+                           settings.eps_episodes or episodes)
+
+
+def linear_schedule(episode: int, start: float, end: float, span: int) -> float:
+    """`start` at episode 0, linearly to `end` at episode span - 1, then `end`."""
+    last = span - 1
+    frac = 0.0 if last <= 0 else min(1.0, episode / last)
+    return start + frac * (end - start)
 
 
 class DoubleDQN:

@@ -73,6 +73,7 @@ from zuav.mesh.messages import (
     Control,
     Episode,
     Obs,
+    Share,
     WorldState,
 )
 
@@ -141,7 +142,8 @@ _SPECS: dict[type, tuple[_F, ...]] = {
         _F("x", "fnn"), _F("y", "fnn"), _F("h", "fnn"), _F("connected", "nat"),
         _F("energy", "fnn"), _F("users", "nat"), _F("battery", "fnn"),
         _F("last", "bool"), _F("terminal", "bool"), _F("deadline_ms", "fpos"),
-        _F("expect", "natlist"),
+        _F("expect", "natlist"), _F("covered", "nat"), _F("fairness", "fnn"),
+        _F("live", "natlist"),
     ),
     Action: (
         _F("run", "run"), _F("episode", "nat"), _F("tick", "nat"), _F("uav", "nat"),
@@ -151,6 +153,11 @@ _SPECS: dict[type, tuple[_F, ...]] = {
         _F("run", "run"), _F("episode", "nat"), _F("tick", "nat"), _F("uav", "nat"),
         _F("x", "fnn"), _F("y", "fnn"), _F("connected", "nat"), _F("energy", "fnn"),
         _F("neighbourhood", "nat"),
+    ),
+    Share: (
+        _F("run", "run"), _F("episode", "nat"), _F("tick", "nat"), _F("uav", "nat"),
+        _F("obs", "arr", dtypes=_F4), _F("action", "arr", dtypes=_F4),
+        _F("target", "arr", dtypes=_F4),
     ),
     WorldState: (
         _F("run", "run"), _F("episode", "nat"), _F("tick", "nat"),
@@ -173,12 +180,12 @@ _SPECS: dict[type, tuple[_F, ...]] = {
 }
 
 _KEY_KIND: dict[type, str] = {
-    Obs: "obs", Action: "action", Beacon: "beacon", WorldState: "world",
+    Obs: "obs", Action: "action", Beacon: "beacon", Share: "share", WorldState: "world",
     Episode: "episode", AgentStats: "stats", Control: "control",
 }
 """The key kind (`keys.ParsedKey.kind`) each message travels on."""
 
-_HAS_UAV = frozenset({Obs, Action, Beacon, AgentStats})
+_HAS_UAV = frozenset({Obs, Action, Beacon, Share, AgentStats})
 
 
 # -- checkers used by the generated code --------------------------------------------
@@ -278,7 +285,20 @@ def _post_world(m: WorldState) -> None:
         raise _bad("user_xy", "length differs from user_ids")
 
 
-_POST = {WorldState: _post_world}
+def _post_obs(m: Obs) -> None:
+    if m.fairness > 1.0:
+        raise _bad("fairness", "above 1")
+
+
+def _post_share(m: Share) -> None:
+    """An action is two numbers in [-1, 1]."""
+    for name in ("action", "target"):
+        a = getattr(m, name)
+        if a.shape != (2,) or not (a.min() >= -1.0 and a.max() <= 1.0):
+            raise _bad(name, "expected 2 numbers in [-1, 1]")
+
+
+_POST = {WorldState: _post_world, Obs: _post_obs, Share: _post_share}
 
 
 # -- code generation ------------------------------------------------------------------

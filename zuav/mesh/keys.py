@@ -10,7 +10,9 @@ key                                       what                                 d
 ``zuav/<run>/uav/<uav>/obs``              one UAV's observation of a tick      env -> agent
 ``zuav/<run>/uav/<uav>/action``           the UAV's move for that tick         agent -> env
 ``zuav/<run>/uav/<uav>/stats``            the agent's per-episode statistics   agent -> sup.
+``zuav/<run>/uav/<uav>/share``            a MADDPG agent's obs and action      agent -> agents
 ``zuav/<run>/uav/<uav>/latest``           queryable: the agent's latest beacon agents -> agent
+                                          or share
 ``zuav/<run>/uav/<uav>/state``            queryable: the agent's last snapshot sup. -> agent
 ``zuav/<run>/checkpoint/<uav>``           queryable: the stored checkpoint     agent -> sup.
 ``zuav/<run>/beacon/<cx>/<cy>/<uav>``     neighbour beacon, keyed by grid cell agent -> agents
@@ -130,9 +132,20 @@ def beacon_cell(run: str, cx: int, cy: int) -> str:
     return f"{_base(run)}/beacon/{_check_cell(cx, 'cx')}/{_check_cell(cy, 'cy')}/*"
 
 
+def share(run: str, uav: int) -> str:
+    """``zuav/<run>/uav/<uav>/share``: the observation and action UAV `uav` shares with
+    the whole fleet (centralised-critic approaches: MADDPG)."""
+    return f"{_base(run)}/uav/{_check_uav(uav)}/share"
+
+
+def share_all(run: str) -> str:
+    """``zuav/<run>/uav/*/share``: every UAV's share (each such agent subscribes)."""
+    return f"{_base(run)}/uav/*/share"
+
+
 def latest_beacon(run: str, uav: int) -> str:
-    """``zuav/<run>/uav/<uav>/latest``: the agent's queryable of its latest beacon, for
-    a neighbour whose subscription missed it."""
+    """``zuav/<run>/uav/<uav>/latest``: the agent's queryable of its latest beacon (or
+    share), for a neighbour whose subscription missed it."""
     return f"{_base(run)}/uav/{_check_uav(uav)}/latest"
 
 
@@ -227,13 +240,14 @@ class ParsedKey(NamedTuple):
 
     run: str
     kind: str
-    """obs, action, stats, beacon, world, episode, control, config or alive."""
+    """obs, action, stats, latest, state, share, beacon, checkpoint, world, episode,
+    control, config or alive."""
     uav: int | None = None
     cell: tuple[int, int] | None = None
     role: str | None = None
 
 
-_UAV_KINDS = ("obs", "action", "stats", "latest", "state")
+_UAV_KINDS = ("obs", "action", "stats", "latest", "state", "share")
 _RUN_KINDS = ("world", "episode", "control", "config")
 
 

@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of every message schema in this module (the ``"v"`` entry on the wire)."""
 
 CONTROL_COMMANDS = ("start", "stop", "done")
@@ -65,6 +65,14 @@ class Obs:
     """Lockstep barrier: the live UAVs within communication range whose beacons of this
     tick the agent waits for (distinct ids). Ids only: positions, scores and energies
     still come from the neighbours' own beacons."""
+    covered: int = 0
+    """Users within the coverage radius of this UAV by distance alone, >= 0 (what
+    MADDPG's reward reads; see zuav.model.coverage)."""
+    fairness: float = 0.0
+    """Jain's index of the users' coverage so far in the episode, in [0, 1]."""
+    live: list[int] = field(default_factory=list)
+    """Every live UAV but the receiver (distinct ids): whose `Share` of this tick an agent
+    of a centralised-critic approach waits for."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +121,39 @@ class Beacon:
     """e_z: the sender's propulsion energy in its last step, joules, >= 0."""
     neighbourhood: int
     """C_o of the sender: connected users of it and its neighbours, >= 0."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Share:
+    """What a UAV of a centralised-critic approach (MADDPG) tells the whole fleet each
+    tick (agent -> agents of the run). Equality compares arrays element-wise."""
+
+    KIND: ClassVar[str] = "share"
+
+    run: str
+    """Run id."""
+    episode: int
+    """Episode index, >= 0."""
+    tick: int
+    """Tick of the observation, >= 0."""
+    uav: int
+    """The sending UAV's id, >= 0; equals the UAV id in the key."""
+    obs: np.ndarray
+    """The sender's own observation vector, float32 (d,), finite."""
+    action: np.ndarray
+    """The action it took at the previous tick, float32 (2,), in [-1, 1]."""
+    target: np.ndarray
+    """Its target policy's action for `obs`, float32 (2,), in [-1, 1]."""
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Share):
+            return NotImplemented
+        return (self.run, self.episode, self.tick, self.uav) == (
+            other.run, other.episode, other.tick, other.uav) and all(
+            np.array_equal(getattr(self, n), getattr(other, n))
+            for n in ("obs", "action", "target"))
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -217,8 +258,8 @@ class Control:
     """Free text for logs (why the run stopped)."""
 
 
-MESSAGE_TYPES: tuple[type, ...] = (Obs, Action, Beacon, WorldState, Episode, AgentStats,
-                                   Control)
+MESSAGE_TYPES: tuple[type, ...] = (Obs, Action, Beacon, Share, WorldState, Episode,
+                                   AgentStats, Control)
 """Every message class, in a fixed order."""
 
-Message = Obs | Action | Beacon | WorldState | Episode | AgentStats | Control
+Message = Obs | Action | Beacon | Share | WorldState | Episode | AgentStats | Control

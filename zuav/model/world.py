@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from zuav.config import Settings
+from zuav.model.coverage import CoverageLog, auto_radius, covered_by
 from zuav.model.energy import Energy
 from zuav.model.radio import Radio
 from zuav.model.users import Users, UserSource
@@ -51,6 +52,11 @@ class Tick:
     """(uavs,) J left in each battery."""
     users: Users
     """The users present at this tick."""
+    covered: np.ndarray
+    """(uavs,) int64: users within the coverage radius of each UAV, by distance alone
+    (`zuav.model.coverage`; MADDPG's reward, not the SINR metrics)."""
+    fairness: float
+    """Jain's index of the users' covered-tick counts in this episode so far."""
 
     @property
     def n_users(self) -> int:
@@ -78,6 +84,9 @@ class World:
         self.radio = Radio.from_settings(settings.radio)
         self.energy = Energy.from_settings(settings.energy)
         self.users = users
+        self.coverage_radius = settings.radio.coverage_radius or auto_radius(
+            self.width, self.height, self.n)
+        self._coverage = CoverageLog()
         self._xyz = np.empty((self.n, 3))
         self._xyz[:, 2] = self.altitude
         self._battery = np.full(self.n, self.energy.battery_j)
@@ -93,6 +102,7 @@ class World:
         self.episode, self.tick = episode, 0
         self._xyz[:, :2] = self.takeoff
         self._battery[:] = self.energy.battery_j
+        self._coverage.reset()
         users = self.users.reset(episode)
         hover = np.full(self.n, self.dt * self.energy.hover_power)
         return self._serve(users, hover, np.zeros(self.n))
@@ -117,6 +127,8 @@ class World:
     def _serve(self, users: Users, spent: np.ndarray, flown: np.ndarray) -> Tick:
         alive = self._battery > 0.0
         assoc = self.radio.associate(users.xy, self._xyz, active=alive.astype(np.float64))
+        near = covered_by(users.xy, self._xyz, self.coverage_radius, alive)
+        fairness = self._coverage.add(users.ids, near.any(axis=1))
         return Tick(
             episode=self.episode,
             tick=self.tick,
@@ -128,6 +140,8 @@ class World:
             distance=flown,
             battery=self._battery.copy(),
             users=users,
+            covered=near.sum(axis=0, dtype=np.int64),
+            fairness=fairness,
         )
 
     def action_moves(self, actions: np.ndarray) -> np.ndarray:

@@ -11,6 +11,9 @@ Per tick (the same order as `zuav sim`, see `zuav.agents.base`):
    `beacon_wait_ms` passes; a beacon still missing after a tenth of that is fetched
    from its sender's ``latest beacon`` queryable (a subscription declared an instant
    too late must not change the result);
+   An agent of a centralised-critic approach (MADDPG, `Agent.shares`) sends no beacon;
+   it publishes its `Share` on ``uav/<uav>/share`` and waits, the same way, for the
+   shares of every UAV the Obs names in `live` (it subscribes to every UAV's share);
 4. it acts: first it subscribes to the cells around where the move takes it (so they
    are declared before anyone sends the next tick's beacons), then it publishes its
    `Action`, then it learns on a worker thread: training overlaps the world's step and
@@ -32,11 +35,12 @@ import zenoh
 
 from zuav import checkpoint
 from zuav.agents import LocalObs, make_agent
+from zuav.agents.base import Shared
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
 from zuav.mesh.codec import encode
-from zuav.mesh.messages import Action, AgentStats, Beacon, Control, Obs
+from zuav.mesh.messages import Action, AgentStats, Beacon, Control, Obs, Share
 from zuav.model.neighbours import Beacon as ModelBeacon
 from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.nodes.actor import Node
@@ -67,6 +71,7 @@ class AgentNode(Node):
         self.uav = uav
         self.pending: list[Obs] = []
         self.beacons: dict[tuple[int, int], dict[int, Beacon]] = {}
+        self.shares: dict[tuple[int, int], dict[int, Share]] = {}
         self.dead_peers: set[int] = set()
         self.latest_payload = b""
         self.cell_subs: dict[tuple[int, int], Any] = {}
@@ -101,10 +106,14 @@ class AgentNode(Node):
         self.subscribe(keys.control(run), "control", self.on_control)
         self._handlers["latest"] = self.on_latest_reply
         self.queryable(keys.agent_state(run, self.uav), "state", self.on_state_query)
-        if self.agent.communicates:
+        if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), "alive", self.on_alive)
             self.queryable(keys.latest_beacon(run, self.uav), "query", self.on_latest_query)
+        if self.agent.communicates:
             self.follow(self.takeoff, self.takeoff)
+        if self.agent.shares:
+            self.share_pub = self.publisher(keys.share(run, self.uav))
+            self.subscribe(keys.share_all(run), "share", self.on_share)
         # The token says "ready": the env starts the run once every agent has one.
         self.token(keys.alive(run, "agent", self.uav))
 
@@ -113,9 +122,11 @@ class AgentNode(Node):
         obs = self.decode(sample, Obs)
         if obs is None:
             return
-        if self.uav in obs.expect or len(set(obs.expect)) != len(obs.expect):
-            self.drops.drop(Obs.KIND, "bad_field:expect", str(sample.key_expr))
-            return
+        for name in ("expect", "live"):
+            ids = getattr(obs, name)
+            if self.uav in ids or len(set(ids)) != len(ids):
+                self.drops.drop(Obs.KIND, f"bad_field:{name}", str(sample.key_expr))
+                return
         self.traffic["bytes_received"] += len(sample.payload)
         self.pending.append(obs)
 
@@ -127,6 +138,20 @@ class AgentNode(Node):
             self.traffic["bytes_received"] += len(sample.payload)
             self.traffic["beacons_received"] += 1
         self.keep_beacon(b)
+
+    def on_share(self, sample: Any) -> None:
+        sh = self.decode(sample, Share)
+        if sh is None:
+            return
+        if sh.uav != self.uav:
+            self.traffic["bytes_received"] += len(sample.payload)
+            self.traffic["shares_received"] += 1
+        self.keep_share(sh)
+
+    def keep_share(self, sh: Share) -> None:
+        if sh.uav == self.uav or (sh.episode, sh.tick) <= self.processed[:2]:
+            return
+        self.shares.setdefault((sh.episode, sh.tick), {})[sh.uav] = sh
 
     def on_state_query(self, query: Any) -> None:
         if self.snapshot:
@@ -168,6 +193,8 @@ class AgentNode(Node):
         return link_drops(c.seed, self.uav, sender, episode, tick, c.drop_beacon)
 
     def on_latest_query(self, query: Any) -> None:
+        """The latest beacon, or for an agent that shares (and sends no beacons) the
+        latest share."""
         payload = self.latest_payload
         if payload:
             query.reply(query.key_expr, payload)
@@ -176,17 +203,21 @@ class AgentNode(Node):
         if reply.ok is None:
             return
         key = str(reply.ok.key_expr)
+        kind = Share if self.agent.shares else Beacon  # what `latest` serves (see there)
         try:
             sender = keys.parse_key(key).uav
-            b = codec.decode(reply.ok.payload.to_bytes(), Beacon, run=self.run)
+            b = codec.decode(reply.ok.payload.to_bytes(), kind, run=self.run)
         except (ValueError, codec.BadMessage) as e:
-            self.drops.drop(Beacon.KIND, getattr(e, "reason", "wrong_key"), key)
+            self.drops.drop(kind.KIND, getattr(e, "reason", "wrong_key"), key)
             return
         if b.uav != sender:
-            self.drops.drop(Beacon.KIND, "id_mismatch", key)
+            self.drops.drop(kind.KIND, "id_mismatch", key)
             return
         self.traffic["beacons_fetched"] += 1
-        self.keep_beacon(b)
+        if isinstance(b, Share):
+            self.keep_share(b)
+        else:
+            self.keep_beacon(b)
 
     def fetch_missing(self, missing: set[int]) -> None:
         assert self.session is not None
@@ -253,6 +284,14 @@ class AgentNode(Node):
         self.traffic["bytes_sent"] += len(payload)
         self.traffic["beacons_sent"] += 1
 
+    def send_share(self, sh: Shared, episode: int) -> None:
+        payload = encode(Share(self.run, episode, sh.tick, self.uav, sh.obs, sh.action,
+                               sh.target))
+        self.latest_payload = payload
+        self.share_pub.put(payload)
+        self.traffic["bytes_sent"] += len(payload)
+        self.traffic["shares_sent"] += 1
+
     # -- the loop ----------------------------------------------------------------------
     def main(self) -> int:
         while not self.finished():
@@ -274,7 +313,8 @@ class AgentNode(Node):
             agent.begin_episode(obs.episode)
             self.episode = obs.episode
         local = LocalObs(obs.episode, obs.tick, obs.uav, obs.x, obs.y, obs.h, obs.connected,
-                         obs.energy, obs.users, obs.battery, obs.last, obs.terminal)
+                         obs.energy, obs.users, obs.battery, obs.last, obs.terminal,
+                         obs.covered, obs.fairness)
         beacon = agent.beacon(local)
         tick = (obs.episode, obs.tick)
         if beacon is not None:
@@ -289,6 +329,18 @@ class AgentNode(Node):
                                        b.neighbourhood))
             for old in [k for k in self.beacons if k <= tick]:
                 del self.beacons[old]
+        if agent.shares:
+            self.finish_learning()  # a share reads the target networks the update changes
+        shared = agent.share(local)
+        if shared is not None:
+            self.send_share(shared, obs.episode)
+            got = self.shares.setdefault(tick, {})
+            self.wait_beacons(set(obs.live), got)
+            for uav in sorted(got):
+                sh = got[uav]
+                agent.gather(Shared(sh.uav, sh.tick, sh.obs, sh.action, sh.target))
+            for old in [k for k in self.shares if k <= tick]:
+                del self.shares[old]
         self.finish_learning()  # act uses the networks the last update left
         move = agent.act(local)
         if agent.communicates:  # before the action: see the module docstring
@@ -327,8 +379,8 @@ class AgentNode(Node):
             self.snapshot_episode = episode
         self.stats_pub.put(encode(AgentStats(self.run, self.uav, episode, stats)))
 
-    def wait_beacons(self, expect: set[int], heard: dict[int, Beacon]) -> None:
-        """Until every expected sender's beacon is in (or the sender is gone).
+    def wait_beacons(self, expect: set[int], heard: dict[int, Any]) -> None:
+        """Until every expected sender's beacon (or share) is in (or the sender is gone).
 
         A beacon still missing after a tenth of the wait is asked for from its sender's
         latest-beacon queryable (a subscription declared an instant too late, a lost
@@ -363,7 +415,7 @@ class AgentNode(Node):
         """Per-episode counters (what AgentStats reports)."""
         self.traffic = {"bytes_sent": 0, "bytes_received": 0, "beacons_sent": 0,
                         "beacons_received": 0, "beacons_fetched": 0, "beacons_dropped": 0,
-                        "beacon_timeouts": 0}
+                        "beacon_timeouts": 0, "shares_sent": 0, "shares_received": 0}
 
     def clip(self, xy: tuple[float, float]) -> tuple[float, float]:
         w = self.settings.world

@@ -180,6 +180,8 @@ class EnvNode(Node):
     def publish_obs(self, tick: Tick, last: bool) -> None:
         expect = self.expected_beacons(tick)
         deadline_ms = self.settings.mesh.deadline_ms
+        live = sorted(self.live)
+        fairness = float(tick.fairness)
         for j in range(self.n):
             self.obs_pub[j].put(encode(Obs(
                 run=self.run, episode=tick.episode, tick=tick.tick, uav=j,
@@ -187,7 +189,8 @@ class EnvNode(Node):
                 connected=int(tick.connected[j]), energy=float(tick.energy[j]),
                 users=tick.n_users, battery=float(tick.battery[j]), last=last,
                 terminal=bool(tick.battery[j] <= 0.0), deadline_ms=deadline_ms,
-                expect=expect[j])))
+                expect=expect[j], covered=int(tick.covered[j]), fairness=fairness,
+                live=[k for k in live if k != j])))
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool) -> None:
         self.world_pub.put(encode(WorldState(
