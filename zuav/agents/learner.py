@@ -25,15 +25,23 @@ from torch import nn
 from zuav.config import AgentSettings
 
 
-def q_network(obs_dim: int, hidden: list[int], n_actions: int) -> nn.Sequential:
-    """obs -> hidden (ReLU) ... -> one Q-value per action (27 -> 128 -> 64 -> 5)."""
+def mlp(inputs: int, hidden: list[int], outputs: int,
+        out: nn.Module | None = None) -> nn.Sequential:
+    """inputs -> hidden (ReLU) ... -> outputs, then `out` if given (tanh for an actor)."""
     layers: list[nn.Module] = []
-    width = obs_dim
+    width = inputs
     for h in hidden:
         layers += [nn.Linear(width, h), nn.ReLU()]
         width = h
-    layers.append(nn.Linear(width, n_actions))
+    layers.append(nn.Linear(width, outputs))
+    if out is not None:
+        layers.append(out)
     return nn.Sequential(*layers)
+
+
+def q_network(obs_dim: int, hidden: list[int], n_actions: int) -> nn.Sequential:
+    """obs -> hidden (ReLU) ... -> one Q-value per action (27 -> 128 -> 64 -> 5)."""
+    return mlp(obs_dim, hidden, n_actions)
 
 
 class ReplayBuffer:

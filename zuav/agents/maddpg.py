@@ -50,7 +50,7 @@ import torch
 from torch import nn
 
 from zuav.agents.base import Agent, LocalObs, Shared
-from zuav.agents.learner import linear_schedule
+from zuav.agents.learner import linear_schedule, mlp
 from zuav.config import Settings
 from zuav.model.energy import Energy
 
@@ -60,20 +60,6 @@ ACT_DIM = 2
 """(heading, distance), each in [-1, 1]."""
 HOVER = np.array([0.0, -1.0], dtype=np.float32)
 """The action of distance 0."""
-
-
-def mlp(inputs: int, hidden: list[int], outputs: int,
-        out: nn.Module | None = None) -> nn.Sequential:
-    """inputs -> hidden (ReLU) ... -> outputs, then `out` (tanh for an actor)."""
-    layers: list[nn.Module] = []
-    width = inputs
-    for h in hidden:
-        layers += [nn.Linear(width, h), nn.ReLU()]
-        width = h
-    layers.append(nn.Linear(width, outputs))
-    if out is not None:
-        layers.append(out)
-    return nn.Sequential(*layers)
 
 
 def to_move(a: np.ndarray, step_size: float) -> np.ndarray:
