@@ -130,9 +130,11 @@ def main() -> int:
     out = a.out or Path("results") / a.scale
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
-    # The slow ones (the city, MADDPG) first, so the pool does not end on a long tail.
+    # Seed by seed, so that a reproduction cut short still has every approach and
+    # scenario; within a seed the slow ones (the city, MADDPG) first, so that the pool
+    # does not end on a long tail.
     jobs = sorted((Job(sc, ap, s) for sc in scenarios for ap in approaches for s in seeds),
-                  key=lambda j: (j.scenario != "city", j.approach != "maddpg", j.name))
+                  key=lambda j: (j.seed, j.scenario != "city", j.approach != "maddpg", j.name))
     print(f"{len(jobs)} runs at scale {a.scale} ({scale}), {a.jobs} at a time, into {out}",
           flush=True)
     t0 = time.monotonic()
