@@ -10,9 +10,11 @@
     eval/                (zuav eval) a run directory of the greedy evaluation
 
 A directory whose run.json says anything but "complete" is not a finished run; readers
-(`zuav report`, `--resume`) check it. The CSV files are gzip streams flushed at every
-episode's end, so `zcat` reads everything up to the last finished episode even after a
-crash.
+(`zuav report`, `--resume`) check it. The CSV files are series of gzip members, one
+closed at every episode's end (a gzip reader reads them as one stream), so `zcat` reads
+everything up to the last finished episode even after a crash, and a writer that
+continues a crashed run's directory (`RunDir.adopt`) cuts a torn last member back to its
+whole rows before it appends.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import os
 import re
 import secrets
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +37,7 @@ from zuav.model.world import Tick
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
 TRAJECTORY_HEADER = "episode,tick,uav,x,y,connected,energy_j,bits,battery_j\n"
 RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+CSV_FILES = ("steps.csv.gz", "trajectory.csv.gz")
 
 
 def new_run_id() -> str:
@@ -53,6 +57,36 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+class GzCsv:
+    """A CSV file as a series of gzip members: `end_member` closes the one being written
+    (at every episode's end), so a killed writer leaves whole members and at most one torn
+    member at the end (`repair_gz` cuts it back to its whole rows)."""
+
+    def __init__(self, path: Path, header: str) -> None:
+        self._raw = open(path, "ab")
+        self._text: io.TextIOWrapper | None = None
+        if self._raw.tell() == 0:
+            self.write(header)
+
+    def write(self, text: str) -> None:
+        if self._text is None:
+            gz = gzip.GzipFile(filename="", mode="wb", fileobj=self._raw, mtime=0)
+            self._text = io.TextIOWrapper(gz, encoding="utf-8", newline="")
+        self._text.write(text)
+
+    def end_member(self) -> int:
+        """Close the member being written (if any); returns the file's size."""
+        if self._text is not None:
+            self._text.close()  # the gzip trailer; the file itself stays open
+            self._text = None
+        self._raw.flush()
+        return self._raw.tell()
+
+    def close(self) -> None:
+        self.end_member()
+        self._raw.close()
+
+
 class RunDir:
     """Writes one run directory. Create it only once the run is known to be startable."""
 
@@ -63,8 +97,8 @@ class RunDir:
         self._meta: dict[str, Any] = {"run": run_id, "status": "running",
                                       "started": time.time(), "episodes_done": 0}
         self._episodes = open(path / "episodes.jsonl", "a", encoding="utf-8")
-        self._steps = self._gz("steps.csv.gz", STEPS_HEADER)
-        self._traj = self._gz("trajectory.csv.gz", TRAJECTORY_HEADER)
+        self._steps = GzCsv(path / "steps.csv.gz", STEPS_HEADER)
+        self._traj = GzCsv(path / "trajectory.csv.gz", TRAJECTORY_HEADER)
 
     @classmethod
     def create(cls, path: str | Path, settings: Settings, run_id: str) -> RunDir:
@@ -80,17 +114,32 @@ class RunDir:
         a resumed run's directory goes on from its last episode line."""
         p = Path(path)
         settings, meta = read_run(p)
+        whole = {n: (p / n).stat().st_size for n in CSV_FILES if (p / n).exists()}
         run = cls(p, settings, meta["run"])
         run._meta.update({k: v for k, v in meta.items() if k not in ("status",)})
         run._meta["status"] = "running"
+        run._meta["csv_bytes"] = whole  # what is there is whole (a resumed run's, cut)
         run._write_meta()
         return run
 
-    def _gz(self, name: str, header: str) -> io.TextIOWrapper:
-        raw = gzip.open(self.path / name, "at", encoding="utf-8", newline="")
-        if (self.path / name).stat().st_size <= 20:  # a new file: the gzip header only
-            raw.write(header)
-        return raw
+    @classmethod
+    def adopt(cls, path: str | Path) -> RunDir:
+        """The directory of a run still going whose writer (a supervisor) was killed, to
+        go on writing it: a torn last episode line is dropped (that episode is written
+        again), and the CSV files are cut back to whole members and whole rows."""
+        p = Path(path)
+        _, meta = read_run(p)
+        drop_torn_line(p / "episodes.jsonl")
+        sizes = meta.get("csv_bytes") or {}
+        for name in CSV_FILES:
+            if (p / name).exists():
+                repair_gz(p / name, int(sizes.get(name, 0)))
+        return cls.open(p)
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """run.json as it will be written (read only)."""
+        return dict(self._meta)
 
     def _write_meta(self) -> None:
         _atomic_write(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
@@ -118,17 +167,26 @@ class RunDir:
         self._traj.write("".join(rows))
 
     def write_episode(self, line: dict[str, Any]) -> None:
-        for f in (self._steps, self._traj):
-            f.flush()  # through GzipFile.flush: a sync flush, readable up to here
+        # The CSV members end here: whole, and their sizes in run.json (`adopt` starts
+        # looking for a torn member there).
+        sizes = {"steps.csv.gz": self._steps.end_member(),
+                 "trajectory.csv.gz": self._traj.end_member()}
         self._episodes.write(json.dumps(line) + "\n")
         self._episodes.flush()
         os.fsync(self._episodes.fileno())
         self._meta["episodes_done"] = int(line["episode"]) + 1
+        self._meta["csv_bytes"] = sizes
         self._write_meta()
 
     def note(self, **fields: Any) -> None:
         """Extra facts for run.json (the supervisor's counters), written on close."""
         self._meta.update(fields)
+
+    def update(self, **fields: Any) -> None:
+        """Extra facts for run.json, written now (what a successor must find if this
+        process is killed: restarts, supervisor restarts)."""
+        self._meta.update(fields)
+        self._write_meta()
 
     def close(self, status: str, error: str | None = None) -> None:
         self._meta["status"] = status
@@ -202,6 +260,68 @@ def truncate_to(path: str | Path, last_episode: int) -> None:
         with gzip.open(tmp, "wt", encoding="utf-8", newline="") as dst:
             dst.write("".join(kept))
         os.replace(tmp, f)
+
+
+def drop_torn_line(path: Path) -> None:
+    """Cut a JSON-lines file after its last newline (a writer killed mid-line)."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+            os.fsync(f.fileno())
+
+
+def repair_gz(path: Path, start: int = 0) -> None:
+    """Cut a `GzCsv` file back to whole gzip members, and a torn last member to its whole
+    rows (rewritten as a whole member). Members before byte `start` (the size run.json
+    recorded at the last episode's end) are taken as whole and not read."""
+    with open(path, "rb") as f:
+        data = f.read()
+    start = start if 0 <= start <= len(data) else 0
+    view = memoryview(data)
+    pos = start
+    rows = b""
+    while pos < len(data):
+        d = zlib.decompressobj(wbits=31)  # one gzip member
+        out: list[bytes] = []
+        i = pos
+        try:
+            while not d.eof and i < len(data):
+                chunk = view[i:i + (1 << 20)]
+                out.append(d.decompress(chunk))
+                i += len(chunk) - (len(d.unused_data) if d.eof else 0)
+        except zlib.error:
+            if pos == start > 0:  # `start` is not where a member begins: read it all
+                repair_gz(path, 0)
+                return
+            break  # not gzip from here on: cut it
+        if not d.eof:  # the torn member: keep its whole rows
+            text = b"".join(out)
+            rows = text[:text.rfind(b"\n") + 1]
+            break
+        pos = i
+    if pos == len(data):
+        return
+    with open(path, "r+b") as f:
+        f.truncate(pos)
+        f.seek(pos)
+        if rows:
+            f.write(gzip.compress(rows, mtime=0))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def set_status(path: str | Path, status: str, error: str) -> None:
+    """Set run.json's status (and error) of a run no process writes any more."""
+    p = Path(path) / "run.json"
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    meta.update(status=status, error=error, finished=time.time())
+    _atomic_write(p, json.dumps(meta, indent=2) + "\n")
 
 
 def read_episodes(path: str | Path) -> list[dict[str, Any]]:
