@@ -389,10 +389,14 @@ def agent(run_id: str, uav: int, restore: bool, connect: tuple[str, ...],
 @click.option("--first-episode", type=click.IntRange(min=0), default=0, show_default=True,
               help="Episode the run starts from (a resumed run: agents restore the "
                    "checkpoints of the episode before it).")
+@click.option("--adopt", is_flag=True,
+              help="Take over a run still going whose supervisor died: continue its run "
+                   "directory, and with --spawn find its env and agents among this process "
+                   "group's processes (zuav up does this).")
 @mesh_options
 @user_errors
 def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bool,
-               first_episode: int, connect: tuple[str, ...],
+               first_episode: int, adopt: bool, connect: tuple[str, ...],
                listen: tuple[str, ...], lease_ms: int, log_level: str,
                zenoh_config: str | None) -> None:
     """Watch a run's processes and write its run directory and MCAP recording."""
@@ -403,7 +407,7 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
     node = SupervisorNode(Path(run_dir), conf, connect=connect[0] if connect else None,
                           spawn=spawn, progress=progress, lease_ms=lease_ms, agents=agents,
-                          first_episode=first_episode)
+                          first_episode=first_episode, adopt=adopt)
     raise SystemExit(node.serve())
 
 

@@ -1,9 +1,11 @@
 """`zuav inspect RUN_DIR`: what a run directory holds, in a few lines.
 
 Episodes done (of those asked for), ticks recorded per episode (from the MCAP
-recording's world states, all segments, or from steps.csv.gz for `zuav sim` runs), the
-agents, restarts and other faults, missed and late actions, dropped bad messages, the
-latest checkpoint of every UAV and whether the trained policies are there.
+recording's world states, all segments, or from steps.csv.gz for `zuav sim` runs) and
+which ticks of the finished episodes the recording lacks (those of a window with no
+supervisor), the agents, restarts (of agents and of the supervisor) and other faults,
+missed and late actions, dropped bad messages, the latest checkpoint of every UAV and
+whether the trained policies are there.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ def _recordings(path: Path) -> list[Path]:
     return sorted(path.glob("recording*.mcap"), key=lambda p: (len(p.name), p.name))
 
 
-def _ticks_from_recordings(files: list[Path]) -> tuple[Counter[int], list[dict[str, Any]]]:
+def _ticks_from_recordings(files: list[Path]) -> tuple[set[tuple[int, int]],
+                                                        list[dict[str, Any]]]:
     """Distinct (episode, tick) world states over every segment (a resumed run repeats
     the ticks of the episode it was killed in), and the faults."""
     seen: set[tuple[int, int]] = set()
@@ -38,7 +41,18 @@ def _ticks_from_recordings(files: list[Path]) -> tuple[Counter[int], list[dict[s
                     faults.append(d)
         except Exception as e:  # noqa: BLE001 - a damaged segment
             raise InputError(f"{f} cannot be read as MCAP: {e}") from None
-    return Counter(e for e, _ in seen), faults
+    return seen, faults
+
+
+def _ranges(ticks: list[int]) -> str:
+    """``1-4, 9`` for [1, 2, 3, 4, 9] (sorted)."""
+    spans: list[list[int]] = []
+    for t in ticks:
+        if spans and t == spans[-1][1] + 1:
+            spans[-1][1] = t
+        else:
+            spans.append([t, t])
+    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans)
 
 
 def _ticks_from_steps(path: Path) -> Counter[int]:
@@ -59,8 +73,15 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     settings, meta = read_run(path)
     lines = read_episodes(path)
     recordings = _recordings(path)
+    missing: dict[int, list[int]] = {}
     if recordings:
-        ticks, faults = _ticks_from_recordings(recordings)
+        seen, faults = _ticks_from_recordings(recordings)
+        ticks = Counter(e for e, _ in seen)
+        for x in lines:  # the finished episodes' ticks that no segment holds
+            e = int(x["episode"])
+            gone = [t for t in range(1, settings.run.steps + 1) if (e, t) not in seen]
+            if gone:
+                missing[e] = gone
     else:
         ticks, faults = _ticks_from_steps(path), []
     latest = {}
@@ -80,6 +101,8 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "late_actions": sum(int(x.get("late_actions", 0)) for x in lines),
         "bad_messages_env": sum(int(x.get("bad_messages", 0)) for x in lines),
         "bad_messages_supervisor": sum((meta.get("bad_messages") or {}).values()),
+        "ticks_missing": missing,
+        "supervisor_restarts": int(meta.get("supervisor_restarts", 0)),
         "restarts": {int(k): v for k, v in (meta.get("restarts") or {}).items()},
         "given_up": meta.get("given_up") or [],
         "faults": Counter(f["kind"] for f in faults),
@@ -102,6 +125,13 @@ def format_summary(s: dict[str, Any]) -> str:
     ]
     if s["recording_segments"]:
         out.append(f"recording: {', '.join(s['recording_segments'])}")
+    if s["ticks_missing"]:
+        gone = s["ticks_missing"]
+        out.append(f"ticks missing from the recording: {sum(map(len, gone.values()))} ("
+                   + "; ".join(f"episode {e}: {_ranges(t)}" for e, t in sorted(gone.items()))
+                   + ")")
+    if s["supervisor_restarts"]:
+        out.append(f"supervisor restarts: {s['supervisor_restarts']}")
     restarts = s["restarts"]
     out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
                                if restarts else "none")

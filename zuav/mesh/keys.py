@@ -20,6 +20,7 @@ key                                       what                                 d
 ``zuav/<run>/episode``                    the episode summary                  env -> sup.
 ``zuav/<run>/control``                    run lifecycle (start / stop / done)  any
 ``zuav/<run>/config``                     the run's settings (a queryable)     sup. -> any
+``zuav/<run>/episodes``                   queryable: every Episode published   sup. -> env
 ``zuav/<run>/alive/<role>[/<uav>]``       liveliness tokens                    every node
 ========================================  ===================================  ============
 
@@ -207,6 +208,12 @@ def config(run: str) -> str:
     return f"{_base(run)}/config"
 
 
+def episodes(run: str) -> str:
+    """``zuav/<run>/episodes``: the env's queryable of every `Episode` it has published,
+    in order: a supervisor that replaced one that died writes the lines it missed."""
+    return f"{_base(run)}/episodes"
+
+
 # -- liveliness --------------------------------------------------------------------
 
 def alive(run: str, role: Role, uav: int | None = None) -> str:
@@ -248,7 +255,7 @@ class ParsedKey(NamedTuple):
 
 
 _UAV_KINDS = ("obs", "action", "stats", "latest", "state", "share")
-_RUN_KINDS = ("world", "episode", "control", "config")
+_RUN_KINDS = ("world", "episode", "control", "config", "episodes")
 
 
 def _nat(chunk: str, key: str) -> int:

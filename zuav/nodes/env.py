@@ -52,6 +52,7 @@ class EnvNode(Node):
         self.actions: dict[int, Action] = {}
         self.late = 0
         self.drops_before = 0
+        self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
 
     def on_start(self) -> None:
         run = self.run
@@ -67,6 +68,7 @@ class EnvNode(Node):
         self.world_pub = self.publisher(keys.world(run))
         self.episode_pub = self.publisher(keys.episode(run))
         self.control_pub = self.publisher(keys.control(run))
+        self.queryable(keys.episodes(run), "episodes", self.on_episodes_query)
         self.subscribe(keys.action_all(run), "action", self.on_action)
         self.watch_liveliness(keys.alive_all(run), "alive", self.on_alive)
         self.token(keys.alive(run, "env"))
@@ -85,6 +87,12 @@ class EnvNode(Node):
         else:
             self.live.discard(uav)
             self.waiting.discard(uav)
+
+    def on_episodes_query(self, query: Any) -> None:
+        """Every Episode published so far, one reply each, in order: a supervisor that
+        replaced one that died writes the episode lines it did not receive."""
+        for line in self.episode_lines:
+            query.reply(query.key_expr, line)
 
     def on_action(self, sample: Any) -> None:
         a = self.decode(sample, Action, max_step=self.settings.world.step_size)
@@ -149,7 +157,9 @@ class EnvNode(Node):
         meter.count("late_actions", self.late)
         meter.count("bad_messages", self.drops.total - self.drops_before)
         self.late, self.drops_before = 0, self.drops.total
-        self.episode_pub.put(encode(Episode(self.run, episode, meter.result())))
+        line = encode(Episode(self.run, episode, meter.result()))
+        self.episode_lines.append(line)
+        self.episode_pub.put(line)
         return True
 
     def collect_actions(self, episode: int, t: int) -> tuple[np.ndarray, list[int]]:

@@ -4,10 +4,18 @@ The launcher starts a router and a supervisor; the supervisor starts the env and
 agent per UAV. Every one of them is in the launcher's process group, so Ctrl-C in a
 terminal reaches them all (each stops cleanly on SIGINT), and when the run ends or is
 interrupted the launcher ends whatever is left of the group: no process stays behind.
+
+If the supervisor dies (killed by a signal, or gone without closing the run), the
+launcher starts a new one with ``--adopt``: it finds the env and the agents in this
+process group, and the run and its recording go on (at most `MAX_SUPERVISOR_RESTARTS`
+times). The launcher is the group's child subreaper, so the processes a dead supervisor
+started become its children and are reaped here.
 """
 
 from __future__ import annotations
 
+import ctypes
+import json
 import os
 import signal
 import socket
@@ -18,6 +26,10 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
+
+MAX_SUPERVISOR_RESTARTS = 3
+"""How many times `up` starts a new supervisor after one died."""
+PR_SET_CHILD_SUBREAPER = 36
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -41,21 +53,74 @@ def wait_for_port(host: str, port: int, proc: subprocess.Popen[bytes], timeout_s
     raise ZuavError(f"the router did not listen on {host}:{port} within {timeout_s:.0f} s")
 
 
+def _stat(pid: int | str) -> list[str]:
+    """The fields of /proc/<pid>/stat after the command name (state, ppid, pgrp, ...);
+    empty if the process is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read().decode(errors="replace")
+    except OSError:
+        return []
+    return stat[stat.rfind(")") + 2:].split()
+
+
+def in_group(pid: int | str, pgid: int) -> bool:
+    """Whether `pid` is a live (not zombie) process of process group `pgid`."""
+    fields = _stat(pid)
+    return len(fields) > 2 and int(fields[2]) == pgid and fields[0] != "Z"
+
+
 def group_members(pgid: int) -> list[int]:
     """Pids of the processes in process group `pgid` (from /proc), except this one."""
-    out = []
+    me = os.getpid()
+    return [int(e) for e in os.listdir("/proc")
+            if e.isdigit() and int(e) != me and in_group(e, pgid)]
+
+
+def reap_orphans(keep: set[int]) -> None:
+    """Reap our zombie children but those in `keep` (whose Popen objects reap them):
+    the processes of a dead supervisor, which became ours (we are the subreaper)."""
+    me = os.getpid()
     for entry in os.listdir("/proc"):
-        if not entry.isdigit() or int(entry) == os.getpid():
+        if not entry.isdigit() or int(entry) in keep:
             continue
+        fields = _stat(entry)
+        if len(fields) > 1 and fields[0] == "Z" and int(fields[1]) == me:
+            try:
+                os.waitpid(int(entry), os.WNOHANG)
+            except ChildProcessError:
+                pass
+
+
+def become_subreaper() -> None:
+    """Orphaned descendants become our children instead of the init process's (Linux)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def run_status(run_dir: Path) -> str | None:
+    try:
+        return json.loads((run_dir / "run.json").read_text(encoding="utf-8")).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def died(rc: int, run_dir: Path) -> bool:
+    """Whether a supervisor that exited with `rc` died rather than ended the run: killed
+    by a signal, or gone with a nonzero code and the run still "running" (a supervisor
+    that ends the run, even a failed one, first writes its status and stops its children)."""
+    return rc < 0 or (rc != 0 and run_status(run_dir) == "running")
+
+
+def how(rc: int) -> str:
+    if rc < 0:
         try:
-            with open(f"/proc/{entry}/stat", "rb") as f:
-                stat = f.read().decode(errors="replace")
-        except OSError:
-            continue
-        fields = stat[stat.rfind(")") + 2:].split()
-        if len(fields) > 2 and int(fields[2]) == pgid and fields[0] != "Z":
-            out.append(int(entry))
-    return out
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit code {rc}"
 
 
 def node_pids(pgid: int, role: str, uav: int | None = None) -> list[int]:
@@ -99,16 +164,19 @@ def _signal(pid: int, sig: int) -> None:
 
 def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
        progress: bool = True, listen_host: str = "127.0.0.1",
-       local_agents: list[int] | None = None, first_episode: int = 0) -> int:
-    """Run a prepared run directory to the end; returns the supervisor's exit code.
+       local_agents: list[int] | None = None, first_episode: int = 0,
+       max_supervisor_restarts: int = MAX_SUPERVISOR_RESTARTS) -> int:
+    """Run a prepared run directory to the end; returns the (last) supervisor's exit code.
 
     The router listens on `listen_host`:`port` (loopback by default; an interface or
     0.0.0.0 lets processes on other machines join). The processes started here reach it
     over loopback. `local_agents` are the UAVs whose agents run here (default: all);
-    the others are expected to join from elsewhere.
+    the others are expected to join from elsewhere. A supervisor that dies is replaced
+    by one that adopts the run, up to `max_supervisor_restarts` times.
     """
     if os.getpgrp() != os.getpid():
         os.setpgid(0, 0)  # our own group, so that ending it ends only what we started
+    become_subreaper()
     host = "127.0.0.1"
     port = port or free_port(listen_host)
     endpoint = f"tcp/{host}:{port}"
@@ -126,21 +194,29 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         router = subprocess.Popen([*py, "router", "--listen", router_listen],
                                   stdin=subprocess.DEVNULL)
         wait_for_port(host, port, router, timeout_s=20.0)
-        supervisor = subprocess.Popen(
-            [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint, "--spawn",
-             *agents, "--first-episode", str(first_episode), "--lease-ms", str(lease_ms),
-             *(["--progress"] if progress else [])],
-            stdin=subprocess.DEVNULL)
-        forwarded = False
+        command = [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint,
+                   "--spawn", *agents, "--lease-ms", str(lease_ms),
+                   *(["--progress"] if progress else [])]
+        supervisor = subprocess.Popen([*command, "--first-episode", str(first_episode)],
+                                      stdin=subprocess.DEVNULL)
+        restarts = 0
         while True:
-            try:
-                return supervisor.wait(timeout=0.2)
-            except subprocess.TimeoutExpired:
-                pass
-            if stop and not forwarded:
-                # From a terminal every process got SIGINT already; from `kill` only we did.
-                supervisor.send_signal(signal.SIGINT)
-                forwarded = True
+            rc = _wait(supervisor, stop, keep={router.pid})
+            if stop or not died(rc, run_dir):
+                return rc
+            if restarts >= max_supervisor_restarts:
+                print(f"zuav up: the supervisor died ({how(rc)}) after {restarts} restarts; "
+                      f"giving up: the run stops (`zuav up --resume {run_dir}` continues it)",
+                      file=sys.stderr, flush=True)
+                from zuav.runlog import set_status
+
+                set_status(run_dir, "interrupted", f"the supervisor died {restarts + 1} times")
+                return rc if rc > 0 else 1
+            restarts += 1
+            print(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
+                  f"(restart {restarts} of at most {max_supervisor_restarts})",
+                  file=sys.stderr, flush=True)
+            supervisor = subprocess.Popen([*command, "--adopt"], stdin=subprocess.DEVNULL)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -157,5 +233,21 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             except subprocess.TimeoutExpired:
                 router.kill()
         end_group()
+        reap_orphans(keep=set())
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def _wait(supervisor: subprocess.Popen[bytes], stop: list[int], keep: set[int]) -> int:
+    """The supervisor's exit code; meanwhile reap orphans, and pass a stop request on."""
+    forwarded = False
+    while True:
+        try:
+            return supervisor.wait(timeout=0.2)
+        except subprocess.TimeoutExpired:
+            pass
+        reap_orphans(keep | {supervisor.pid})
+        if stop and not forwarded:
+            # From a terminal every process got SIGINT already; from `kill` only we did.
+            supervisor.send_signal(signal.SIGINT)
+            forwarded = True

@@ -88,6 +88,7 @@ class Recorder:
             self._seq[kind] = 0
         self.messages = 0
         self.closed = False
+        self.flushed_at = time.monotonic()
 
     def write(self, kind: str, msg: Any, log_time_ns: int | None = None) -> None:
         data = to_json(msg) if dataclasses.is_dataclass(msg) else json.dumps(msg).encode()
@@ -95,6 +96,15 @@ class Recorder:
         self._seq[kind] += 1
         self._w.add_message(self._channels[kind], t, data, t, sequence=self._seq[kind])
         self.messages += 1
+
+    def flush(self) -> None:
+        """End the chunk being filled and hand everything to the OS: a writer killed
+        after this loses nothing written before it. (An mcap without `Writer.flush`
+        ends chunks only when they are full: then a killed writer loses up to one.)"""
+        flush = getattr(self._w, "flush", None)
+        if flush is not None:
+            flush()
+        self.flushed_at = time.monotonic()
 
     def close(self) -> None:
         if not self.closed:
