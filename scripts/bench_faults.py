@@ -8,8 +8,12 @@
 2. A checkpoint at paper settings (replay buffer of 10,000 transitions, 27-128-64-5
    networks): its size, and the time to snapshot (encode), to load (decode) and to write
    it atomically.
+3. SIGKILL the supervisor in the same run: time from the signal to the new supervisor's
+   process (the launcher noticed), to its first recorded world state, and to the end of
+   its adoption; the ticks missing from the recording and the UAVs' missed actions.
 
-    python scripts/bench_faults.py
+    python scripts/bench_faults.py              # all three
+    python scripts/bench_faults.py supervisor   # only 3.
 """
 
 from __future__ import annotations
@@ -37,8 +41,8 @@ RUN = ["--uavs", "4", "--episodes", "2", "--steps", "1500", "--scenario", "clust
        "--set", "mesh.beacon_wait_ms=300.0"]
 
 
-def one_fault(sig: signal.Signals, tmp: Path) -> dict:
-    out = tmp / sig.name
+def start_run(out: Path) -> subprocess.Popen[bytes]:
+    """`zuav up` of RUN into `out`, returned once it is a second into episode 1."""
     cmd = [sys.executable, "-m", "zuav", "up", "--out", str(out), "--port",
            str(free_port()), "--quiet", *RUN]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -49,6 +53,16 @@ def one_fault(sig: signal.Signals, tmp: Path) -> dict:
                 raise SystemExit("zuav up ended before the first checkpoint")
             time.sleep(0.05)
         time.sleep(1.0)  # into episode 1
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    return proc
+
+
+def one_fault(sig: signal.Signals, tmp: Path) -> dict:
+    out = tmp / sig.name
+    proc = start_run(out)
+    try:
         [victim] = node_pids(proc.pid, "agent", 1)
         t_signal = time.time_ns()
         os.kill(victim, sig)
@@ -111,8 +125,39 @@ def checkpoint_cost() -> dict:
             "decode_ms": statistics.median(dec) * 1e3, "write_ms": statistics.median(wr) * 1e3}
 
 
+def supervisor_fault(tmp: Path) -> dict:
+    from zuav.inspect import summarize
+
+    out = tmp / "supervisor"
+    proc = start_run(out)
+    try:
+        [victim] = node_pids(proc.pid, "supervisor")
+        t_signal = time.time_ns()
+        os.kill(victim, signal.SIGKILL)
+        while not [p for p in node_pids(proc.pid, "supervisor") if p != victim]:
+            time.sleep(0.005)
+        t_new = time.time_ns()
+        if proc.wait(timeout=600) != 0:
+            raise SystemExit("zuav up failed after the supervisor was killed")
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    [adoption] = json.loads((out / "run.json").read_text())["adoptions"]
+    with open(out / adoption["segment"], "rb") as f:
+        first = next(m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/world"]))
+    s = summarize(out)
+    return {"new_ms": (t_new - t_signal) / 1e6, "recording_ms": (first - t_signal) / 1e6,
+            "adopted_ms": (adoption["time"] * 1e9 - t_signal) / 1e6,
+            "ticks_missing": sum(len(t) for t in s["ticks_missing"].values()),
+            "missed_actions": s["missed_actions"], "episodes": s["episodes_done"]}
+
+
 def main() -> None:
     print(f"# faults and checkpoints ({os.cpu_count()} cores)\n")
+    if sys.argv[1:] == ["supervisor"]:
+        return print_supervisor()
     with tempfile.TemporaryDirectory() as tmp:
         rows = [one_fault(sig, Path(tmp)) for sig in (signal.SIGKILL, signal.SIGSTOP)]
     print("| fault | detected after | restarted after | rejoined after | ticks its UAV hovered |")
@@ -126,6 +171,19 @@ def main() -> None:
     print(f"| snapshot (encode) | {c['encode_ms']:.1f} ms |")
     print(f"| load (decode) | {c['decode_ms']:.1f} ms |")
     print(f"| atomic write (fsync) | {c['write_ms']:.1f} ms |")
+    print()
+    print_supervisor()
+
+
+def print_supervisor() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        r = supervisor_fault(Path(tmp))
+    print("| SIGKILL of the supervisor | after the signal |\n|---|---|")
+    print(f"| new supervisor started | {r['new_ms']:.0f} ms |")
+    print(f"| recording again | {r['recording_ms']:.0f} ms |")
+    print(f"| adopted (episode lines, checkpoints, agents) | {r['adopted_ms']:.0f} ms |")
+    print(f"\nticks missing from the recording: {r['ticks_missing']}; missed actions: "
+          f"{r['missed_actions']}; episodes written: {r['episodes']}")
 
 
 if __name__ == "__main__":
