@@ -4,7 +4,8 @@ A `Node` opens its session, calls `on_start`, runs `main` (which pulls messages 
 inbox with `pump`), and always calls `on_stop`, on every exit path, signals included;
 `on_failure` sees an exception from `main` first. Zenoh callbacks do nothing but append
 to the inbox (ZENOH-NOTES: a slow callback stalls the whole session), so every message
-is handled on the node's own thread, in arrival order.
+is handled on the node's own thread, in arrival order; the one exception is
+`subscribe_direct`, for streams the node only files away (an agent's peers' beacons).
 
 Every subscriber, queryable, liveliness token and the session itself are released in
 `close`, with a bounded wait: a session whose peer is frozen can take ~10 s to close.
@@ -110,6 +111,14 @@ class Node:
         self._handlers[tag] = handler
         put = self.inbox.put
         return self._keep(self.session.declare_subscriber(key, lambda s: put((tag, s))))
+
+    def subscribe_direct(self, key: str, callback: Callable[[Any], None]) -> Any:
+        """Samples on `key` go straight to `callback`, on Zenoh's thread, not through the
+        inbox: for a stream of small messages the node only files away (a peer's beacon)
+        and need not wake for one by one. The callback must be quick, never block, never
+        call Zenoh, and guard what it shares with the node's thread by a lock."""
+        assert self.session is not None
+        return self._keep(self.session.declare_subscriber(key, callback))
 
     def unsubscribe(self, sub: Any) -> None:
         self._handles.remove(sub)

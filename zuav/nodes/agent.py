@@ -19,6 +19,10 @@ Per tick (the same order as `zuav sim`, see `zuav.agents.base`):
    `Action`, then it learns on a worker thread: training overlaps the world's step and
    the next tick's beacon round, and the next `act` waits for it.
 
+Beacons and shares are filed on Zenoh's own thread as they arrive (decoded, checked,
+stored under a lock); the node's thread is woken once, when the last one it waits for is
+in, not once per message.
+
 Cells are the communication range plus two steps wide, so the 3 x 3 block around a
 UAV holds every UAV that was in range at the previous tick (see docs/protocol.md).
 """
@@ -26,6 +30,7 @@ UAV holds every UAV that was in range at the previous tick (see docs/protocol.md
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -70,9 +75,15 @@ class AgentNode(Node):
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
         self.pending: list[Obs] = []
+        # Filled on Zenoh's thread (see `subscribe_direct`); every access holds the lock:
+        # the peers' messages by tick, the traffic counters, the dead peers, and what the
+        # node's thread is waiting for (store name and tick, and the senders missing).
+        self.lock = threading.Lock()
         self.beacons: dict[tuple[int, int], dict[int, Beacon]] = {}
         self.shares: dict[tuple[int, int], dict[int, Share]] = {}
         self.dead_peers: set[int] = set()
+        self.waiting: tuple[str, tuple[int, int]] | None = None
+        self.missing: set[int] = set()
         self.latest_payload = b""
         self.cell_subs: dict[tuple[int, int], Any] = {}
         self.beacon_pubs: dict[tuple[int, int], Any] = {}
@@ -99,12 +110,14 @@ class AgentNode(Node):
         if self.restore:
             self.restore_checkpoint()
         self.cell_size = cell_size(s)
+        self.own_key_end = f"/{self.uav}"
         self.takeoff = s.takeoff_positions()[self.uav]
         self.action_pub = self.publisher(keys.action(run, self.uav))
         self.stats_pub = self.publisher(keys.agent_stats(run, self.uav))
         self.subscribe(keys.obs(run, self.uav), "obs", self.on_obs)
         self.subscribe(keys.control(run), "control", self.on_control)
         self._handlers["latest"] = self.on_latest_reply
+        self._handlers["peers"] = lambda _: None  # a wake-up: the awaited peers are in
         self.queryable(keys.agent_state(run, self.uav), "state", self.on_state_query)
         if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), "alive", self.on_alive)
@@ -113,7 +126,7 @@ class AgentNode(Node):
             self.follow(self.takeoff, self.takeoff)
         if self.agent.shares:
             self.share_pub = self.publisher(keys.share(run, self.uav))
-            self.subscribe(keys.share_all(run), "share", self.on_share)
+            self.subscribe_direct(keys.share_all(run), self.on_share)
         # The token says "ready": the env starts the run once every agent has one.
         self.token(keys.alive(run, "agent", self.uav))
 
@@ -127,31 +140,53 @@ class AgentNode(Node):
             if self.uav in ids or len(set(ids)) != len(ids):
                 self.drops.drop(Obs.KIND, f"bad_field:{name}", str(sample.key_expr))
                 return
-        self.traffic["bytes_received"] += len(sample.payload)
+        self.count(bytes_received=len(sample.payload))
         self.pending.append(obs)
 
+    def count(self, **n: int) -> None:
+        """Add to this episode's traffic counters."""
+        with self.lock:
+            for k, v in n.items():
+                self.traffic[k] += v
+
     def on_beacon(self, sample: Any) -> None:
+        """On Zenoh's thread."""
+        if str(sample.key_expr).endswith(self.own_key_end):
+            return  # its own beacon, back from its own cell
         b = self.decode(sample, Beacon, cell_size=self.cell_size)
         if b is None:
             return
-        if b.uav != self.uav:  # an agent's own beacon comes back from its own cell
+        with self.lock:
             self.traffic["bytes_received"] += len(sample.payload)
             self.traffic["beacons_received"] += 1
-        self.keep_beacon(b)
+            self._keep_beacon(b)
 
     def on_share(self, sample: Any) -> None:
+        """On Zenoh's thread."""
         sh = self.decode(sample, Share)
         if sh is None:
             return
-        if sh.uav != self.uav:
-            self.traffic["bytes_received"] += len(sample.payload)
-            self.traffic["shares_received"] += 1
-        self.keep_share(sh)
+        with self.lock:
+            if sh.uav != self.uav:
+                self.traffic["bytes_received"] += len(sample.payload)
+                self.traffic["shares_received"] += 1
+            self._keep_share(sh)
 
-    def keep_share(self, sh: Share) -> None:
+    def _keep_share(self, sh: Share) -> None:
+        """File a share (the lock is held)."""
         if sh.uav == self.uav or (sh.episode, sh.tick) <= self.processed[:2]:
             return
-        self.shares.setdefault((sh.episode, sh.tick), {})[sh.uav] = sh
+        self._file("shares", sh)
+
+    def _file(self, store: str, msg: Beacon | Share) -> None:
+        """Store a peer's message of its tick; wake the node's thread if it was the last
+        one it waits for (the lock is held)."""
+        tick = (msg.episode, msg.tick)
+        getattr(self, store).setdefault(tick, {})[msg.uav] = msg
+        if self.waiting == (store, tick) and msg.uav in self.missing:
+            self.missing.discard(msg.uav)
+            if not self.missing:
+                self.inbox.put(("peers", None))
 
     def on_state_query(self, query: Any) -> None:
         if self.snapshot:
@@ -178,7 +213,8 @@ class AgentNode(Node):
                 return
         raise ZuavError(f"the supervisor did not answer on {key}: cannot restore UAV {self.uav}")
 
-    def keep_beacon(self, b: Beacon) -> None:
+    def _keep_beacon(self, b: Beacon) -> None:
+        """File a beacon (the lock is held)."""
         if b.uav == self.uav:
             return
         if self.link_drops(b.uav, b.episode, b.tick):
@@ -186,7 +222,7 @@ class AgentNode(Node):
             return
         if (b.episode, b.tick) <= self.processed[:2]:
             return  # a tick already handled
-        self.beacons.setdefault((b.episode, b.tick), {})[b.uav] = b
+        self._file("beacons", b)
 
     def link_drops(self, sender: int, episode: int, tick: int) -> bool:
         c = self.settings.chaos
@@ -213,11 +249,12 @@ class AgentNode(Node):
         if b.uav != sender:
             self.drops.drop(kind.KIND, "id_mismatch", key)
             return
-        self.traffic["beacons_fetched"] += 1
-        if isinstance(b, Share):
-            self.keep_share(b)
-        else:
-            self.keep_beacon(b)
+        with self.lock:
+            self.traffic["beacons_fetched"] += 1
+            if isinstance(b, Share):
+                self._keep_share(b)
+            else:
+                self._keep_beacon(b)
 
     def fetch_missing(self, missing: set[int]) -> None:
         assert self.session is not None
@@ -232,10 +269,12 @@ class AgentNode(Node):
         except ValueError:
             return
         if role == "agent" and uav is not None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.dead_peers.discard(uav)
-            else:
-                self.dead_peers.add(uav)
+            with self.lock:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self.dead_peers.discard(uav)
+                else:
+                    self.dead_peers.add(uav)
+                    self.missing.discard(uav)  # no longer waited for
 
     def on_control(self, sample: Any) -> None:
         c = self.decode(sample, Control)
@@ -266,8 +305,8 @@ class AgentNode(Node):
             if cell not in wanted:
                 self.unsubscribe(self.cell_subs.pop(cell))
         for cell in sorted(wanted - set(self.cell_subs)):
-            self.cell_subs[cell] = self.subscribe(
-                keys.beacon_cell(self.run, *cell), "beacon", self.on_beacon)
+            self.cell_subs[cell] = self.subscribe_direct(
+                keys.beacon_cell(self.run, *cell), self.on_beacon)
 
     def send_beacon(self, b: ModelBeacon, episode: int) -> None:
         cell = keys.cell_of(b.x, b.y, self.cell_size)
@@ -281,16 +320,14 @@ class AgentNode(Node):
                                 b.energy, b.neighbourhood))
         self.latest_payload = payload
         pub.put(payload)
-        self.traffic["bytes_sent"] += len(payload)
-        self.traffic["beacons_sent"] += 1
+        self.count(bytes_sent=len(payload), beacons_sent=1)
 
     def send_share(self, sh: Shared, episode: int) -> None:
         payload = encode(Share(self.run, episode, sh.tick, self.uav, sh.obs, sh.action,
                                sh.target))
         self.latest_payload = payload
         self.share_pub.put(payload)
-        self.traffic["bytes_sent"] += len(payload)
-        self.traffic["shares_sent"] += 1
+        self.count(bytes_sent=len(payload), shares_sent=1)
 
     # -- the loop ----------------------------------------------------------------------
     def main(self) -> int:
@@ -319,28 +356,22 @@ class AgentNode(Node):
         tick = (obs.episode, obs.tick)
         if beacon is not None:
             self.send_beacon(beacon, obs.episode)
-            heard = self.beacons.setdefault(tick, {})
             # A beacon the (chaos) link loses is neither heard nor waited for.
-            self.wait_beacons({k for k in obs.expect
-                               if not self.link_drops(k, obs.episode, obs.tick)}, heard)
+            heard = self.wait_peers("beacons", tick, {
+                k for k in obs.expect if not self.link_drops(k, obs.episode, obs.tick)})
             for uav in sorted(heard):
                 b = heard[uav]
                 agent.hear(ModelBeacon(b.uav, b.tick, b.x, b.y, b.connected, b.energy,
                                        b.neighbourhood))
-            for old in [k for k in self.beacons if k <= tick]:
-                del self.beacons[old]
         if agent.shares:
             self.finish_learning()  # a share reads the target networks the update changes
         shared = agent.share(local)
         if shared is not None:
             self.send_share(shared, obs.episode)
-            got = self.shares.setdefault(tick, {})
-            self.wait_beacons(set(obs.live), got)
+            got = self.wait_peers("shares", tick, set(obs.live))
             for uav in sorted(got):
                 sh = got[uav]
                 agent.gather(Shared(sh.uav, sh.tick, sh.obs, sh.action, sh.target))
-            for old in [k for k in self.shares if k <= tick]:
-                del self.shares[old]
         self.finish_learning()  # act uses the networks the last update left
         move = agent.act(local)
         if agent.communicates:  # before the action: see the module docstring
@@ -352,9 +383,10 @@ class AgentNode(Node):
             payload = encode(Action(self.run, obs.episode, obs.tick, self.uav,
                                     float(move[0]), float(move[1]), agent.last_action))
             self.action_pub.put(payload)
-            self.traffic["bytes_sent"] += len(payload)
+            self.count(bytes_sent=len(payload))
         self.processed = (obs.episode, obs.tick, obs.last)
-        self.learning = self.learner_thread.submit(agent.learn)
+        if self.settings.run.learn and agent.learns:
+            self.learning = self.learner_thread.submit(agent.learn)
         if obs.last:
             self.finish_episode(obs.episode)
 
@@ -363,14 +395,15 @@ class AgentNode(Node):
         checkpoint episode (the supervisor collects it)."""
         self.finish_learning()
         stats = self.agent.end_episode()
-        stats.update(self.traffic)
+        with self.lock:
+            stats.update(self.traffic)
+            self.reset_traffic()  # the next episode's beacons may already be coming in
         stats["bad_messages"] = self.drops.total - self.drops_before
         stats["stale_obs"] = self.stale
         if self.restored is not None:  # the first episode since a restart
             stats["restored_episode"], stats["restored_digest"] = self.restored
             self.restored = None
         self.drops_before, self.stale = self.drops.total, 0
-        self.reset_traffic()  # the next episode's beacons may already be coming in
         s = self.settings
         if s.is_checkpoint_episode(episode):
             self.snapshot = checkpoint.encode(self.agent.get_state(), run=self.run,
@@ -379,29 +412,39 @@ class AgentNode(Node):
             self.snapshot_episode = episode
         self.stats_pub.put(encode(AgentStats(self.run, self.uav, episode, stats)))
 
-    def wait_beacons(self, expect: set[int], heard: dict[int, Any]) -> None:
-        """Until every expected sender's beacon (or share) is in (or the sender is gone).
+    def wait_peers(self, store: str, tick: tuple[int, int],
+                   expect: set[int]) -> dict[int, Any]:
+        """The beacons (or shares: `store`) of `tick`, once every expected sender's is in
+        (or the sender is gone); peers' messages of that tick and older are then forgotten.
 
-        A beacon still missing after a tenth of the wait is asked for from its sender's
-        latest-beacon queryable (a subscription declared an instant too late, a lost
-        sample), and again every tenth until the wait is over.
+        A message still missing after a tenth of the wait is asked for from its sender's
+        latest queryable (a subscription declared an instant too late, a lost sample),
+        and again every tenth until the wait is over.
         """
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
         end = time.monotonic() + wait_s
-
-        def missing() -> set[int]:
-            return expect - self.dead_peers - heard.keys()
-
-        while not self.pump(lambda: not missing(),
+        held = getattr(self, store)
+        with self.lock:
+            self.missing = expect - self.dead_peers - held.get(tick, {}).keys()
+            self.waiting = (store, tick)
+        while not self.pump(lambda: not self.missing,
                             timeout=min(wait_s / 10, end - time.monotonic())):
             if self.stop_requested.is_set():
-                return
+                break
+            with self.lock:
+                missing = set(self.missing)
             if time.monotonic() >= end:
-                self.traffic["beacon_timeouts"] += 1
-                log.warning("uav %d: beacons of %s missing after %.0f ms", self.uav,
-                            sorted(missing()), wait_s * 1000)
-                return
-            self.fetch_missing(missing())
+                self.count(beacon_timeouts=1)
+                log.warning("uav %d: %s of %s missing after %.0f ms", self.uav, store,
+                            sorted(missing), wait_s * 1000)
+                break
+            self.fetch_missing(missing)
+        with self.lock:
+            self.waiting, self.missing = None, set()
+            got = held.get(tick, {})
+            for old in [k for k in held if k <= tick]:
+                del held[old]
+        return got
 
     def finish_learning(self) -> None:
         if self.learning is not None:
