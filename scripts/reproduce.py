@@ -7,7 +7,8 @@ For every scenario (the three static layouts and the SUMO city), every learning 
 (DACEMAD-DDQN, CMAD-DDQN, MAD-DDQN, MADDPG) and every seed, it trains with `zuav sim`
 (the in-process reference runner: `zuav up` gives the same numbers, slower), evaluates
 the trained policies greedily with `zuav eval`, and finally draws the figures and
-report.md with `zuav report` over all the runs (`OUT/report/`).
+report.md with `zuav report` over all the runs (`OUT/report/`) and over each scenario's
+(`OUT/report/<scenario>/`).
 
 Scales (`--scale`):
 
@@ -152,9 +153,14 @@ def main() -> int:
     if failed:
         print(f"{len(failed)} runs failed; not reporting", file=sys.stderr)
         return 1
+    # One report over everything (the table), and one per scenario (readable curves:
+    # one line per approach and seed).
     report = out / "report"
     zuav("report", *[str(runs / j.name) for j in jobs], "--out", str(report),
          log=out / "report.log")
+    for sc in scenarios:
+        zuav("report", *[str(runs / j.name) for j in jobs if j.scenario == sc],
+             "--out", str(report / sc), log=out / "report.log")
     (out / "scale.json").write_text(json.dumps(
         {"scale": a.scale, **scale.__dict__, "seeds": len(seeds), "approaches": approaches,
          "scenarios": scenarios, "wall_s": round(time.monotonic() - t0)}, indent=1) + "\n")

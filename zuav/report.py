@@ -242,7 +242,8 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
 
 
 def smoothing_window(n: int) -> int:
-    return max(1, round(n / 20))
+    """Episodes per moving average: a twentieth of the run, at least 3 once there are 6."""
+    return 1 if n < 6 else max(3, round(n / 20))
 
 
 def _figure(size: tuple[float, float]) -> Any:
