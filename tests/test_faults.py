@@ -153,6 +153,28 @@ def test_killing_the_router_does_not_stop_a_connected_run(tmp_path: Path, up_run
     assert records(out / "recording.mcap", "/fault") == []
 
 
+def test_an_agent_restarted_after_the_router_died_rejoins_through_the_env(
+        tmp_path: Path, up_runs) -> None:
+    # zuav up's processes also connect to the env's own endpoint: a new process finds
+    # the run there when the router is gone.
+    out = tmp_path / "up"
+    run = up_runs(out, *FAULTY, "--episodes", "2")
+    wait_for_checkpoint(run, out, 0)
+    [router] = node_pids(run.pgid, "router")
+    os.kill(router, signal.SIGKILL)
+    wait_for(lambda: not node_pids(run.pgid, "router"), 10, "the router to be gone")
+    [victim] = node_pids(run.pgid, "agent", 1)
+    os.kill(victim, signal.SIGKILL)
+    lines = assert_complete_run(run, out, 2, STEPS)
+    faults = records(out / "recording.mcap", "/fault")
+    assert [(f["kind"], f["uav"]) for f in faults] == [("died", 1), ("restarted", 1)]
+    # The new agent 1 joined and flew the rest of episode 1 from its checkpoint.
+    [st] = [s["stats"] for s in records(out / "recording.mcap", "/stats")
+            if s["uav"] == 1 and s["episode"] == 1]
+    assert st["restored_episode"] == 0 and st["transitions"] > 0
+    assert 0 < lines[1]["missed_actions"] < STEPS
+
+
 def test_chaos_kills_and_freezes_agents_and_the_run_goes_on(tmp_path: Path, up_runs) -> None:
     out = tmp_path / "up"
     run = up_runs(out, *FAULTY, "--episodes", "2", "--set", "mesh.max_restarts=10",

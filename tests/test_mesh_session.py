@@ -133,7 +133,8 @@ def test_make_config_sets_the_keys() -> None:
     assert get("connect/timeout_ms") == -1
     assert get("scouting/delay") == 0
     assert get("scouting/gossip/enabled") is True
-    assert get("scouting/gossip/target") == {"router": ["router", "peer"], "peer": ["router"]}
+    assert get("scouting/gossip/target") == {"router": ["router", "peer"],
+                                             "peer": ["router", "peer"]}
     assert get("scouting/gossip/autoconnect") == {"router": [], "peer": ["router", "peer"]}
     off = make_config("router", listen=["tcp/127.0.0.1:0"], gossip=False)
     assert json.loads(off.get_json("scouting/gossip/enabled")) is False

@@ -393,10 +393,15 @@ def agent(run_id: str, uav: int, restore: bool, connect: tuple[str, ...],
               help="Take over a run still going whose supervisor died: continue its run "
                    "directory, and with --spawn find its env and agents among this process "
                    "group's processes (zuav up does this).")
+@click.option("--env-listen", metavar="ENDPOINT", default=None,
+              help="With --spawn: the env accepts peers on this endpoint and every agent "
+                   "connects to it besides the first --connect, so that a restarted agent "
+                   "rejoins through the env when the router is gone (zuav up does this).")
 @mesh_options
 @user_errors
 def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bool,
-               first_episode: int, adopt: bool, connect: tuple[str, ...],
+               first_episode: int, adopt: bool, env_listen: str | None,
+               connect: tuple[str, ...],
                listen: tuple[str, ...], lease_ms: int, log_level: str,
                zenoh_config: str | None) -> None:
     """Watch a run's processes and write its run directory and MCAP recording."""
@@ -404,10 +409,17 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
 
     if spawn and not connect:
         raise click.UsageError("--spawn needs --connect (the endpoint children join)")
+    if env_listen is not None:
+        from zuav.mesh.session import check_endpoint
+
+        try:  # agents connect to it: a concrete port, like a --connect endpoint
+            env_listen = check_endpoint(env_listen)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--env-listen") from None
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
     node = SupervisorNode(Path(run_dir), conf, connect=connect[0] if connect else None,
                           spawn=spawn, progress=progress, lease_ms=lease_ms, agents=agents,
-                          first_episode=first_episode, adopt=adopt)
+                          first_episode=first_episode, adopt=adopt, env_listen=env_listen)
     raise SystemExit(node.serve())
 
 

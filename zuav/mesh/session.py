@@ -170,7 +170,7 @@ def check_endpoint(text: str, *, listen: bool = False) -> str:
 
 # -- configuration ---------------------------------------------------------------------
 
-_GOSSIP_TARGET = {"router": ["router", "peer"], "peer": ["router"]}
+_GOSSIP_TARGET = {"router": ["router", "peer"], "peer": ["router", "peer"]}
 _GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router", "peer"]}
 _GOSSIP_STRATEGY = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
 
@@ -199,11 +199,13 @@ def make_config(
     multicast_scouting: UDP multicast discovery (off: runs and tests stay isolated).
     lease_ms:           the link lease this process announces, ms; peers notice it
                         frozen or cut off after about 0.95 x this.
-    gossip:             gossip scouting, configured as ros2/rmw_zenoh does: peers
-                        gossip to the router, the router to everyone, and peers connect
-                        to every peer they learn of (``greater-zid`` strategy: one
-                        link per pair), which turns a star around the router into a
-                        full mesh.
+    gossip:             gossip scouting, much as ros2/rmw_zenoh does: the router
+                        gossips to everyone, and peers connect to every peer they
+                        learn of (``greater-zid`` strategy: one link per pair), which
+                        turns a star around the router into a full mesh. Unlike
+                        rmw_zenoh, peers gossip to peers too, so that a process that
+                        joins through any peer (zuav up's env) learns the whole mesh
+                        when the router is gone.
     timeout_ms:         ``connect/timeout_ms``: how long `zenoh.open` keeps trying the
                         connect endpoints; -1 waits forever, None keeps Zenoh's default
                         (a client fails at once when its router is down, a peer returns

@@ -194,7 +194,11 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         router = subprocess.Popen([*py, "router", "--listen", router_listen],
                                   stdin=subprocess.DEVNULL)
         wait_for_port(host, port, router, timeout_s=20.0)
+        # The env listens on a port of its own that every process also connects to, so
+        # that a process restarted after the router died still finds the run.
+        env_endpoint = f"tcp/{host}:{free_port(host)}"
         command = [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint,
+                   "--connect", env_endpoint, "--env-listen", env_endpoint,
                    "--spawn", *agents, "--lease-ms", str(lease_ms),
                    *(["--progress"] if progress else [])]
         supervisor = subprocess.Popen([*command, "--first-episode", str(first_episode)],

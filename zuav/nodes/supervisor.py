@@ -107,10 +107,12 @@ FLUSH_S = 1.0
 line): a supervisor killed outright loses at most about this much of the recording."""
 
 
-def node_command(role: str, run: str, connect: str, lease_ms: int, *extra: str) -> list[str]:
+def node_command(role: str, run: str, connect: list[str], lease_ms: int,
+                 *extra: str) -> list[str]:
     """The command line that starts a node of this run on this machine."""
-    return [sys.executable, "-m", "zuav", role, "--run", run, "--connect", connect,
-            "--lease-ms", str(lease_ms), *extra]
+    return [sys.executable, "-m", "zuav", role, "--run", run,
+            *[a for e in connect for a in ("--connect", e)], "--lease-ms", str(lease_ms),
+            *extra]
 
 
 class SupervisorNode(Node):
@@ -119,7 +121,7 @@ class SupervisorNode(Node):
     def __init__(self, run_dir: Path, conf: zenoh.Config, connect: str | None = None,
                  spawn: bool = False, progress: bool = False, lease_ms: int = 1000,
                  agents: list[int] | None = None, first_episode: int = 0,
-                 adopt: bool = False) -> None:
+                 adopt: bool = False, env_listen: str | None = None) -> None:
         self.adopt = adopt
         self.rundir = RunDir.adopt(run_dir) if adopt else RunDir.open(run_dir)
         if adopt:  # the run goes on from its last whole episode line
@@ -130,6 +132,10 @@ class SupervisorNode(Node):
         self.settings = self.rundir.settings
         self.config_toml = self.settings.resolved().to_toml()
         self.connect = connect
+        # With env_listen, the env accepts peers on that fixed endpoint and every agent
+        # connects to it as well as to the router: a restarted agent then rejoins the run
+        # through the env when the router is gone.
+        self.env_listen = env_listen
         self.spawn = spawn
         self.lease_ms = lease_ms
         self.local_agents = list(range(self.settings.world.uavs)) if agents is None else agents
@@ -202,7 +208,9 @@ class SupervisorNode(Node):
             self.adopt_processes()
         elif self.spawn:
             assert self.connect, "spawning needs the endpoint children connect to"
-            self.start_child("env", node_command("env", run, self.connect, self.lease_ms,
+            listen = ["--listen", self.env_listen] if self.env_listen else []
+            self.start_child("env", node_command("env", run, [self.connect], self.lease_ms,
+                                                 *listen,
                                                  "--first-episode", str(self.first_episode)))
             for j in self.local_agents:
                 self.start_agent(j, restore=self.first_episode > 0)
@@ -290,7 +298,8 @@ class SupervisorNode(Node):
 
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
-        cmd = node_command("agent", self.run, self.connect, self.lease_ms, "--uav", str(j),
+        connect = [self.connect, *([self.env_listen] if self.env_listen else [])]
+        cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
                            *(["--restore"] if restore else []))
         self.agents_spawned[j] = self.start_child(f"agent-{j}", cmd)
 
