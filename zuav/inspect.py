@@ -18,7 +18,7 @@ from typing import Any
 
 from zuav.errors import InputError
 from zuav.nodes.recorder import read_messages
-from zuav.runlog import read_episodes, read_run
+from zuav.runlog import latest_checkpoint, read_episodes, read_run
 
 
 def _recordings(path: Path) -> list[Path]:
@@ -84,11 +84,8 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
                 missing[e] = gone
     else:
         ticks, faults = _ticks_from_steps(path), []
-    latest = {}
-    for j in range(settings.world.uavs):
-        f = path / "checkpoints" / f"uav-{j}" / "latest"
-        if f.exists():
-            latest[j] = int(f.read_text().strip().removeprefix("ep-").removesuffix(".pt"))
+    latest = {j: e for j in range(settings.world.uavs)
+              if (e := latest_checkpoint(path, j)) is not None}
     return {
         "run": meta.get("run"), "status": meta.get("status"),
         "approach": settings.run.approach, "scenario": settings.scenario.name,

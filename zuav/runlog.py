@@ -224,12 +224,40 @@ def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
     return Settings.load(p / "config.toml").validate(), meta
 
 
+# -- checkpoints on disk: checkpoints/uav-<j>/ep-<e>.pt, and `latest` naming the newest --
+
+def checkpoint_file(path: str | Path, uav: int, episode: int) -> Path:
+    """``checkpoints/uav-<uav>/ep-<episode>.pt`` of the run directory `path`."""
+    return Path(path) / "checkpoints" / f"uav-{uav}" / f"ep-{episode}.pt"
+
+
+def checkpoint_episode(file: Path) -> int:
+    """The episode of a checkpoint file (``ep-<e>.pt``)."""
+    return int(file.name.removeprefix("ep-").removesuffix(".pt"))
+
+
+def checkpoint_episodes(path: str | Path, uav: int) -> list[int]:
+    """The episodes UAV `uav` has checkpoint files of, ascending."""
+    folder = checkpoint_file(path, uav, 0).parent
+    return sorted(checkpoint_episode(f) for f in folder.glob("ep-*.pt"))
+
+
+def latest_checkpoint(path: str | Path, uav: int) -> int | None:
+    """The episode `latest` names, if that file is there; else None."""
+    folder = checkpoint_file(path, uav, 0).parent
+    try:
+        name = (folder / "latest").read_text().strip()
+    except OSError:
+        return None
+    return checkpoint_episode(folder / name) if name and (folder / name).is_file() else None
+
+
 def resume_point(path: str | Path, uavs: int) -> int:
     """The last episode every UAV has a checkpoint of (``checkpoints/uav-<j>/ep-<e>.pt``),
     or -1 if there is none: where `zuav up --resume` continues from."""
     common: set[int] | None = None
     for j in range(uavs):
-        eps = {int(f.stem[3:]) for f in (Path(path) / "checkpoints" / f"uav-{j}").glob("ep-*.pt")}
+        eps = set(checkpoint_episodes(path, j))
         common = eps if common is None else common & eps
     return max(common) if common else -1
 

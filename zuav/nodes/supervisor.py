@@ -42,7 +42,13 @@ from zuav.nodes.actor import Node
 from zuav.nodes.launcher import in_group, node_pids
 from zuav.nodes.recorder import Recorder, segment_path
 from zuav.progress import Bar, Progress
-from zuav.runlog import RunDir, read_episodes
+from zuav.runlog import (
+    RunDir,
+    checkpoint_episodes,
+    checkpoint_file,
+    latest_checkpoint,
+    read_episodes,
+)
 
 log = logging.getLogger("zuav.supervisor")
 
@@ -277,19 +283,12 @@ class SupervisorNode(Node):
         are removed: they were never a checkpoint."""
         found = {}
         for j in range(self.settings.world.uavs):
-            folder = self.rundir.path / "checkpoints" / f"uav-{j}"
-            for tmp in folder.glob(".*.tmp"):
+            for tmp in self.checkpoint_path(j, 0).parent.glob(".*.tmp"):
                 tmp.unlink(missing_ok=True)
-            try:
-                name = (folder / "latest").read_text().strip()
-            except OSError:
-                name = ""
-            if name and (folder / name).is_file():
-                found[j] = int(name.removeprefix("ep-").removesuffix(".pt"))
-            else:
-                eps = [int(f.stem[3:]) for f in folder.glob("ep-*.pt")]
-                if eps:
-                    found[j] = max(eps)
+            latest = latest_checkpoint(self.rundir.path, j)
+            eps = checkpoint_episodes(self.rundir.path, j)
+            if latest is not None or eps:
+                found[j] = latest if latest is not None else eps[-1]
         return found
 
     def start_child(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
@@ -393,7 +392,7 @@ class SupervisorNode(Node):
 
     # -- checkpoints -------------------------------------------------------------------
     def checkpoint_path(self, j: int, episode: int) -> Path:
-        return self.rundir.path / "checkpoints" / f"uav-{j}" / f"ep-{episode}.pt"
+        return checkpoint_file(self.rundir.path, j, episode)
 
     def collect(self, episode: int, only: set[int] | None = None) -> None:
         """Ask every live agent (of `only`) for its snapshot of `episode` or a later one
@@ -444,9 +443,9 @@ class SupervisorNode(Node):
         checkpoint.write_atomic(path, data)
         checkpoint.write_atomic(path.with_name("latest"), path.name.encode())
         self.latest_checkpoint[j] = episode
-        kept = sorted(path.parent.glob("ep-*.pt"), key=lambda p: int(p.stem[3:]))
+        kept = checkpoint_episodes(self.rundir.path, j)
         for old in kept[:-self.settings.mesh.keep_checkpoints]:
-            old.unlink(missing_ok=True)
+            self.checkpoint_path(j, old).unlink(missing_ok=True)
 
     def on_checkpoint_query(self, query: Any, j: int) -> None:
         """UAV j's latest stored checkpoint, or an empty reply if there is none."""
