@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -95,8 +96,7 @@ def train_and_eval(job: Job, scale: Scale, runs: Path, fresh: bool) -> tuple[Job
     run = runs / job.name
     log = runs / f"{job.name}.log"
     if fresh or not (complete(run) and complete(run / "eval")):
-        if run.exists():
-            subprocess.call(["rm", "-rf", str(run)])
+        shutil.rmtree(run, ignore_errors=True)
         log.write_text("")
         zuav("sim", "--out", str(run), "--quiet", "--approach", job.approach,
              "--scenario", job.scenario, "--seed", str(job.seed),
