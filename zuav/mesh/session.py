@@ -242,6 +242,10 @@ def make_config(
         ("scouting/multicast/enabled", bool(multicast_scouting)),
         ("transport/link/tx/lease", lease_ms),
         ("scouting/gossip/enabled", bool(gossip)),
+        # Zenoh's shared-memory transport only takes messages over 3 KiB; zuav's are a
+        # few hundred bytes. Left on, every pair of local peers negotiates it and each
+        # process runs its watchdog threads (about 0.1 ms of CPU per process per tick).
+        ("transport/shared_memory/enabled", False),
     ]
     if listen_eps is not None:
         settings.append(("listen/endpoints", listen_eps))
