@@ -213,6 +213,33 @@ def test_epsilon_greedy() -> None:
     assert {learner.act(obs, 1.0) for _ in range(100)} == {0, 1, 2}
 
 
+def torch_argmax(learner: DoubleDQN, obs: np.ndarray) -> int:
+    with torch.no_grad():
+        return int(learner.online(torch.from_numpy(obs.astype(np.float32))).argmax())
+
+
+def test_greedy_in_numpy_is_the_networks_argmax_and_follows_its_training() -> None:
+    """`greedy` runs the layers in numpy on views of the parameters: it must pick the
+    torch network's action, before and after updates and a state load (which write the
+    parameters in place), and after the network object is replaced."""
+    learner = DoubleDQN(4, 3, SMALL, seed=5)
+    states = np.random.default_rng(8).normal(size=(300, 4)) * 3.0
+    picks = [learner.greedy(s) for s in states]
+    assert picks == [torch_argmax(learner, s) for s in states]
+    assert len(set(picks)) > 1  # the states do reach different actions
+    fill(learner, 40)
+    for _ in range(30):
+        learner.update()
+    after = [learner.greedy(s) for s in states]
+    assert after == [torch_argmax(learner, s) for s in states]
+    assert after != picks  # training moved the argmax: a stale copy would not see it
+    other = DoubleDQN(4, 3, SMALL, seed=6)
+    other.set_state(copy.deepcopy(learner.get_state()))
+    assert [other.greedy(s) for s in states] == after
+    learner.online = q_network(4, list(SMALL.hidden), 3)
+    assert [learner.greedy(s) for s in states] == [torch_argmax(learner, s) for s in states]
+
+
 def test_state_round_trip_continues_identically() -> None:
     a = DoubleDQN(4, 3, SMALL, seed=7)
     fill(a, 30)

@@ -135,6 +135,8 @@ class DoubleDQN:
         """Transitions added."""
         self.updates = 0
         """Gradient steps made."""
+        self._layers_of: nn.Module | None = None
+        self._layer_views: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     def act(self, obs: np.ndarray, eps: float) -> int:
         """Epsilon-greedy: a uniform random action with probability eps, else argmax Q."""
@@ -143,9 +145,39 @@ class DoubleDQN:
         return self.greedy(obs)
 
     def greedy(self, obs: np.ndarray) -> int:
-        with torch.no_grad():
-            q = self.online(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
-        return int(q.argmax())
+        """argmax_a Q(obs, a) of the online network (the first of equal maxima).
+
+        Every tick of every agent calls this for one state, so it runs the network's
+        layers in numpy, on views of the very parameters torch trains (float32, as the
+        network): about 6 us against 35 us through torch's module call, the difference
+        being torch's per-call overhead. A network that is not Linear and ReLU layers
+        (a test's) goes through torch."""
+        x = np.asarray(obs, dtype=np.float32)
+        layers = self._layers()
+        if layers is None or x.ndim != 1:
+            with torch.no_grad():
+                return int(self.online(torch.from_numpy(x)).argmax())
+        for w, b in layers[:-1]:
+            x = w @ x
+            x += b
+            np.maximum(x, 0.0, out=x)
+        w, b = layers[-1]
+        return int((w @ x + b).argmax())
+
+    def _layers(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """(weight, bias) numpy views of the online network's Linear layers, if it is
+        Linear layers with a ReLU between each two; built once per network object (the
+        optimiser and `load_state_dict` write into the same storage)."""
+        if self._layers_of is not self.online:
+            self._layers_of, self._layer_views = self.online, None
+            mods = list(self.online) if isinstance(self.online, nn.Sequential) else []
+            linear = mods[0::2]
+            if (mods and len(mods) % 2 == 1
+                    and all(type(m) is nn.Linear and m.bias is not None for m in linear)
+                    and all(type(m) is nn.ReLU for m in mods[1::2])):
+                self._layer_views = [(m.weight.detach().numpy(), m.bias.detach().numpy())
+                                     for m in linear]
+        return self._layer_views
 
     def remember(self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray,
                  terminal: bool) -> None:
