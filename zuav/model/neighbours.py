@@ -10,6 +10,7 @@ in-process runner and in the mesh, and the same on every rerun.
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from dataclasses import dataclass
@@ -95,7 +96,7 @@ class NeighbourTable:
         self._entries.clear()
 
     def _in_range(self, own_xy: tuple[float, float], b: Beacon) -> bool:
-        return bool(np.hypot(b.x - own_xy[0], b.y - own_xy[1]) <= self.comm_range)
+        return math.hypot(b.x - own_xy[0], b.y - own_xy[1]) <= self.comm_range
 
     def hear(self, b: Beacon, own_xy: tuple[float, float], now: int) -> bool:
         """Take a beacon heard at tick `now`; True if its sender is (now) a neighbour."""
@@ -124,18 +125,14 @@ class NeighbourTable:
 
     def nearest(self, own_xy: tuple[float, float], k: int) -> NeighbourView:
         """The k nearest neighbours (ties by id), padded to k slots."""
-        dist = np.full(k, self.comm_range)
-        conn = np.zeros(k)
-        energy = np.zeros(k)
-        if not self._entries or k == 0:
-            return NeighbourView(dist, conn, energy, 0)
-        ids = sorted(self._entries)
-        bs = [self._entries[u][0] for u in ids]
-        d = np.hypot(np.array([b.x for b in bs]) - own_xy[0],
-                     np.array([b.y for b in bs]) - own_xy[1])
-        order = np.lexsort((np.array(ids), d))[:k]
-        m = len(order)
-        dist[:m] = d[order]
-        conn[:m] = [bs[i].connected for i in order]
-        energy[:m] = [bs[i].energy for i in order]
-        return NeighbourView(dist, conn, energy, m)
+        x, y = own_xy
+        # A table holds a handful of entries: sorting them in Python is several times
+        # faster than numpy's call overhead, and this runs every tick of every agent.
+        ranked = sorted((math.hypot(b.x - x, b.y - y), u, b)
+                        for u, (b, _) in self._entries.items())[:k]
+        pad = k - len(ranked)
+        f8 = np.float64
+        dist = np.array([d for d, _, _ in ranked] + [self.comm_range] * pad, dtype=f8)
+        conn = np.array([b.connected for _, _, b in ranked] + [0] * pad, dtype=f8)
+        energy = np.array([b.energy for _, _, b in ranked] + [0.0] * pad, dtype=f8)
+        return NeighbourView(dist, conn, energy, len(ranked))
