@@ -86,6 +86,7 @@ class AgentNode(Node):
         self.missing: set[int] = set()
         self.latest_payload = b""
         self.cell_subs: dict[tuple[int, int], Any] = {}
+        self.cell_centres: tuple[tuple[int, int], ...] = ()
         self.beacon_pubs: dict[tuple[int, int], Any] = {}
         self.done_episode: int | None = None
         self.processed: tuple[int, int, bool] = (-1, -1, False)
@@ -298,9 +299,14 @@ class AgentNode(Node):
     # -- cells -------------------------------------------------------------------------
     def follow(self, here: Any, next_xy: Any) -> None:
         """Subscribe to the 3 x 3 cells around `here` and around `next_xy`, only."""
+        centres = tuple(keys.cell_of(float(x), float(y), self.cell_size)
+                        for x, y in (here, next_xy))
+        if centres == self.cell_centres:
+            return  # most ticks: the same two cells, the same subscriptions
+        self.cell_centres = centres
         wanted: set[tuple[int, int]] = set()
-        for x, y in (here, next_xy):
-            wanted.update(keys.cells_around(*keys.cell_of(float(x), float(y), self.cell_size)))
+        for c in centres:
+            wanted.update(keys.cells_around(*c))
         for cell in list(self.cell_subs):
             if cell not in wanted:
                 self.unsubscribe(self.cell_subs.pop(cell))
