@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
@@ -45,12 +46,25 @@ def json_schema(cls: type) -> dict[str, Any]:
             "type": "object", "properties": props, "required": list(props)}
 
 
+_ORJSON = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
 def to_json(msg: Any) -> bytes:
-    d = {}
-    for f in dataclasses.fields(msg):
-        v = getattr(msg, f.name)
-        d[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
-    return json.dumps(d, separators=(",", ":")).encode()
+    """A message dataclass (or a plain dict) as compact JSON: fields in declaration
+    order, numpy arrays as nested lists, a non-finite float as null.
+
+    orjson does this in one native pass: the supervisor writes a world state and every
+    UAV's action each tick, and the standard library's encoder, with the arrays'
+    `tolist` first, took about 0.5 ms of the supervisor's thread per tick."""
+    return orjson.dumps(msg, default=_fallback, option=_ORJSON)
+
+
+def _fallback(obj: Any) -> Any:
+    """What orjson leaves to us: an array it does not take natively (not C-contiguous,
+    or of an unusual dtype) goes as nested lists."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"cannot record a {type(obj).__name__}")
 
 
 def segment_path(run_dir: Path) -> Path:
@@ -91,7 +105,7 @@ class Recorder:
         self.flushed_at = time.monotonic()
 
     def write(self, kind: str, msg: Any, log_time_ns: int | None = None) -> None:
-        data = to_json(msg) if dataclasses.is_dataclass(msg) else json.dumps(msg).encode()
+        data = to_json(msg)
         t = log_time_ns or time.time_ns()
         self._seq[kind] += 1
         self._w.add_message(self._channels[kind], t, data, t, sequence=self._seq[kind])
