@@ -1,13 +1,17 @@
-"""Zenoh sessions over loopback: config, pub/sub, a router, liveliness, shutdown.
+"""Zenoh over loopback, as the design relies on it: config, pub/sub, a router,
+liveliness, shutdown.
 
-Every session runs with multicast scouting off, on a free port found by binding a
-socket to port 0, and is closed by a ``with`` block. Waits are on events with a
-timeout, never a sleep that hopes.
+The processes use the zenoh API directly (`zuav.nodes.actor.Node`); these tests do the
+same, on sessions built by `make_config`. Every session runs with multicast scouting
+off, on loopback (a free port found by binding a socket to port 0), and is closed by a
+``with`` block, as is every subscriber. Handlers only put into a `queue.Queue`; waits
+are bounded gets on queues, never a sleep that hopes.
 """
 
 from __future__ import annotations
 
 import json
+import queue
 import socket
 import threading
 import time
@@ -18,25 +22,14 @@ import zenoh
 
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, Obs
-from zuav.mesh.session import (
-    DELETE,
-    PUT,
-    Delivery,
-    Inbox,
-    MeshClosed,
-    Subscription,
-    alive_keys,
-    check_endpoint,
-    close_session,
-    declare_publisher,
-    declare_token,
-    make_config,
-    open_session,
-    parse_endpoint,
-)
+from zuav.mesh.session import check_endpoint, close_session, make_config, parse_endpoint
 
 RUN = "t1"
 WAIT = 5.0  # seconds: an upper bound on events that take milliseconds
+QUIET = 0.05  # seconds: how long "nothing more arrives" is watched for
+PUT = zenoh.SampleKind.PUT
+DELETE = zenoh.SampleKind.DELETE
+DROP = zenoh.CongestionControl.DROP
 
 
 def free_port() -> int:
@@ -55,31 +48,73 @@ def peer(listen: list[str] | None = None, connect: list[str] | None = None,
                        connect=connect or [], scouting_delay_ms=0, **kw)  # type: ignore[arg-type]
 
 
-def wait_until(predicate: object, timeout: float = WAIT) -> bool:
-    """Poll a condition until it holds or `timeout` passes."""
+def get(q: queue.Queue, timeout: float) -> object:
+    """The next item of `q` within `timeout` s (>= 0); None if none came."""
+    try:
+        return q.get(timeout=max(0.0, timeout))
+    except queue.Empty:
+        return None
+
+
+def next_sample(q: queue.Queue, kind: zenoh.SampleKind = PUT,
+                timeout: float = WAIT) -> zenoh.Sample:
+    """The next sample of `kind` in `q` (samples of the other kind are skipped: a
+    liveliness PUT may come twice)."""
     deadline = time.monotonic() + timeout
-    while not predicate():  # type: ignore[operator]
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
+    while True:
+        sample = get(q, deadline - time.monotonic())
+        assert sample is not None, f"no {kind} within {timeout} s"
+        if sample.kind == kind:  # type: ignore[attr-defined]
+            return sample  # type: ignore[return-value]
+
+
+def wait_matched(pub: zenoh.Publisher, timeout: float = WAIT) -> bool:
+    """True once a subscriber matches `pub`. Zenoh filters on the writer's side: a put
+    before the subscriber's declaration reached the publisher goes nowhere."""
+    changes: queue.Queue[zenoh.MatchingStatus] = queue.Queue()
+    with pub.declare_matching_listener(changes.put):
+        if pub.matching_status.matching:
+            return True
+        deadline = time.monotonic() + timeout
+        while True:
+            status = get(changes, deadline - time.monotonic())
+            if status is None:
+                return False
+            if status.matching:  # type: ignore[attr-defined]
+                return True
+
+
+def wait_linked_peers(session: zenoh.Session, zids: set[str],
+                      timeout: float = WAIT) -> bool:
+    """True once `session` has a transport (a direct link) to each peer in `zids`."""
+    events: queue.Queue[zenoh.TransportEvent] = queue.Queue()
+    linked: set[str] = set()
+    with session.info.declare_transport_events_listener(events.put, history=True):
+        deadline = time.monotonic() + timeout
+        while not zids <= linked:
+            event = get(events, deadline - time.monotonic())
+            if event is None:
+                return False
+            t = event.transport  # type: ignore[attr-defined]
+            if t.whatami == zenoh.WhatAmI.PEER:
+                if event.kind == PUT:  # type: ignore[attr-defined]
+                    linked.add(str(t.zid))
+                else:
+                    linked.discard(str(t.zid))
     return True
 
 
-def recv_kind(sub: Subscription, kind: str, timeout: float = WAIT) -> Delivery:
-    """The next delivery of `kind` (duplicates of the other kind are skipped)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        d = sub.recv(max(0.0, deadline - time.monotonic()))
-        assert d is not None, f"no {kind} within {timeout} s"
-        if d.kind == kind:
-            return d
+def alive_now(session: zenoh.Session, pattern: str) -> list[str]:
+    """The keys of the liveliness tokens alive now that match `pattern`, sorted."""
+    replies = session.liveliness().get(pattern, timeout=1.0)
+    return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
 
 @pytest.fixture
 def pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
     """Two peers on loopback: `a` listens on a free port, `b` connects to it."""
     ep = local()
-    with open_session(peer(listen=[ep])) as a, open_session(peer(connect=[ep])) as b:
+    with zenoh.open(peer(listen=[ep])) as a, zenoh.open(peer(connect=[ep])) as b:
         yield a, b
 
 
@@ -136,6 +171,7 @@ def test_make_config_sets_the_keys() -> None:
     assert get("scouting/gossip/target") == {"router": ["router", "peer"],
                                              "peer": ["router", "peer"]}
     assert get("scouting/gossip/autoconnect") == {"router": [], "peer": ["router", "peer"]}
+    assert get("transport/shared_memory/enabled") is False
     off = make_config("router", listen=["tcp/127.0.0.1:0"], gossip=False)
     assert json.loads(off.get_json("scouting/gossip/enabled")) is False
     assert json.loads(off.get_json("mode")) == "router"
@@ -157,69 +193,6 @@ def test_make_config_sets_the_keys() -> None:
 def test_make_config_rejects(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         make_config(**kwargs)
-
-
-# -- inbox (no zenoh) -------------------------------------------------------------------
-
-def _d(i: int) -> Delivery:
-    return Delivery(f"k/{i}", bytes([i]), PUT)
-
-
-def test_inbox_fifo_timeout_and_close() -> None:
-    box = Inbox(8)
-    assert box.get(0) is None
-    t0 = time.monotonic()
-    assert box.get(0.05) is None
-    assert time.monotonic() - t0 >= 0.045
-    for i in range(5):
-        assert box.put(_d(i))
-    assert len(box) == 5
-    assert box.get(1.0) == _d(0)
-    assert box.drain(2) == [_d(1), _d(2)]
-    box.close()
-    assert not box.put(_d(9))
-    assert box.drain() == [_d(3), _d(4)]
-    for _ in range(2):  # closed stays closed for every reader
-        with pytest.raises(MeshClosed):
-            box.get(1.0)
-    assert box.drain() == []
-
-
-def test_inbox_ring_drops_oldest() -> None:
-    box = Inbox(3, ring=True)
-    for i in range(5):
-        box.put(_d(i))
-    assert box.dropped == 2
-    assert box.drain() == [_d(2), _d(3), _d(4)]
-
-
-def test_inbox_fifo_holds_the_producer_when_full() -> None:
-    box = Inbox(2)
-    box.put(_d(0))
-    box.put(_d(1))
-    done = threading.Event()
-
-    def produce() -> None:
-        box.put(_d(2))
-        done.set()
-
-    threading.Thread(target=produce, daemon=True).start()
-    assert not done.wait(0.05)  # held: the inbox is full
-    assert box.get(0) == _d(0)
-    assert done.wait(WAIT)
-    assert box.drain() == [_d(1), _d(2)]
-
-
-def test_inbox_get_wakes_on_close_from_another_thread() -> None:
-    box = Inbox()
-    threading.Timer(0.05, box.close).start()
-    with pytest.raises(MeshClosed):
-        box.get(WAIT)
-
-
-def test_inbox_rejects_bad_capacity() -> None:
-    with pytest.raises(ValueError):
-        Inbox(0)
 
 
 # -- session lifetime -------------------------------------------------------------------
@@ -267,162 +240,88 @@ def test_client_without_router_fails_at_once() -> None:
 
 def test_pub_sub_between_two_peers(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, b = pair
+    key = keys.obs(RUN, 2)
     obs = Obs(RUN, 0, 1, 2, 10.0, 20.0, 120.0, 3, 168.48, 100, 1e6, False, False, 500.0)
-    with Subscription(b, keys.obs(RUN, 2)) as sub, \
-            declare_publisher(a, keys.obs(RUN, 2)) as pub:
-        assert pub.wait_matched(WAIT)
+    got: queue.Queue[zenoh.Sample] = queue.Queue()
+    with b.declare_subscriber(key, got.put), \
+            a.declare_publisher(key, congestion_control=DROP) as pub:
+        assert wait_matched(pub)
         payload = codec.encode(obs)
         for _ in range(3):
             pub.put(payload)
-        got = [sub.recv(WAIT) for _ in range(3)]
-        for d in got:
-            assert d is not None and d.kind == PUT and d.key == keys.obs(RUN, 2)
-            assert codec.decode(d.payload, Obs, d.key, run=RUN) == obs
-        assert sub.try_recv() is None
-        assert sub.recv(0.02) is None
-        assert pub.sent == 3 and pub.sent_bytes == 3 * len(payload)
-        assert sub.received == 3 and sub.received_bytes == 3 * len(payload)
-    assert sub.closed and pub.closed
-    with pytest.raises(MeshClosed):
-        sub.recv(WAIT)
-    with pytest.raises(MeshClosed):
-        pub.put(b"x")
+        for _ in range(3):
+            s = next_sample(got)
+            assert str(s.key_expr) == key
+            assert codec.decode(s.payload.to_bytes(), Obs, str(s.key_expr), run=RUN) == obs
+        assert get(got, QUIET) is None  # each put arrives once
 
 
-def test_shared_inbox_and_wildcards(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
-    a, b = pair
-    inbox = Inbox()
-    with Subscription(a, keys.action_all(RUN), inbox=inbox, tag="actions"), \
-            Subscription(a, keys.beacon_cell(RUN, 1, 1), inbox=inbox, tag=(1, 1)), \
-            declare_publisher(b, keys.action(RUN, 4)) as act, \
-            declare_publisher(b, keys.beacon(RUN, 1, 1, 4)) as bea, \
-            declare_publisher(b, keys.beacon(RUN, 2, 1, 4)) as far:
-        assert act.wait_matched(WAIT) and bea.wait_matched(WAIT)
-        assert not far.matched  # nobody listens to cell (2, 1): never sent
-        far.put(b"never delivered")
-        act.put(codec.encode(Action(RUN, 0, 0, 4, 20.0, 0.0, 0)))
-        bea.put(b"beacon")
-        got = {}
-        for _ in range(2):
-            d = inbox.get(WAIT)
-            assert d is not None
-            got[d.tag] = d
-        assert set(got) == {"actions", (1, 1)}
-        assert codec.decode(got["actions"].payload, Action, got["actions"].key,
-                            max_step=20.0).uav == 4
-        assert got[(1, 1)].payload == b"beacon"
-        assert inbox.get(0.05) is None
-    assert not inbox.closed  # a shared inbox belongs to its owner
-
-
-def test_ring_subscription_keeps_the_newest(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
-    a, b = pair
-    with Subscription(b, "t1/ring", capacity=4, ring=True) as sub, \
-            declare_publisher(a, "t1/ring") as pub:
-        assert pub.wait_matched(WAIT)
-        for i in range(200):
-            pub.put(bytes([i]))
-        batches: list[list[Delivery]] = []
-
-        def newest_seen() -> bool:
-            batch = sub.drain()
-            if batch:
-                batches.append(batch)
-            return bool(batches) and batches[-1][-1].payload == bytes([199])
-
-        assert wait_until(newest_seen)  # the newest sample always gets through
-        assert max(len(b) for b in batches) <= 4  # and no more than the ring holds
-
-
-def test_session_close_ends_the_subscription() -> None:
-    ep = local()
-    with open_session(peer(listen=[ep])) as a:
-        sub = Subscription(a, "t1/x")
-        pub = declare_publisher(a, "t1/x")
-        blocked = threading.Event()
-        outcome: list[str] = []
-
-        def reader() -> None:
-            blocked.set()
-            try:
-                sub.recv(WAIT)
-                outcome.append("returned")
-            except MeshClosed:
-                outcome.append("closed")
-
-        t = threading.Thread(target=reader, daemon=True)
-        t.start()
-        assert blocked.wait(WAIT)
-        assert close_session(a, WAIT)
-        t.join(WAIT)
-        assert outcome == ["closed"]
-        assert sub.closed
-        sub.close()  # idempotent after the session closed
-        with pytest.raises(MeshClosed):
-            pub.put(b"x")
-        pub.close()
-
-
-def test_close_frees_a_pump_held_by_a_full_inbox(
+def test_wildcards_deliver_only_matching_keys(
         pair: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, b = pair
-    inbox = Inbox(1)
-    sub = Subscription(b, "t1/full", inbox=inbox)
-    with declare_publisher(a, "t1/full") as pub:
-        assert pub.wait_matched(WAIT)
-        for i in range(3):
-            pub.put(bytes([i]))
-        assert wait_until(lambda: sub.received >= 2)  # the pump holds sample 1
-        t0 = time.monotonic()
-        sub.close()
-        assert time.monotonic() - t0 < 0.5
-    assert inbox.get(0) == Delivery("t1/full", b"\x00", PUT)
-
-
-def test_subscription_rejects_bad_arguments(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
-    a, _ = pair
-    with pytest.raises(ValueError):
-        Subscription(a, "t1/x", capacity=0)
-    with pytest.raises(ValueError):
-        Subscription(a, "t1/x", history=True)
+    got: queue.Queue[tuple[object, zenoh.Sample]] = queue.Queue()
+    with a.declare_subscriber(keys.action_all(RUN), lambda s: got.put(("actions", s))), \
+            a.declare_subscriber(keys.beacon_cell(RUN, 1, 1), lambda s: got.put(((1, 1), s))), \
+            b.declare_publisher(keys.action(RUN, 4), congestion_control=DROP) as act, \
+            b.declare_publisher(keys.beacon(RUN, 1, 1, 4), congestion_control=DROP) as bea, \
+            b.declare_publisher(keys.beacon(RUN, 2, 1, 4), congestion_control=DROP) as far:
+        assert wait_matched(act) and wait_matched(bea)
+        assert not far.matching_status.matching  # nobody listens to cell (2, 1)
+        far.put(b"never delivered")  # first: it would arrive before the others
+        act.put(codec.encode(Action(RUN, 0, 0, 4, 20.0, 0.0, 0)))
+        bea.put(b"beacon")
+        samples = {}
+        for _ in range(2):
+            item = get(got, WAIT)
+            assert item is not None
+            tag, s = item  # type: ignore[misc]
+            samples[tag] = s
+        assert set(samples) == {"actions", (1, 1)}
+        action = samples["actions"]
+        assert str(action.key_expr) == keys.action(RUN, 4)  # the concrete key
+        assert codec.decode(action.payload.to_bytes(), Action, str(action.key_expr),
+                            max_step=20.0).uav == 4
+        assert str(samples[(1, 1)].key_expr) == keys.beacon(RUN, 1, 1, 4)
+        assert samples[(1, 1)].payload.to_bytes() == b"beacon"
+        assert get(got, QUIET) is None
 
 
 # -- a router ---------------------------------------------------------------------------
 
 def test_clients_through_a_python_router() -> None:
     ep = local()
-    with open_session(make_config("router", listen=[ep], scouting_delay_ms=0)) as router, \
-            open_session(make_config("client", connect=[ep])) as c1, \
-            open_session(make_config("client", connect=[ep])) as c2:
+    with zenoh.open(make_config("router", listen=[ep], scouting_delay_ms=0)) as router, \
+            zenoh.open(make_config("client", connect=[ep])) as c1, \
+            zenoh.open(make_config("client", connect=[ep])) as c2:
         assert c1.info.routers_zid() == [router.zid()]
-        assert c1.info.peers_zid() == []
-        with Subscription(c2, keys.world(RUN)) as sub, \
-                declare_publisher(c1, keys.world(RUN)) as pub:
-            assert pub.wait_matched(WAIT)
+        assert c1.info.peers_zid() == []  # a client links to its router only
+        got: queue.Queue[zenoh.Sample] = queue.Queue()
+        with c2.declare_subscriber(keys.world(RUN), got.put), \
+                c1.declare_publisher(keys.world(RUN), congestion_control=DROP) as pub:
+            assert wait_matched(pub)
             pub.put(b"via the router")
-            d = sub.recv(WAIT)
-            assert d is not None and d.payload == b"via the router"
+            assert next_sample(got).payload.to_bytes() == b"via the router"
 
 
 def test_peers_form_a_mesh_through_a_router_with_gossip() -> None:
     ep = local()
     lo = "tcp/127.0.0.1:0"
-    with open_session(make_config("router", listen=[ep], scouting_delay_ms=0)) as router, \
-            open_session(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p1, \
-            open_session(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p2, \
-            open_session(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p3:
+    with zenoh.open(make_config("router", listen=[ep], scouting_delay_ms=0)) as router, \
+            zenoh.open(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p1, \
+            zenoh.open(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p2, \
+            zenoh.open(make_config(listen=[lo], connect=[ep], scouting_delay_ms=0)) as p3:
         peers = (p1, p2, p3)
         for p in peers:  # each peer is linked to the router and, directly, to the others
-            others = {q.zid() for q in peers if q is not p}
-            assert wait_until(lambda p=p, o=others: o <= set(p.info.peers_zid())), \
-                "no full mesh"
+            others = {str(q.zid()) for q in peers if q is not p}
+            assert wait_linked_peers(p, others), "no full mesh"
+            assert others <= {str(z) for z in p.info.peers_zid()}
             assert p.info.routers_zid() == [router.zid()]
-        with Subscription(p3, keys.control(RUN)) as sub, \
-                declare_publisher(p1, keys.control(RUN)) as pub:
-            assert pub.wait_matched(WAIT)
+        got: queue.Queue[zenoh.Sample] = queue.Queue()
+        with p3.declare_subscriber(keys.control(RUN), got.put), \
+                p1.declare_publisher(keys.control(RUN), congestion_control=DROP) as pub:
+            assert wait_matched(pub)
             pub.put(b"start")
-            d = sub.recv(WAIT)
-            assert d is not None and d.payload == b"start"
+            assert next_sample(got).payload.to_bytes() == b"start"
 
 
 # -- liveliness -------------------------------------------------------------------------
@@ -431,29 +330,43 @@ def test_liveliness_token_appears_and_disappears(
         pair: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, b = pair
     key = keys.alive(RUN, "agent", 3)
-    with Subscription(a, keys.alive_all(RUN), liveliness=True) as watch:
-        with declare_token(b, key):
-            d = recv_kind(watch, PUT)
-            assert d.key == key and keys.parse_alive(d.key) == ("agent", 3)
-        d = recv_kind(watch, DELETE)
-        assert d.key == key
+    seen: queue.Queue[zenoh.Sample] = queue.Queue()
+    with a.liveliness().declare_subscriber(keys.alive_all(RUN), seen.put):
+        with b.liveliness().declare_token(key):
+            s = next_sample(seen, PUT)
+            assert str(s.key_expr) == key
+            assert keys.parse_alive(str(s.key_expr)) == ("agent", 3)
+        assert str(next_sample(seen, DELETE).key_expr) == key  # undeclared: gone
 
 
 def test_liveliness_history_and_session_death(
         pair: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, b = pair
     ep = local()
-    with declare_token(b, keys.alive(RUN, "env")):
-        with open_session(peer(listen=[ep], connect=[])) as c, \
-                open_session(peer(connect=[ep])) as d:
-            token = declare_token(d, keys.alive(RUN, "supervisor"))
-            assert wait_until(lambda: alive_keys(c, keys.alive_all(RUN))
-                              == [keys.alive(RUN, "supervisor")])
-            with Subscription(c, keys.alive_all(RUN), liveliness=True, history=True) as w:
-                d_put = recv_kind(w, PUT)  # already alive when the watch began
-                assert d_put.key == keys.alive(RUN, "supervisor")
+    env, sup, own = (keys.alive(RUN, "env"), keys.alive(RUN, "supervisor"),
+                     keys.alive(RUN, "router"))
+    with b.liveliness().declare_token(env), \
+            zenoh.open(peer(listen=[ep])) as c, zenoh.open(peer(connect=[ep])) as d:
+        live: queue.Queue[zenoh.Sample] = queue.Queue()
+        with c.liveliness().declare_subscriber(keys.alive_all(RUN), live.put), \
+                c.liveliness().declare_token(own), d.liveliness().declare_token(sup):
+            assert str(next_sample(live, PUT).key_expr) in (sup, own)
+            assert str(next_sample(live, PUT).key_expr) in (sup, own)  # both reached c
+            history: queue.Queue[zenoh.Sample] = queue.Queue()
+            with c.liveliness().declare_subscriber(keys.alive_all(RUN), history.put,
+                                                   history=True):
+                # Both were alive before this watch began: history reports them.
+                first = str(next_sample(history, PUT).key_expr)
+                second = str(next_sample(history, PUT).key_expr)
+                assert {first, second} == {sup, own}
+                # `a` and `b` never see c/d's tokens: separate meshes stay separate.
+                assert alive_now(a, keys.alive_all(RUN)) == [env]
                 assert close_session(d, WAIT)  # the process goes away: its token too
-                assert recv_kind(w, DELETE).key == keys.alive(RUN, "supervisor")
-            token.undeclare()  # a no-op on a closed session
-        # `a` and `b` never saw c/d's tokens: separate meshes stay separate
-        assert alive_keys(a, keys.alive_all(RUN)) == [keys.alive(RUN, "env")]
+                assert str(next_sample(history, DELETE).key_expr) == sup
+                assert str(next_sample(live, DELETE).key_expr) == sup
+            after: queue.Queue[zenoh.Sample] = queue.Queue()
+            with c.liveliness().declare_subscriber(keys.alive_all(RUN), after.put,
+                                                   history=True):
+                # The dead session's token is not in the history of a later watch.
+                assert str(next_sample(after, PUT).key_expr) == own
+                assert get(after, QUIET) is None

@@ -6,21 +6,16 @@ One module each, with no model logic (nothing here imports `zuav.model` or
 - `zuav.mesh.keys`: every key expression, namespaced ``zuav/<run>/...``, the grid
   cells of range-limited beacon discovery, and the parsers of concrete keys.
 - `zuav.mesh.messages`: one frozen dataclass per message kind (`Obs`, `Action`,
-  `Beacon`, `WorldState`, `Episode`, `AgentStats`, `Control`), `SCHEMA_VERSION`.
+  `Beacon`, `Share`, `WorldState`, `Episode`, `AgentStats`, `Control`), `SCHEMA_VERSION`.
 - `zuav.mesh.codec`: msgpack `encode` / validating `decode` (any fault is a
   `BadMessage` with a stable reason slug) and the `DropCounter` of rejected messages.
-- `zuav.mesh.session`: the one `zenoh.Config` builder (`make_config`), session
-  lifetime with a bounded close (`open_session`, `close_session`), DROP publishers,
-  channel-backed `Subscription` / `Inbox` (no Python in Zenoh callbacks), liveliness
-  tokens, endpoint validation.
+- `zuav.mesh.session`: the one `zenoh.Config` builder (`make_config`), a close bounded
+  by a timeout (`close_session`), endpoint validation (`check_endpoint`,
+  `parse_endpoint`), and `declare_publisher` for test tools publishing from outside.
 
-A node does, in short::
-
-    with open_session(make_config(connect=[router])) as s, \\
-            declare_token(s, keys.alive(run, "agent", j)), \\
-            Subscription(s, keys.obs(run, j)) as obs_sub, \\
-            declare_publisher(s, keys.action(run, j)) as act_pub:
-        d = obs_sub.recv(timeout=1.0)
-        obs = codec.decode(d.payload, Obs, d.key, run=run)
-        act_pub.put(codec.encode(Action(...)))
+A process opens its session with ``zenoh.open(make_config(...))`` and uses the zenoh
+API directly: `zuav.nodes.actor.Node` shows how (subscribers, liveliness watchers and
+queryables whose callbacks only queue what arrives for the node's own thread, but for
+`subscribe_direct`; DROP publishers; a liveliness token declared last, meaning ready;
+`close_session` at the end).
 """

@@ -1,23 +1,19 @@
-"""Zenoh sessions, publishers, subscriptions and liveliness for zuav nodes.
+"""Zenoh session configuration, endpoint checks and a bounded close for zuav processes.
 
 This is the only module that builds a `zenoh.Config` (`make_config`) and the place
 where the hazards measured in ZENOH-NOTES are dealt with once:
 
 * `close_session` closes a session in a daemon thread with a timeout: closing while a
-  peer is frozen can hang for about 10 s. `open_session` is the context manager that
-  every node uses and that always ends with `close_session`.
-* `declare_publisher` uses ``CongestionControl.DROP`` by default: ``BLOCK`` stalls the
-  publisher for about 5 s on a frozen peer.
-* `Subscription` never runs Python code in a Zenoh callback. It declares the subscriber
-  with a Zenoh FIFO or ring channel and moves samples, in a daemon "pump" thread of its
-  own that blocks in the channel's ``recv()``, into an `Inbox` the node reads with
-  ``recv(timeout)`` / ``try_recv()`` from its own thread. Several subscriptions may
-  share one inbox, so a node can wait on all of its keys at once. The pump ends by
-  itself when the subscription is undeclared or the session closed (the channel then
-  raises), so nothing keeps the interpreter from exiting.
+  peer is frozen can hang for about 10 s.
+* `check_endpoint` / `parse_endpoint` validate endpoints (those given to `make_config`
+  and on the command line) before Zenoh sees them, with a readable error.
 * Lease: `make_config` announces a 1000 ms lease by default. A frozen or partitioned
   process is noticed after about 0.95 x the lease *it* announces, so every process of
   a run should use the short lease.
+
+Processes use the zenoh API directly on the session (see `zuav.nodes.actor.Node`:
+subscribers whose callbacks only queue samples, DROP publishers, queryables, liveliness
+tokens). `declare_publisher` remains for test tools that publish from outside a node.
 
 Topology: a run has one router (any session opened with ``mode="router"`` is a full
 router, no zenohd needed); the other processes are peers that ``connect`` to it and
@@ -32,33 +28,24 @@ import contextlib
 import ipaddress
 import json
 import logging
-import queue
 import re
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import zenoh
 
 __all__ = [
-    "DELETE",
     "MODES",
-    "PUT",
-    "Delivery",
     "Endpoint",
-    "Inbox",
     "MeshClosed",
     "Publisher",
-    "Subscription",
-    "alive_keys",
     "check_endpoint",
     "close_session",
     "declare_publisher",
-    "declare_token",
     "make_config",
-    "open_session",
     "parse_endpoint",
 ]
 
@@ -67,14 +54,9 @@ log = logging.getLogger("zuav.mesh")
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
 
-PUT: Literal["put"] = "put"
-"""`Delivery.kind` of a sample (for liveliness: the token appeared)."""
-DELETE: Literal["delete"] = "delete"
-"""`Delivery.kind` of a deletion (for liveliness: the token disappeared)."""
-
 
 class MeshClosed(RuntimeError):
-    """The session, subscription or inbox was closed."""
+    """The publisher or its session was closed."""
 
 
 # -- endpoints -------------------------------------------------------------------------
@@ -320,21 +302,6 @@ def close_session(session: zenoh.Session, timeout_s: float = 5.0) -> bool:
     return True
 
 
-@contextlib.contextmanager
-def open_session(cfg: zenoh.Config, *, close_timeout_s: float = 5.0
-                 ) -> Iterator[zenoh.Session]:
-    """``with open_session(cfg) as session:`` opens a session and always closes it.
-
-    Closing goes through `close_session` (bounded by `close_timeout_s`), on every exit
-    path, exceptions and KeyboardInterrupt included.
-    """
-    session = zenoh.open(cfg)
-    try:
-        yield session
-    finally:
-        close_session(session, close_timeout_s)
-
-
 # -- publishing ------------------------------------------------------------------------
 
 class Publisher:
@@ -433,270 +400,3 @@ def declare_publisher(session: zenoh.Session, key: str, *, drop: bool = True,
              throughput; leave off).
     """
     return Publisher(session, key, drop=drop, express=express, priority=priority)
-
-
-# -- receiving -------------------------------------------------------------------------
-
-class Delivery(NamedTuple):
-    """One received sample, as a node sees it."""
-
-    key: str
-    """The concrete key the sample was published on."""
-    payload: bytes
-    kind: Literal["put", "delete"]
-    """`PUT` or `DELETE` (liveliness: token appeared or disappeared)."""
-    tag: Any = None
-    """The tag of the `Subscription` that received it (to tell shared-inbox sources
-    apart)."""
-
-
-_CLOSED = object()
-
-
-class Inbox:
-    """A bounded queue of `Delivery` filled by subscription pumps, read by one node.
-
-    capacity: most deliveries held. When full, a FIFO inbox (``ring=False``) makes its
-              pumps wait (and Zenoh's channel behind them fills up and, as a FIFO
-              does, eventually holds up the session's receive thread), a ring inbox
-              (``ring=True``) drops the oldest delivery and counts it in `dropped`.
-
-    `get` returns what is queued, then raises `MeshClosed` once the inbox is closed.
-    """
-
-    def __init__(self, capacity: int = 4096, *, ring: bool = False) -> None:
-        if type(capacity) is not int or capacity < 1:
-            raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
-        self.capacity = capacity
-        self.ring = ring
-        self.dropped = 0
-        """Deliveries a ring inbox dropped because it was full."""
-        self._q: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._lock = threading.Lock()  # serialises producers and close
-        self._closed = False
-
-    def put(self, item: Delivery, stop: threading.Event | None = None) -> bool:
-        """Queue one delivery (pumps call this); False if the inbox is closed.
-
-        A full FIFO inbox makes the caller wait for room, or until `stop` is set
-        (then False).
-        """
-        q = self._q
-        while q.qsize() >= self.capacity:
-            if self.ring:
-                with self._lock:
-                    if self._closed:
-                        return False
-                    with contextlib.suppress(queue.Empty):
-                        q.get_nowait()
-                        self.dropped += 1
-                break
-            if self._closed or (stop is not None and stop.is_set()):
-                return False
-            time.sleep(0.001)  # FIFO back-pressure: only when the node falls behind
-        with self._lock:
-            if self._closed:
-                return False
-            q.put(item)
-        return True
-
-    def get(self, timeout: float | None = None) -> Delivery | None:
-        """The next delivery; None after `timeout` seconds (None waits, <= 0 polls).
-
-        Raises `MeshClosed` when the inbox is closed and empty.
-        """
-        try:
-            if timeout is None:
-                item = self._q.get()
-            elif timeout > 0:
-                item = self._q.get(timeout=timeout)
-            else:
-                item = self._q.get_nowait()
-        except queue.Empty:
-            return None
-        if item is _CLOSED:
-            self._q.put(_CLOSED)  # keep every later reader informed
-            raise MeshClosed("inbox closed")
-        return item
-
-    def get_nowait(self) -> Delivery | None:
-        """The next delivery or None; `MeshClosed` when closed and empty."""
-        return self.get(0)
-
-    def drain(self, limit: int | None = None) -> list[Delivery]:
-        """Everything queued now (at most `limit`), without waiting; [] when closed."""
-        out: list[Delivery] = []
-        while limit is None or len(out) < limit:
-            try:
-                item = self._q.get_nowait()
-            except queue.Empty:
-                break
-            if item is _CLOSED:
-                self._q.put(_CLOSED)
-                break
-            out.append(item)
-        return out
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def close(self) -> None:
-        """No more deliveries; readers get what is queued, then `MeshClosed`."""
-        with self._lock:
-            if not self._closed:
-                self._closed = True
-                self._q.put(_CLOSED)
-
-    def __len__(self) -> int:
-        return self._q.qsize()
-
-
-class Subscription:
-    """A subscriber (or liveliness subscriber) whose samples land in an `Inbox`.
-
-    ``Subscription(session, key)`` creates its own inbox; pass ``inbox=`` to share one
-    between several subscriptions (``tag=`` then tells the sources apart). A daemon
-    pump thread blocks in the Zenoh channel and moves each sample into the inbox as a
-    `Delivery` (key str, payload bytes); no Python code runs in Zenoh's threads.
-
-    liveliness: subscribe to liveliness tokens matching `key` instead of data: a token
-                appearing is a `PUT` delivery, disappearing a `DELETE`.
-    history:    with liveliness, also deliver the tokens alive at declaration.
-    capacity:   size of the Zenoh channel (and of the own inbox).
-    ring:       drop the oldest samples when full instead of holding up the session
-                (the channel and the own inbox); right for beacons and monitoring,
-                wrong for lockstep traffic.
-
-    Liveliness watchers must treat a `PUT` as "is alive" (idempotent): the same token
-    can be reported twice (seen with ``history=True`` through a router).
-
-    Closing (`close`, ``with``) undeclares the subscriber; the pump then ends, and an
-    own inbox is closed, so a node blocked in `recv` gets `MeshClosed`. The same
-    happens when the session is closed.
-    """
-
-    def __init__(self, session: zenoh.Session, key: str, *, inbox: Inbox | None = None,
-                 tag: Any = None, capacity: int = 1024, ring: bool = False,
-                 liveliness: bool = False, history: bool = False) -> None:
-        if type(capacity) is not int or capacity < 1:
-            raise ValueError(f"capacity must be an int >= 1, got {capacity!r}")
-        self.key = key
-        self.tag = tag
-        self.received = 0
-        """Samples received so far."""
-        self.received_bytes = 0
-        """Payload bytes received so far."""
-        self._own_inbox = inbox is None
-        self.inbox = Inbox(capacity, ring=ring) if inbox is None else inbox
-        channel = (zenoh.handlers.RingChannel(capacity) if ring
-                   else zenoh.handlers.FifoChannel(capacity))
-        if liveliness:
-            self._sub = session.liveliness().declare_subscriber(key, channel,
-                                                                history=history)
-        else:
-            if history:
-                raise ValueError("history applies to liveliness subscriptions only")
-            self._sub = session.declare_subscriber(key, channel)
-        # Receive on the handler, not on the Subscriber: a thread blocked in
-        # Subscriber.recv() makes Subscriber.undeclare() fail with "Already borrowed".
-        self._handler = self._sub.handler
-        self._closed = False
-        self._stop = threading.Event()
-        self._done = threading.Event()
-        self._thread = threading.Thread(target=self._pump, name=f"zuav-sub:{key}",
-                                        daemon=True)
-        self._thread.start()
-
-    def _pump(self) -> None:
-        recv, put, tag, stop = self._handler.recv, self.inbox.put, self.tag, self._stop
-        delete_kind = zenoh.SampleKind.DELETE
-        try:
-            while True:
-                sample = recv()
-                payload = sample.payload.to_bytes()
-                self.received += 1
-                self.received_bytes += len(payload)
-                kind = DELETE if sample.kind == delete_kind else PUT
-                if not put(Delivery(str(sample.key_expr), payload, kind, tag), stop):
-                    break
-        except zenoh.ZError:
-            pass  # the channel closed: undeclared, or the session closed
-        except Exception:  # pragma: no cover - a bug; never let the pump die silently
-            log.exception("subscription pump on %s failed", self.key)
-        finally:
-            self._done.set()
-            if self._own_inbox:
-                self.inbox.close()
-
-    # -- reading (from the node's own thread) --
-    def recv(self, timeout: float | None = None) -> Delivery | None:
-        """The next delivery of the inbox; None after `timeout` s (None waits forever).
-
-        `MeshClosed` once the subscription (own inbox) is closed and drained.
-        """
-        return self.inbox.get(timeout)
-
-    def try_recv(self) -> Delivery | None:
-        """The next delivery if one is queued, else None."""
-        return self.inbox.get(0)
-
-    def drain(self, limit: int | None = None) -> list[Delivery]:
-        """Every delivery queued now (at most `limit`)."""
-        return self.inbox.drain(limit)
-
-    @property
-    def closed(self) -> bool:
-        """True once closed, or once the pump ended (the session closed)."""
-        return self._closed or self._done.is_set()
-
-    def close(self, timeout_s: float = 1.0) -> None:
-        """Undeclare the subscriber and wait (at most `timeout_s`) for the pump to end."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stop.set()  # frees a pump waiting for room in a full FIFO inbox
-        with contextlib.suppress(Exception):  # a no-op after the session closed
-            self._sub.undeclare()
-        if not self._done.wait(timeout_s):  # pragma: no cover - zenoh did not close it
-            log.warning("subscription pump on %s did not stop", self.key)
-        if self._own_inbox:
-            self.inbox.close()
-
-    def __enter__(self) -> Subscription:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        state = "closed" if self.closed else "open"
-        return f"Subscription({self.key!r}, {state}, received={self.received})"
-
-
-# -- liveliness ------------------------------------------------------------------------
-
-def declare_token(session: zenoh.Session, key: str) -> zenoh.LivelinessToken:
-    """Declare this process's liveliness token (one unique key per process).
-
-    The token is a context manager; it disappears (watchers get a `DELETE`) when
-    undeclared, when the session closes, or about 0.95 x this process's lease after
-    the process froze or was cut off (2-4 ms after it was killed).
-    """
-    return session.liveliness().declare_token(key)
-
-
-def alive_keys(session: zenoh.Session, pattern: str, timeout_s: float = 1.0) -> list[str]:
-    """The keys of the liveliness tokens alive now that match `pattern`, sorted.
-
-    Unreliable through a router from a session that also has a liveliness subscriber
-    on a matching key: zenoh 1.10.2 then intermittently answers with nothing (measured:
-    about 1 get in 6). Such a session should keep its own view from its liveliness
-    `Subscription` (``history=True``) instead.
-    """
-    replies = session.liveliness().get(pattern, timeout=timeout_s)
-    out = []
-    for reply in replies:
-        if reply.ok is not None:
-            out.append(str(reply.ok.key_expr))
-    return sorted(out)
