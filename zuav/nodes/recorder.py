@@ -113,11 +113,9 @@ class Recorder:
 
     def flush(self) -> None:
         """End the chunk being filled and hand everything to the OS: a writer killed
-        after this loses nothing written before it. (An mcap without `Writer.flush`
-        ends chunks only when they are full: then a killed writer loses up to one.)"""
-        flush = getattr(self._w, "flush", None)
-        if flush is not None:
-            flush()
+        after this loses nothing written before it (mcap >= 1.6, which has
+        `Writer.flush`)."""
+        self._w.flush()
         self.flushed_at = time.monotonic()
 
     def close(self) -> None:
