@@ -7,13 +7,20 @@ On the same machine, in one run, at 10 UAVs:
 - tick period p50 / p99 in `zuav up`, from the supervisor's receive times of the world
   states in the MCAP recording (one tick = Obs out, beacons, actions back, world step);
 - bytes each agent sends and receives per tick (the agents' own counters);
-- resident memory of every process of `zuav up`, sampled from /proc while it runs.
+- resident memory of every process of `zuav up`, sampled from /proc while it runs;
+- the CPU time every kind of process of `zuav up` spends per tick (agents, env,
+  supervisor, router, launcher), from /proc over the same ticks as the rates;
+- one Double-DQN update (the learning-on tick's main cost) timed alone, in as many
+  processes at once as there are cores, and in one process per UAV at once, with no
+  mesh at all: what sharing the cores and their caches costs by itself.
 
-Startup (imports, joining the mesh) is excluded from the tick rates: `zuav up` rates
-come from the recording's timestamps, `zuav sim` rates from timing the loop in-process.
+Startup (imports, joining the mesh) is excluded from the tick rates and the CPU times:
+`zuav up` rates come from the recording's timestamps, `zuav sim` rates from timing the
+loop in-process.
 
     python scripts/bench_mesh.py            # the full measurement (a few minutes)
     python scripts/bench_mesh.py --quick    # a short smoke run
+    python scripts/bench_mesh.py --uavs 2   # another fleet size
 """
 
 from __future__ import annotations
@@ -34,6 +41,54 @@ from mcap.reader import make_reader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from zuav.nodes.launcher import free_port, group_members  # noqa: E402
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+UPDATE_LOOP = """
+import sys, time, numpy as np, torch
+torch.set_num_threads(1)
+from zuav.agents.learner import DoubleDQN
+from zuav.config import AgentSettings
+n, seed = int(sys.argv[1]), int(sys.argv[2])
+learner = DoubleDQN(27, 5, AgentSettings(), seed=seed)
+rng = np.random.default_rng(seed)
+for _ in range(5000):
+    learner.remember(rng.normal(size=27), int(rng.integers(5)), 0.1, rng.normal(size=27), False)
+for _ in range(20):
+    learner.update()
+cpu = 0.0
+for _ in range(n):
+    t = time.thread_time()
+    learner.update()
+    cpu += time.thread_time() - t
+    time.sleep(0.002)  # as in a tick: the process sleeps between updates
+print(cpu / n * 1000)
+"""
+
+
+def cpu_s(pid: int) -> tuple[float, float] | None:
+    """(all threads, Zenoh's threads) utime + stime of a process, seconds; None once it
+    is gone. Zenoh's runtime threads are the ones not named after the interpreter
+    (``rx-0``, ``tx-0``, ``net-0``, ``acc-0``, ``app-0``); Python threads keep the
+    process's name, so the rest is Python, numpy and torch."""
+    total = zenoh_s = 0.0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return None
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        rest = stat[stat.rindex(")") + 1:].split()
+        c = (int(rest[11]) + int(rest[12])) / CLK_TCK
+        total += c
+        if not name.startswith("python"):
+            zenoh_s += c
+    return total, zenoh_s
 
 
 def rss_kib(pid: int) -> int:
@@ -71,10 +126,19 @@ def run_up(out: Path, args: list[str]) -> dict:
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             start_new_session=True)
     peak: dict[str, int] = {}
+    cpu: list[tuple[int, dict[int, tuple[str, tuple[float, float]]]]] = []  # t ns, pid -> cpu
+    names: dict[int, str] = {}
     while proc.poll() is None:
+        now = time.time_ns()
+        sample = {}
         for pid in [proc.pid, *group_members(proc.pid)]:
-            name = "up (launcher)" if pid == proc.pid else cmdline(pid)
+            name = names.get(pid) or ("up (launcher)" if pid == proc.pid else cmdline(pid))
+            names[pid] = name
             peak[name] = max(peak.get(name, 0), rss_kib(pid))
+            c = cpu_s(pid)
+            if c is not None:
+                sample[pid] = (name, c)
+        cpu.append((now, sample))
         time.sleep(0.5)
     wall = time.monotonic() - t0
     if proc.returncode != 0:
@@ -88,7 +152,41 @@ def run_up(out: Path, args: list[str]) -> dict:
                 worlds.setdefault(d["episode"], []).append(msg.log_time)
             else:
                 stats.append(d)
-    return {"wall_s": wall, "worlds": worlds, "stats": stats, "rss_kib": peak}
+    return {"wall_s": wall, "worlds": worlds, "stats": stats, "rss_kib": peak, "cpu": cpu}
+
+
+def role(name: str) -> str:
+    return "agents" if name.startswith("agent") else name
+
+
+def cpu_per_tick(cpu: list[tuple[int, dict[int, tuple[str, tuple[float, float]]]]],
+                 t0: int, t1: int, ticks: int) -> dict[str, float]:
+    """CPU ms per tick of each kind of process, and of Zenoh's threads in all of them
+    (key "zenoh threads"), between the /proc samples nearest the window [t0, t1] (ns)
+    on its inside, scaled from the samples' span to the window's."""
+    inside = [(t, s) for t, s in cpu if t0 <= t <= t1]
+    if len(inside) < 2:
+        return {}
+    (ta, a), (tb, b) = inside[0], inside[-1]
+    out: dict[str, float] = {}
+    for pid, (name, (c, z)) in b.items():
+        if pid in a:
+            out[role(name)] = out.get(role(name), 0.0) + c - a[pid][1][0]
+            out["zenoh threads"] = out.get("zenoh threads", 0.0) + z - a[pid][1][1]
+    per_tick = ticks * (tb - ta) / (t1 - t0)
+    return {k: v * 1000 / per_tick for k, v in out.items()}
+
+
+def update_contention(quick: bool, fleet: int) -> list[tuple[int, float, float]]:
+    """CPU ms of one update, median and max over processes, with k processes at once."""
+    n = 60 if quick else 300
+    rows = []
+    for k in sorted({1, os.cpu_count() or 1, fleet}):
+        procs = [subprocess.Popen([sys.executable, "-c", UPDATE_LOOP, str(n), str(i)],
+                                  stdout=subprocess.PIPE, text=True) for i in range(k)]
+        ms = [float(p.communicate()[0]) for p in procs]
+        rows.append((k, statistics.median(ms), max(ms)))
+    return rows
 
 
 def tick_periods(times_ns: list[int]) -> list[float]:
@@ -144,18 +242,21 @@ def sim_rate(stamps: list[tuple[int, float]], episode: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--uavs", type=int, default=10)
     a = ap.parse_args()
+    uavs = str(a.uavs)
     steps_learn = 300 if a.quick else 1100
     batch = 128 if a.quick else 1024
     # Static users: what is measured is the mesh against the in-process runner; the cost
     # of SUMO (the default city) is the same in both and is measured by bench_sumo.py.
-    learn = ["--uavs", "10", "--episodes", "2", "--steps", str(steps_learn),
+    learn = ["--uavs", uavs, "--episodes", "2", "--steps", str(steps_learn),
              "--scenario", "clusters", "--set", f"agent.batch_size={batch}"]
-    greedy = ["--uavs", "10", "--episodes", "1", "--steps", "300" if a.quick else "1500",
+    greedy = ["--uavs", uavs, "--episodes", "1", "--steps", "300" if a.quick else "1500",
               "--scenario", "clusters", "--greedy"]
-    print(f"# zuav up vs zuav sim, 10 UAVs ({platform.python_version()}, "
+    print(f"# zuav up vs zuav sim, {uavs} UAVs ({platform.python_version()}, "
           f"{os.cpu_count()} cores, {platform.machine()})\n")
     rows = []
+    cpus: list[tuple[str, dict[str, float]]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, args, episode in (("learning on", learn, 1), ("learning off", greedy, 0)):
             up = run_up(Path(tmp) / name.replace(" ", "-"), args)
@@ -169,6 +270,8 @@ def main() -> None:
             recv = statistics.mean(x["bytes_received"] for x in stats) / ticks
             rows.append((name, up_rate, rate, pct(periods, 0.5), pct(periods, 0.99), sent, recv,
                          up["wall_s"], s["wall_s"]))
+            times = up["worlds"][episode]
+            cpus.append((name, cpu_per_tick(up["cpu"], times[1], times[-1], len(times) - 2)))
             if name == "learning on":
                 rss = up["rss_kib"]
     print("| mode | up ticks/s | sim ticks/s | up / sim | up tick p50 ms | up tick p99 ms "
@@ -177,6 +280,20 @@ def main() -> None:
     for name, ur, sr, p50, p99, sent, recv, uw, sw in rows:
         print(f"| {name} | {ur:.1f} | {sr:.1f} | {ur / sr:.2f} | {p50:.2f} | {p99:.2f} "
               f"| {sent:.0f} | {recv:.0f} | {uw:.1f} | {sw:.1f} |")
+    kinds = ["agents", "env", "supervisor", "router", "up (launcher)"]
+    print("\nCPU time per tick of `zuav up`'s processes, ms (all agents together):\n")
+    print("| mode | " + " | ".join(kinds) + " | all | of which Zenoh's threads | cores busy |")
+    print("|---" * (len(kinds) + 4) + "|")
+    for (name, c), row in zip(cpus, rows, strict=True):
+        total = sum(c.get(k, 0.0) for k in kinds)
+        busy = total / (1000.0 / row[1])  # CPU ms per tick / tick period in ms
+        print(f"| {name} | " + " | ".join(f"{c.get(k, 0.0):.1f}" for k in kinds)
+              + f" | {total:.1f} | {c.get('zenoh threads', 0.0):.1f} | {busy:.2f} |")
+    print("\nOne Double-DQN update (27-128-64-5, batch 1024), k processes at once, "
+          "no mesh; CPU ms per update:\n")
+    print("| processes at once | median | slowest process |\n|---|---|---|")
+    for k, med, worst in update_contention(a.quick, a.uavs):
+        print(f"| {k} | {med:.2f} | {worst:.2f} |")
     print("\nPeak resident memory per process of `zuav up` (learning on), MiB:\n")
     print("| process | RSS MiB |\n|---|---|")
     for name in sorted(rss, key=lambda n: (n.startswith("agent"), n)):
