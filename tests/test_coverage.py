@@ -51,6 +51,20 @@ def test_coverage_log_counts_by_user_id() -> None:
     assert log.add(np.array([5, 7]), np.array([False, False])) == 0.0
 
 
+def test_coverage_log_of_the_same_users_every_tick() -> None:
+    """Static users come with the same ids every tick (the log's fast path)."""
+    log = CoverageLog()
+    ids = np.arange(4)
+    for covered in ([1, 0, 0, 0], [1, 1, 0, 0], [1, 0, 0, 0]):
+        fairness = log.add(ids, np.array(covered, dtype=bool))
+    assert fairness == pytest.approx(4**2 / (4 * (9 + 1)))  # counts 3, 1, 0, 0
+    # User 3 leaves: the others keep their counts (3, 1, 0).
+    assert log.add(np.array([0, 1, 2]), np.zeros(3, dtype=bool)) == pytest.approx(
+        4**2 / (3 * 10))
+    assert log.add(np.array([0, 1, 2]), np.array([False, False, True])) == pytest.approx(
+        5**2 / (3 * 11))
+
+
 def test_the_world_reports_coverage_every_tick() -> None:
     s = make_settings(world__uavs=2, radio__coverage_radius=200.0,
                       world__takeoff=[[100.0, 100.0], [900.0, 900.0]])

@@ -33,8 +33,14 @@ def covered_by(users_xy: np.ndarray, uav_xy: np.ndarray, radius: float,
                active: np.ndarray | None = None) -> np.ndarray:
     """(users, uavs) bool: the user is within `radius` (horizontal) of the UAV, and the
     UAV is active (its battery is not empty)."""
-    d2 = ((users_xy[:, None, :] - uav_xy[None, :, :2]) ** 2).sum(axis=2)
-    near = d2 <= radius * radius
+    # Per axis, in place: a (users, uavs, 2) difference summed over its last axis cost
+    # twice the whole association (numpy reduces a length-2 axis slowly). Same sums.
+    dx = users_xy[:, 0:1] - uav_xy[:, 0]
+    dy = users_xy[:, 1:2] - uav_xy[:, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    near = dx <= radius * radius
     if active is not None:
         near &= active[None, :]
     return near
@@ -66,6 +72,9 @@ class CoverageLog:
     def add(self, ids: np.ndarray, covered: np.ndarray) -> float:
         """Count one tick: `covered` (users,) bool for the users `ids` present now;
         returns the fairness of the counts of the users present."""
+        if len(ids) == len(self._ids) and np.array_equal(ids, self._ids):
+            self._counts = self._counts + covered  # the same users (static ones): no sort
+            return jain_index(self._counts)
         counts = np.zeros(len(ids), dtype=np.int64)
         if len(self._ids) and len(ids):
             at = np.minimum(np.searchsorted(self._ids, ids), len(self._ids) - 1)
