@@ -246,6 +246,9 @@ def instrument(agents: list, clock: Clock) -> None:
 
 def bench_episodes(steps: int, late_episode: bool) -> list[dict]:
     base = Settings()
+    # Static users, as the doc's section 1 says: the default scenario is the SUMO city,
+    # whose step (about 9 ms) section 2 measures on its own (scripts/bench_sumo.py).
+    base.scenario.name = "clusters"
     base.run.steps = steps
     base.agent.eps_episodes = base.run.episodes  # explicit: the default 250-episode schedule
     base.validate()
