@@ -24,9 +24,11 @@ def test_covered_by_distance_alone() -> None:
     uavs = np.array([[0.0, 0.0, 120.0], [1000.0, 0.0, 120.0]])
     near = covered_by(users, uavs, 500.0)
     # Horizontal distance: 500 m exactly is in, 500.6 m is out; altitude is ignored.
-    assert near.tolist() == [[True, False], [True, False], [False, False], [False, True]]
+    # near[j, k]: user k within 500 m of UAV j.
+    assert near.tolist() == [[True, True, False, False], [False, False, False, True]]
     off = covered_by(users, uavs, 500.0, active=np.array([True, False]))
-    assert off[:, 1].tolist() == [False] * 4
+    assert off[1].tolist() == [False] * 4
+    assert off[0].tolist() == near[0].tolist()
 
 
 @pytest.mark.parametrize("counts, expected", [

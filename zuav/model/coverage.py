@@ -31,18 +31,21 @@ def auto_radius(width: float, height: float, uavs: int) -> float:
 
 def covered_by(users_xy: np.ndarray, uav_xy: np.ndarray, radius: float,
                active: np.ndarray | None = None) -> np.ndarray:
-    """(users, uavs) bool: the user is within `radius` (horizontal) of the UAV, and the
-    UAV is active (its battery is not empty)."""
-    # Per axis, in place: a (users, uavs, 2) difference summed over its last axis cost
-    # twice the whole association (numpy reduces a length-2 axis slowly). Same sums.
-    dx = users_xy[:, 0:1] - uav_xy[:, 0]
-    dy = users_xy[:, 1:2] - uav_xy[:, 1]
+    """(uavs, users) bool: user k is within `radius` (horizontal) of UAV j, and UAV j is
+    active (its battery is not empty).
+
+    UAV-major, so that both reductions the world makes (is a user covered by anyone:
+    an OR down the columns; how many users does each UAV cover: row sums) run along
+    long contiguous rows; numpy reduces a short last axis slowly. The squares are summed
+    per axis, in place."""
+    dx = uav_xy[:, 0:1] - users_xy[:, 0]
+    dy = uav_xy[:, 1:2] - users_xy[:, 1]
     dx *= dx
     dy *= dy
     dx += dy
     near = dx <= radius * radius
     if active is not None:
-        near &= active[None, :]
+        near &= np.asarray(active, dtype=bool)[:, None]
     return near
 
 
