@@ -12,7 +12,9 @@ On the same machine, in one run, at 10 UAVs:
   supervisor, router, launcher), from /proc over the same ticks as the rates;
 - one Double-DQN update (the learning-on tick's main cost) timed alone, in as many
   processes at once as there are cores, and in one process per UAV at once, with no
-  mesh at all: what sharing the cores and their caches costs by itself.
+  mesh at all: what sharing the cores and their caches costs by itself;
+- one message between two processes over Zenoh (a round trip of two peers on
+  loopback): its latency and the CPU it costs, the unit every tick is made of.
 
 Startup (imports, joining the mesh) is excluded from the tick rates and the CPU times:
 `zuav up` rates come from the recording's timestamps, `zuav sim` rates from timing the
@@ -21,6 +23,7 @@ loop in-process.
     python scripts/bench_mesh.py            # the full measurement (a few minutes)
     python scripts/bench_mesh.py --quick    # a short smoke run
     python scripts/bench_mesh.py --uavs 2   # another fleet size
+    python scripts/bench_mesh.py --ping-only  # only the two-process round trip
 """
 
 from __future__ import annotations
@@ -64,6 +67,83 @@ for _ in range(n):
     time.sleep(0.002)  # as in a tick: the process sleeps between updates
 print(cpu / n * 1000)
 """
+
+
+PING_PONG = """
+import json, resource, sys, threading, zenoh
+from time import time_ns
+from zuav.mesh.session import make_config
+role, endpoint, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+if role == "echo":  # sends every ping straight back, from its Python callback
+    with zenoh.open(make_config(listen=[endpoint])) as s:
+        pong = s.declare_publisher("bench/pong")
+        seen, done = [0], threading.Event()
+        def on_ping(sample):
+            pong.put(sample.payload)
+            seen[0] += 1
+            if seen[0] == n:
+                done.set()
+        sub = s.declare_subscriber("bench/ping", on_ping)
+        print("ready", flush=True)
+        c0 = cpu()
+        done.wait(300)
+        print(json.dumps({"echo_cpu_s": cpu() - c0}), flush=True)
+        sub.undeclare()
+else:
+    with zenoh.open(make_config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])) as s:
+        ping = s.declare_publisher("bench/ping")
+        got = threading.Semaphore(0)
+        sub = s.declare_subscriber("bench/pong", lambda _: got.release())
+        warm = 0
+        while warm < 100:  # until the route is up, then a few more
+            ping.put(b"x" * 150)
+            warm += got.acquire(timeout=0.05)
+        while got.acquire(timeout=0.2):
+            pass
+        rtts = []
+        c0 = cpu()
+        for _ in range(n - warm):
+            t = time_ns()
+            ping.put(b"x" * 150)
+            got.acquire(timeout=5)
+            rtts.append(time_ns() - t)
+        print(json.dumps({"ping_cpu_s": cpu() - c0, "rtts": rtts}), flush=True)
+        sub.undeclare()
+"""
+
+
+def ping_pong(quick: bool) -> dict[str, float]:
+    """A 150-byte message back and forth between two peer processes over loopback TCP,
+    each side's Python callback answering (the echo) or counting (the pinger): the
+    round trip, and the CPU both processes spend per message (one way: a put, Zenoh's
+    threads on both sides and the receiving callback)."""
+    n = 2000 if quick else 20000
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    echo = subprocess.Popen([sys.executable, "-c", PING_PONG, "echo", endpoint, str(n)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert echo.stdout is not None
+        if echo.stdout.readline().strip() != "ready":
+            raise SystemExit("ping-pong echo did not start")
+        pinger = subprocess.run([sys.executable, "-c", PING_PONG, "ping", endpoint, str(n)],
+                                capture_output=True, text=True, timeout=600, check=True)
+        p = json.loads(pinger.stdout.strip().splitlines()[-1])
+        echo.wait(timeout=60)
+        e = json.loads(echo.stdout.read().strip().splitlines()[-1])
+    finally:
+        if echo.poll() is None:
+            echo.kill()
+            echo.wait()
+    rtts = sorted(p["rtts"])
+    timed = len(rtts)
+    # The echo's CPU covers the warm-up pings too (n in all); the pinger's only the timed.
+    cpu_per_rtt = p["ping_cpu_s"] / timed + e["echo_cpu_s"] / n
+    return {"round_trips": timed, "rtt_p50_us": rtts[timed // 2] / 1e3,
+            "rtt_p99_us": rtts[int(0.99 * timed)] / 1e3,
+            "cpu_per_message_us": cpu_per_rtt / 2 * 1e6}
 
 
 def cpu_s(pid: int) -> tuple[float, float] | None:
@@ -239,11 +319,26 @@ def sim_rate(stamps: list[tuple[int, float]], episode: int) -> float:
     return (len(ts) - 1) / (ts[-1] - ts[0])
 
 
+def print_ping(quick: bool) -> None:
+    r = ping_pong(quick)
+    print("\nZenoh between two processes, loopback TCP, 150-byte payload, Python callbacks "
+          "on both sides:\n")
+    print("| round trips | round trip p50 | round trip p99 | CPU per message, both "
+          "processes |\n|---|---|---|---|")
+    print(f"| {r['round_trips']} | {r['rtt_p50_us']:.0f} us | {r['rtt_p99_us']:.0f} us "
+          f"| {r['cpu_per_message_us']:.0f} us |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--uavs", type=int, default=10)
+    ap.add_argument("--ping-only", action="store_true",
+                    help="only the two-process Zenoh round trip (a few seconds)")
     a = ap.parse_args()
+    if a.ping_only:
+        print_ping(a.quick)
+        return
     uavs = str(a.uavs)
     steps_learn = 300 if a.quick else 1100
     batch = 128 if a.quick else 1024
@@ -294,6 +389,7 @@ def main() -> None:
     print("| processes at once | median | slowest process |\n|---|---|---|")
     for k, med, worst in update_contention(a.quick, a.uavs):
         print(f"| {k} | {med:.2f} | {worst:.2f} |")
+    print_ping(a.quick)
     print("\nPeak resident memory per process of `zuav up` (learning on), MiB:\n")
     print("| process | RSS MiB |\n|---|---|")
     for name in sorted(rss, key=lambda n: (n.startswith("agent"), n)):
