@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import zenoh
 from mcap.reader import make_reader
 
 from zuav.nodes.launcher import free_port, group_members
@@ -32,6 +34,24 @@ def wait_for(cond: Callable[[], Any], timeout: float, what: str, step: float = 0
             return v
         time.sleep(step)
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def wait_matched(pub: zenoh.Publisher, timeout: float) -> bool:
+    """True once a subscriber matches `pub` (within `timeout` s). Zenoh filters on the
+    writer's side: a put before the subscriber's declaration reached the publisher goes
+    nowhere."""
+    changes: queue.Queue[zenoh.MatchingStatus] = queue.Queue()
+    with pub.declare_matching_listener(changes.put):
+        if pub.matching_status.matching:
+            return True
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                status = changes.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                return False
+            if status.matching:  # type: ignore[attr-defined]
+                return True
 
 
 class ZuavUp:

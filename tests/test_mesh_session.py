@@ -19,6 +19,7 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
+from meshrun import wait_matched
 
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, Obs
@@ -66,22 +67,6 @@ def next_sample(q: queue.Queue, kind: zenoh.SampleKind = PUT,
         assert sample is not None, f"no {kind} within {timeout} s"
         if sample.kind == kind:  # type: ignore[attr-defined]
             return sample  # type: ignore[return-value]
-
-
-def wait_matched(pub: zenoh.Publisher, timeout: float = WAIT) -> bool:
-    """True once a subscriber matches `pub`. Zenoh filters on the writer's side: a put
-    before the subscriber's declaration reached the publisher goes nowhere."""
-    changes: queue.Queue[zenoh.MatchingStatus] = queue.Queue()
-    with pub.declare_matching_listener(changes.put):
-        if pub.matching_status.matching:
-            return True
-        deadline = time.monotonic() + timeout
-        while True:
-            status = get(changes, deadline - time.monotonic())
-            if status is None:
-                return False
-            if status.matching:  # type: ignore[attr-defined]
-                return True
 
 
 def wait_linked_peers(session: zenoh.Session, zids: set[str],
@@ -245,7 +230,7 @@ def test_pub_sub_between_two_peers(pair: tuple[zenoh.Session, zenoh.Session]) ->
     got: queue.Queue[zenoh.Sample] = queue.Queue()
     with b.declare_subscriber(key, got.put), \
             a.declare_publisher(key, congestion_control=DROP) as pub:
-        assert wait_matched(pub)
+        assert wait_matched(pub, WAIT)
         payload = codec.encode(obs)
         for _ in range(3):
             pub.put(payload)
@@ -265,7 +250,7 @@ def test_wildcards_deliver_only_matching_keys(
             b.declare_publisher(keys.action(RUN, 4), congestion_control=DROP) as act, \
             b.declare_publisher(keys.beacon(RUN, 1, 1, 4), congestion_control=DROP) as bea, \
             b.declare_publisher(keys.beacon(RUN, 2, 1, 4), congestion_control=DROP) as far:
-        assert wait_matched(act) and wait_matched(bea)
+        assert wait_matched(act, WAIT) and wait_matched(bea, WAIT)
         assert not far.matching_status.matching  # nobody listens to cell (2, 1)
         far.put(b"never delivered")  # first: it would arrive before the others
         act.put(codec.encode(Action(RUN, 0, 0, 4, 20.0, 0.0, 0)))
@@ -298,7 +283,7 @@ def test_clients_through_a_python_router() -> None:
         got: queue.Queue[zenoh.Sample] = queue.Queue()
         with c2.declare_subscriber(keys.world(RUN), got.put), \
                 c1.declare_publisher(keys.world(RUN), congestion_control=DROP) as pub:
-            assert wait_matched(pub)
+            assert wait_matched(pub, WAIT)
             pub.put(b"via the router")
             assert next_sample(got).payload.to_bytes() == b"via the router"
 
@@ -319,7 +304,7 @@ def test_peers_form_a_mesh_through_a_router_with_gossip() -> None:
         got: queue.Queue[zenoh.Sample] = queue.Queue()
         with p3.declare_subscriber(keys.control(RUN), got.put), \
                 p1.declare_publisher(keys.control(RUN), congestion_control=DROP) as pub:
-            assert wait_matched(pub)
+            assert wait_matched(pub, WAIT)
             pub.put(b"start")
             assert next_sample(got).payload.to_bytes() == b"start"
 

@@ -15,12 +15,12 @@ import msgpack
 import pytest
 import zenoh
 from mcap.reader import make_reader
-from meshrun import SMALL, records, sim, wait_for
+from meshrun import SMALL, records, sim, wait_for, wait_matched
 
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
 from zuav.mesh.messages import Action, Beacon, Control, Episode, Obs, WorldState
-from zuav.mesh.session import declare_publisher, make_config
+from zuav.mesh.session import make_config
 
 pytestmark = pytest.mark.slow
 
@@ -152,15 +152,17 @@ def test_malformed_messages_are_dropped_counted_and_the_run_completes(
         try:
             wait_for(lambda: seen, 120, "the env process")
             bad = [kb for u in range(4) for kb in _bad_payloads(run_id, u)]
-            pubs = {k: declare_publisher(session, k) for k in {k for k, _ in bad}}
+            pubs = {k: session.declare_publisher(
+                k, congestion_control=zenoh.CongestionControl.DROP)
+                for k in {k for k, _ in bad}}
             # Zenoh filters on the writer's side: wait until each key has a subscriber.
             for key, pub in pubs.items():
-                assert pub.wait_matched(30.0), f"nobody subscribes to {key}"
+                assert wait_matched(pub, 30.0), f"nobody subscribes to {key}"
             for key, payload in bad:
                 pubs[key].put(payload)
                 sent += 1
             for p in pubs.values():
-                p.close()
+                p.undeclare()
         finally:
             sub.undeclare()
     rc, _, err = run.wait(timeout=240)

@@ -10,8 +10,8 @@ One module each, with no model logic (nothing here imports `zuav.model` or
 - `zuav.mesh.codec`: msgpack `encode` / validating `decode` (any fault is a
   `BadMessage` with a stable reason slug) and the `DropCounter` of rejected messages.
 - `zuav.mesh.session`: the one `zenoh.Config` builder (`make_config`), a close bounded
-  by a timeout (`close_session`), endpoint validation (`check_endpoint`,
-  `parse_endpoint`), and `declare_publisher` for test tools publishing from outside.
+  by a timeout (`close_session`) and endpoint validation (`check_endpoint`,
+  `parse_endpoint`).
 
 A process opens its session with ``zenoh.open(make_config(...))`` and uses the zenoh
 API directly: `zuav.nodes.actor.Node` shows how (subscribers, liveliness watchers and

@@ -13,7 +13,7 @@ where the hazards measured in ZENOH-NOTES are dealt with once:
 
 Processes use the zenoh API directly on the session (see `zuav.nodes.actor.Node`:
 subscribers whose callbacks only queue samples, DROP publishers, queryables, liveliness
-tokens). `declare_publisher` remains for test tools that publish from outside a node.
+tokens).
 
 Topology: a run has one router (any session opened with ``mode="router"`` is a full
 router, no zenohd needed); the other processes are peers that ``connect`` to it and
@@ -24,13 +24,11 @@ Peers must listen on an address the others can reach for that (e.g.
 
 from __future__ import annotations
 
-import contextlib
 import ipaddress
 import json
 import logging
 import re
 import threading
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -40,11 +38,8 @@ import zenoh
 __all__ = [
     "MODES",
     "Endpoint",
-    "MeshClosed",
-    "Publisher",
     "check_endpoint",
     "close_session",
-    "declare_publisher",
     "make_config",
     "parse_endpoint",
 ]
@@ -53,10 +48,6 @@ log = logging.getLogger("zuav.mesh")
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
-
-
-class MeshClosed(RuntimeError):
-    """The publisher or its session was closed."""
 
 
 # -- endpoints -------------------------------------------------------------------------
@@ -300,103 +291,3 @@ def close_session(session: zenoh.Session, timeout_s: float = 5.0) -> bool:
         log.warning("zenoh session close failed: %s", errors[0])
         return False
     return True
-
-
-# -- publishing ------------------------------------------------------------------------
-
-class Publisher:
-    """A declared Zenoh publisher on one key, counting what it sends.
-
-    Use one per key and keep it: a declared publisher is much faster than
-    ``session.put``. Closed by `close` or at the end of a ``with`` block.
-    """
-
-    def __init__(self, session: zenoh.Session, key: str, *, drop: bool = True,
-                 express: bool = False, priority: zenoh.Priority | None = None) -> None:
-        self.key = key
-        self.sent = 0
-        """Messages put so far."""
-        self.sent_bytes = 0
-        """Payload bytes put so far."""
-        cc = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
-        self._pub: zenoh.Publisher | None = session.declare_publisher(
-            key, congestion_control=cc, express=express, priority=priority)
-
-    def put(self, payload: bytes) -> None:
-        """Publish one payload; `MeshClosed` once the publisher or session is closed."""
-        pub = self._pub
-        if pub is None:
-            raise MeshClosed(f"publisher {self.key} is closed")
-        try:
-            pub.put(payload)
-        except zenoh.ZError as e:
-            raise MeshClosed(f"publisher {self.key}: {e}") from None
-        self.sent += 1
-        self.sent_bytes += len(payload)
-
-    def delete(self) -> None:
-        """Publish a deletion of the key."""
-        if self._pub is None:
-            raise MeshClosed(f"publisher {self.key} is closed")
-        try:
-            self._pub.delete()
-        except zenoh.ZError as e:
-            raise MeshClosed(f"publisher {self.key}: {e}") from None
-
-    @property
-    def matched(self) -> bool:
-        """True if at least one subscriber anywhere matches the key now."""
-        pub = self._pub
-        if pub is None:
-            return False
-        try:
-            return bool(pub.matching_status.matching)
-        except zenoh.ZError:
-            return False
-
-    def wait_matched(self, timeout_s: float) -> bool:
-        """Wait (at most `timeout_s`) until a subscriber matches; True if one does.
-
-        Once matched, a put reaches that subscriber. Meant for start-up handshakes
-        and tests; it says nothing about *how many* subscribers match.
-        """
-        deadline = time.monotonic() + timeout_s
-        while not self.matched:
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.001)
-        return True
-
-    @property
-    def closed(self) -> bool:
-        return self._pub is None
-
-    def close(self) -> None:
-        """Undeclare the publisher (idempotent; a no-op after the session closed)."""
-        pub, self._pub = self._pub, None
-        if pub is not None:
-            with contextlib.suppress(Exception):
-                pub.undeclare()
-
-    def __enter__(self) -> Publisher:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        return f"Publisher({self.key!r}, sent={self.sent})"
-
-
-def declare_publisher(session: zenoh.Session, key: str, *, drop: bool = True,
-                      express: bool = False, priority: zenoh.Priority | None = None
-                      ) -> Publisher:
-    """Declare a `Publisher` on `key`.
-
-    drop:    ``CongestionControl.DROP`` (default): a full queue drops the message, so
-             a frozen peer never stalls the publisher. False means ``BLOCK``, which
-             stalls about 5 s on a frozen peer.
-    express: send at once without batching (measured: no latency gain, 8x less
-             throughput; leave off).
-    """
-    return Publisher(session, key, drop=drop, express=express, priority=priority)
