@@ -226,9 +226,14 @@ def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
 
 # -- checkpoints on disk: checkpoints/uav-<j>/ep-<e>.pt, and `latest` naming the newest --
 
+def checkpoint_dir(path: str | Path, uav: int) -> Path:
+    """``checkpoints/uav-<uav>/`` of the run directory `path`."""
+    return Path(path) / "checkpoints" / f"uav-{uav}"
+
+
 def checkpoint_file(path: str | Path, uav: int, episode: int) -> Path:
     """``checkpoints/uav-<uav>/ep-<episode>.pt`` of the run directory `path`."""
-    return Path(path) / "checkpoints" / f"uav-{uav}" / f"ep-{episode}.pt"
+    return checkpoint_dir(path, uav) / f"ep-{episode}.pt"
 
 
 def checkpoint_episode(file: Path) -> int:
@@ -238,13 +243,13 @@ def checkpoint_episode(file: Path) -> int:
 
 def checkpoint_episodes(path: str | Path, uav: int) -> list[int]:
     """The episodes UAV `uav` has checkpoint files of, ascending."""
-    folder = checkpoint_file(path, uav, 0).parent
+    folder = checkpoint_dir(path, uav)
     return sorted(checkpoint_episode(f) for f in folder.glob("ep-*.pt"))
 
 
 def latest_checkpoint(path: str | Path, uav: int) -> int | None:
     """The episode `latest` names, if that file is there; else None."""
-    folder = checkpoint_file(path, uav, 0).parent
+    folder = checkpoint_dir(path, uav)
     try:
         name = (folder / "latest").read_text().strip()
     except OSError:

@@ -44,6 +44,7 @@ from zuav.nodes.recorder import Recorder, segment_path
 from zuav.progress import Bar, Progress
 from zuav.runlog import (
     RunDir,
+    checkpoint_dir,
     checkpoint_episodes,
     checkpoint_file,
     latest_checkpoint,
@@ -283,7 +284,7 @@ class SupervisorNode(Node):
         are removed: they were never a checkpoint."""
         found = {}
         for j in range(self.settings.world.uavs):
-            for tmp in self.checkpoint_path(j, 0).parent.glob(".*.tmp"):
+            for tmp in checkpoint_dir(self.rundir.path, j).glob(".*.tmp"):
                 tmp.unlink(missing_ok=True)
             latest = latest_checkpoint(self.rundir.path, j)
             eps = checkpoint_episodes(self.rundir.path, j)
