@@ -128,7 +128,7 @@ class World:
         alive = self._battery > 0.0
         assoc = self.radio.associate(users.xy, self._xyz, active=alive.astype(np.float64))
         near = covered_by(users.xy, self._xyz, self.coverage_radius, alive)
-        fairness = self._coverage.add(users.ids, np.logical_or.reduce(near, axis=0))
+        fairness = self._coverage.add(users.ids, near.any(axis=0))
         return Tick(
             episode=self.episode,
             tick=self.tick,
