@@ -101,6 +101,9 @@ def served(node: Any) -> int:
     interpreter's own shutdown with a traceback."""
     import signal
 
+    from zuav.nodes.procgroup import watch_lifeline
+
+    watch_lifeline()  # started by `zuav up`: stop when its launcher is gone, even killed
     try:
         return node.serve()
     finally:

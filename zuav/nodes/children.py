@@ -8,6 +8,12 @@ one adopts the processes the dead one started, found in the process group
 (`procgroup.Adopted`). ``--chaos`` kills and freezes agents with a seeded chance per
 tick (`on_tick`). What a successor must know (restarts, given up) goes to run.json at
 once.
+
+Slow is not dead. A process whose liveliness token went is declared dead only when it
+really cannot answer: its process ended, or it is stopped (SIGSTOP: state ``T`` in
+/proc). One that is still there and running was only slow (a loaded machine starves
+its Zenoh threads past the lease): it gets `SLOW_GRACE_S` to come back before it is
+judged hung and replaced. An agent on another machine is never restarted by us.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from zuav.nodes.faults import FaultLog
-from zuav.nodes.procgroup import Adopted, Child, node_pids
+from zuav.nodes.procgroup import Adopted, Child, lifeline_fds, node_pids, stopped
 from zuav.runlog import RunDir
 
 log = logging.getLogger("zuav.supervisor")
@@ -38,6 +44,10 @@ ENV_TOKEN_GONE_S = 3.0
 """How long the env's liveliness token may be gone while the run goes on before the env
 is judged frozen, hung or cut off: it is ended and the run fails (resumable). An env
 frozen past the lease never hears its agents again when it wakes (issue #13)."""
+SLOW_GRACE_S = 60.0
+"""How long a process whose token went but that still runs (not stopped, not ended) may
+stay away before it is judged hung and ended: a loaded machine makes processes slow, not
+dead (issue #13)."""
 KILL_WAIT_S = 5.0
 """How long an adopted process may take to end on SIGKILL before it is reported."""
 STOP_GRACE_S = 5.0
@@ -83,6 +93,9 @@ class Children:
         self.frozen: dict[int, tuple[Child, float]] = {}
         self.adopted_down: dict[int, float] = {}
         """Adopted agents whose token went: when to decide (a `done` may be on its way)."""
+        self.slow: dict[int, float] = {}
+        """Agents whose token went while their process still runs: when to give up
+        waiting for them to come back (SLOW_GRACE_S)."""
         self.env_gone_at: float | None = None
         self.env_token_gone_at: float | None = None
         """When the env's token went (None: it is up, or was never seen)."""
@@ -101,7 +114,9 @@ class Children:
             self.start_agent(j, restore=first_episode > 0)
 
     def _popen(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
-        p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+        # The launcher's lifeline, passed on: this child stops when the launcher is gone.
+        p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
+                                                pass_fds=lifeline_fds())
         return p
 
     def start_agent(self, j: int, restore: bool = False) -> None:
@@ -154,22 +169,63 @@ class Children:
         elif env is not None and env.poll() not in (None, 0):
             failed = f"the env process exited with code {env.returncode}"
         gone = self.env_token_gone_at
-        if failed is None and gone is not None and now - gone > ENV_TOKEN_GONE_S \
+        # Stopped (frozen): judged at once; still running: only slow, given much longer.
+        env_grace = ENV_TOKEN_GONE_S if env is not None and stopped(env.pid) else SLOW_GRACE_S
+        if failed is None and gone is not None and now - gone > env_grace \
                 and not self.finished() and not self.stopping() \
                 and (env is None or env.poll() is None):
             if env is not None:
                 env.kill()  # frozen or hung: waking, it would step without its agents
-            failed = (f"the env was unreachable for over {ENV_TOKEN_GONE_S:g} s (frozen, "
+            failed = (f"the env was unreachable for over {env_grace:g} s (frozen, "
                       f"hung or cut off) and was ended; `zuav up --resume "
                       f"{self.rundir.path}` continues the run from its last checkpoint")
         for j, due in list(self.adopted_down.items()):
             if now >= due:
                 del self.adopted_down[j]
                 self.adopted_gone(j)
+        for j, due in list(self.slow.items()):
+            p = self.agents.get(j)
+            if j in alive or p is None:
+                del self.slow[j]  # it came back: it was only slow
+                if p is not None:
+                    log.warning("agent %d is back: it was slow, not dead", j)
+            elif self.finished() or self.stopping() or p.poll() == 0:
+                del self.slow[j]  # the run is ending, or it left as it should
+            elif p.poll() is not None or stopped(p.pid) or now >= due:
+                del self.slow[j]
+                hung = p.poll() is None and not stopped(p.pid)
+                self.end_and_replace(j, p, f"away for over {SLOW_GRACE_S:g} s while "
+                                           "running: hung" if hung else None)
         for j, p in list(self.agents.items()):
-            if p.poll() not in (None, 0) and j not in alive:
+            if p.poll() not in (None, 0) and j not in alive and j not in self.slow:
                 self.on_agent_down(j)  # it died before its token was ever seen
         return failed
+
+    def end_and_replace(self, j: int, p: Child, detail: str | None = None) -> None:
+        """Agent j cannot answer (ended, stopped or hung): end it if it is still there,
+        and replace it."""
+        if p.poll() is None:
+            self.frozen.pop(j, None)
+            p.kill()
+            try:
+                p.wait(timeout=KILL_WAIT_S)
+            except subprocess.TimeoutExpired:
+                log.warning("agent %d (pid %d) did not end on SIGKILL", j, p.pid)
+        if detail is None:
+            detail = (f"exit code {p.returncode}" if isinstance(p, subprocess.Popen)
+                      else "started by an earlier supervisor: exit code unknown")
+        self.replace_agent(j, detail)
+
+    def slow_or_dead(self, j: int, p: Child) -> bool:
+        """Agent j's token went: True if it is dead (ended or stopped), else it is only
+        slow and gets SLOW_GRACE_S (`check` decides)."""
+        if p.poll() is not None or stopped(p.pid):
+            return True
+        if j not in self.slow:
+            log.warning("agent %d: its token went but its process runs: slow, not dead "
+                        "(waiting up to %g s)", j, SLOW_GRACE_S)
+            self.slow[j] = time.monotonic() + SLOW_GRACE_S
+        return False
 
     def env_ended_cleanly(self) -> bool:
         """The env we started exited with code 0: it ran every episode and said `done`
@@ -200,12 +256,9 @@ class Children:
             code = None
         if code == 0 or self.finished() or self.stopping():
             return  # it finished the run, or the run is ending
-        if code is None:  # frozen or hung: its token lapsed but it is still there
-            self.frozen.pop(j, None)
-            p.kill()
-            p.wait()
-            code = p.returncode
-        self.replace_agent(j, f"exit code {code}")
+        if code is None and not self.slow_or_dead(j, p):
+            return  # its token lapsed but it runs: slow (check decides later)
+        self.end_and_replace(j, p)  # ended, or stopped (frozen): it cannot answer
 
     def adopted_gone(self, j: int) -> None:
         """An adopted agent's token went a moment ago: unless the run is ending, it died
@@ -213,14 +266,9 @@ class Children:
         p = self.agents.get(j)
         if not isinstance(p, Adopted) or self.finished() or self.stopping():
             return
-        if p.poll() is None:  # frozen or hung: its token lapsed but it is still there
-            self.frozen.pop(j, None)
-            p.kill()
-            try:
-                p.wait(timeout=KILL_WAIT_S)
-            except subprocess.TimeoutExpired:
-                log.warning("agent %d (pid %d) did not end on SIGKILL", j, p.pid)
-        self.replace_agent(j, "started by an earlier supervisor: exit code unknown")
+        if p.poll() is None and not self.slow_or_dead(j, p):
+            return  # its token lapsed but it runs: slow (check decides later)
+        self.end_and_replace(j, p)
 
     def replace_agent(self, j: int, detail: str) -> None:
         """Agent j died: restart it from its latest checkpoint, or give up on it."""

@@ -1,9 +1,16 @@
 """`zuav up`: the whole run on one machine, as separate OS processes.
 
 The launcher starts a router and a supervisor; the supervisor starts the env and one
-agent per UAV. Every one of them is in the launcher's process group, so Ctrl-C in a
-terminal reaches them all (each stops cleanly on SIGINT), and when the run ends or is
-interrupted the launcher ends whatever is left of the group: no process stays behind.
+agent per UAV. They all share one process group, the run's: the launcher's own when it
+leads its group (started from a terminal, or in a new session), so Ctrl-C in a terminal
+reaches them all (each stops cleanly on SIGINT). Started by a wrapper that leads the
+terminal's foreground group (a bash script, `time ( ... )`, Python's `subprocess.run`),
+the launcher stays in that group, where the terminal's Ctrl-C reaches it (it passes the
+stop on), and puts its children in a group of their own led by the router, so that
+ending the run's group never touches the wrapper. When the run ends or is interrupted
+the launcher ends whatever is left of the run's group; and every child holds the
+launcher's lifeline (`procgroup.watch_lifeline`), so a launcher killed outright
+(SIGKILL) leaves nothing behind either.
 
 If the supervisor dies (killed by a signal, or gone without closing the run), the
 launcher starts a new one with ``--adopt``: it finds the env and the agents in this
@@ -26,7 +33,14 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
-from zuav.nodes.procgroup import become_subreaper, end_group, group_members, reap_orphans
+from zuav.nodes.procgroup import (
+    LIFELINE_ENV,
+    become_subreaper,
+    end_group,
+    group_members,
+    lifeline,
+    reap_orphans,
+)
 
 MAX_SUPERVISOR_RESTARTS = 3
 """How many times `up` starts a new supervisor after one died."""
@@ -101,9 +115,25 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     by one that adopts the run, up to `max_supervisor_restarts` times. `live` is
     `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server.
     """
-    if os.getpgrp() != os.getpid():
-        os.setpgid(0, 0)  # our own group, so that ending it ends only what we started
+    # Leading our group, the run's processes share it; under a wrapper that leads it
+    # (and so gets the terminal's Ctrl-C with us) they get one of their own, the
+    # router's, so that ending the run's group ends only what we started.
+    own_group = os.getpgrp() == os.getpid()
     become_subreaper()
+    read_end, write_end = lifeline()  # the write end stays ours: children see us die
+    child_env = {**os.environ, LIFELINE_ENV: str(read_end)}
+    pgid = os.getpgrp()
+
+    def start(cmd: list[str]) -> subprocess.Popen[bytes]:
+        kw: dict[str, object] = {}
+        if not own_group:
+            kw["process_group"] = pgid
+        try:
+            return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
+                                    pass_fds=(read_end,), **kw)  # type: ignore[call-overload]
+        except PermissionError:  # the run's group is empty (all of it died): a new one
+            return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
+                                    pass_fds=(read_end,), process_group=0)
     host = "127.0.0.1"
     port = port or free_port(listen_host)
     endpoint = f"tcp/{host}:{port}"
@@ -119,12 +149,15 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     router = supervisor = None
     from zuav.progress import Stopping, phase
 
-    stopping = Stopping(lambda: len(group_members(os.getpgrp())), quiet=not progress)
+    stopping = Stopping(lambda: len(group_members(pgid)), quiet=not progress)
 
     try:
         phase(f"starting the router on {router_listen}", not progress)
-        router = subprocess.Popen([*py, "router", "--listen", router_listen],
-                                  stdin=subprocess.DEVNULL)
+        if not own_group:
+            pgid = 0  # the router leads the run's group
+        router = start([*py, "router", "--listen", router_listen])
+        if not own_group:
+            pgid = router.pid
         wait_for_port(host, port, router, timeout_s=ROUTER_START_S)
         phase("starting the supervisor, the env and the agents (each loads torch)", not progress)
         # The env listens on a port of its own that every process also connects to, so
@@ -135,8 +168,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
                    "--spawn", *agents, "--lease-ms", str(lease_ms),
                    *(["--progress"] if progress else []),
                    *(["--live", live] if live else [])]
-        supervisor = subprocess.Popen([*command, "--first-episode", str(first_episode)],
-                                      stdin=subprocess.DEVNULL)
+        supervisor = start([*command, "--first-episode", str(first_episode)])
         restarts = 0
         while True:
             rc = _wait(supervisor, stop, keep={router.pid}, tell=stopping)
@@ -157,7 +189,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             print(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
                   f"(restart {restarts} of at most {max_supervisor_restarts})",
                   file=sys.stderr, flush=True)
-            supervisor = subprocess.Popen([*command, "--adopt"], stdin=subprocess.DEVNULL)
+            supervisor = start([*command, "--adopt"])
+            pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -175,8 +208,11 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
                 router.kill()
         if stop:
             stopping()
-        end_group()
+        if pgid != os.getpgrp() or own_group:
+            end_group(pgid=pgid)
         reap_orphans(keep=set())
+        os.close(write_end)  # what is left (nothing, normally) stops on its own
+        os.close(read_end)
         for s, h in previous.items():
             signal.signal(s, h)
 

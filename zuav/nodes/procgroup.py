@@ -4,6 +4,14 @@
 launcher ends the group when the run ends, and a supervisor that replaces a dead one
 finds the env and the agents in it (`node_pids`) and drives them as `Adopted`. Linux
 only (/proc, PR_SET_CHILD_SUBREAPER).
+
+Every process of a run is tied to the launcher's life by a *lifeline*: a pipe whose
+write end only the launcher holds and whose read end every child inherits (its number
+in ``ZUAV_LIFELINE_FD``). When the launcher dies, even by SIGKILL, the pipe reads as
+ended and each process stops itself as on SIGTERM (`watch_lifeline`). A supervisor's
+death closes nothing (it holds only a read end), so its successor still adopts the env
+and the agents. Unlike a parent-death signal, the lifeline does not care which process
+started whom.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ import ctypes
 import os
 import signal
 import subprocess
+import threading
 import time
 
 PR_SET_CHILD_SUBREAPER = 36
@@ -19,6 +28,11 @@ END_GRACE_S = 5.0
 """How long `end_group` lets the group's processes end on SIGTERM before SIGKILL."""
 POLL_S = 0.02
 """How often a wait on a process that is not our child looks again."""
+LIFELINE_ENV = "ZUAV_LIFELINE_FD"
+"""The environment variable that names the lifeline's read end (a file descriptor)."""
+LIFELINE_GRACE_S = 30.0
+"""After the launcher died: how long a process stopping on its own may take before it
+exits outright."""
 
 
 def _stat(pid: int | str) -> list[str]:
@@ -30,6 +44,19 @@ def _stat(pid: int | str) -> list[str]:
     except OSError:
         return []
     return stat[stat.rfind(")") + 2:].split()
+
+
+def state(pid: int | str) -> str | None:
+    """The process's state letter from /proc (R running, S sleeping, T stopped, t traced,
+    Z zombie, D disk wait, ...); None if it is gone."""
+    fields = _stat(pid)
+    return fields[0] if fields else None
+
+
+def stopped(pid: int | str) -> bool:
+    """Whether the process is stopped (SIGSTOP, a debugger) or gone: it cannot answer,
+    however long one waits. A process that is only slow (R, S, D) is neither."""
+    return state(pid) in (None, "T", "t", "Z", "X")
 
 
 def in_group(pid: int | str, pgid: int) -> bool:
@@ -84,9 +111,10 @@ def node_pids(pgid: int, role: str, uav: int | None = None) -> list[int]:
     return out
 
 
-def end_group(grace_s: float = END_GRACE_S) -> list[int]:
-    """SIGTERM, then SIGKILL, every other process of our group; returns what was left."""
-    pgid = os.getpgrp()
+def end_group(grace_s: float = END_GRACE_S, pgid: int | None = None) -> list[int]:
+    """SIGTERM, then SIGKILL, every other process of group `pgid` (default: ours);
+    returns what was left."""
+    pgid = os.getpgrp() if pgid is None else pgid
     left = group_members(pgid)
     if not left:
         return []
@@ -106,6 +134,53 @@ def send(pid: int, sig: int) -> None:
         os.kill(pid, sig)
     except ProcessLookupError:
         pass
+
+
+def lifeline() -> tuple[int, int]:
+    """A new lifeline (read end, write end), both not inherited unless passed on: the
+    launcher keeps the write end and passes the read end to its children."""
+    return os.pipe()
+
+
+def lifeline_fd() -> int | None:
+    """The lifeline's read end this process holds (``ZUAV_LIFELINE_FD``), if any."""
+    try:
+        fd = int(os.environ.get(LIFELINE_ENV, ""))
+        os.fstat(fd)
+    except (ValueError, OSError):
+        return None
+    return fd
+
+
+def lifeline_fds() -> tuple[int, ...]:
+    """`pass_fds` for a child of this process: the lifeline's read end, if we hold one."""
+    fd = lifeline_fd()
+    return () if fd is None else (fd,)
+
+
+def watch_lifeline(grace_s: float = LIFELINE_GRACE_S) -> bool:
+    """If this process holds a lifeline, watch it on a thread: once it ends (the
+    launcher is gone), stop as on SIGTERM, and exit outright if that takes over
+    `grace_s`. Returns whether there is a lifeline."""
+    fd = lifeline_fd()
+    if fd is None:
+        return False
+
+    def watch() -> None:
+        while True:
+            try:
+                if not os.read(fd, 64):
+                    break  # every write end is closed: the launcher is gone
+            except InterruptedError:
+                continue
+            except OSError:
+                return
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(grace_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lifeline", daemon=True).start()
+    return True
 
 
 class Adopted:

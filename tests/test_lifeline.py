@@ -1,0 +1,117 @@
+"""Issue #13, item 7: Ctrl-C stops `zuav up` however it was started (under a bash
+script, `time ( ... )`, Python's `subprocess.run`), and a launcher killed outright
+leaves no process behind, the router included. A terminal's Ctrl-C is a SIGINT to its
+foreground process group: here the wrapper leads a new session's group and the test
+sends that SIGINT with `killpg`. Every process of the run is found by its command line
+(the run directory or run id) and ended at the end."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from meshrun import SMALL, ZuavUp, wait_for
+
+from zuav.inspect import run_alive
+from zuav.nodes.launcher import free_port
+from zuav.nodes.procgroup import group_members
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+# Long enough that it is still going when the test stops it.
+ARGS = [*SMALL, "--uavs", "2", "--episodes", "200", "--steps", "100"]
+
+
+def run_pids(out: Path, run_id: str | None) -> list[int]:
+    want = {str(out), str(run_id)}
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            args = [a.decode(errors="replace") for a in cmdline.read_bytes().split(b"\0")]
+        except OSError:
+            continue
+        if "zuav" in args and any(a in want for a in args):
+            found.append(int(cmdline.parent.name))
+    return found
+
+
+def status(out: Path) -> str | None:
+    try:
+        return json.loads((out / "run.json").read_text()).get("status")
+    except (OSError, ValueError):
+        return None
+
+
+def run_id_of(out: Path) -> str | None:
+    try:
+        return json.loads((out / "run.json").read_text()).get("run")
+    except (OSError, ValueError):
+        return None
+
+
+def learning(out: Path) -> bool:
+    """The run is under way: an episode is done."""
+    f = out / "episodes.jsonl"
+    return f.exists() and f.read_text().count("\n") >= 1
+
+
+def zuav_up(out: Path) -> list[str]:
+    return [sys.executable, "-m", "zuav", "up", "--out", str(out), "--port", str(free_port()),
+            "--quiet", *ARGS]
+
+
+def stopped_cleanly(out: Path, wrapper: subprocess.Popen[bytes]) -> None:
+    """The wrapper ended, every process of the run is gone, run.json says `interrupted`."""
+    run_id = run_id_of(out)
+    try:
+        wait_for(lambda: wrapper.poll() is not None, 90, "the wrapper to end")
+        wait_for(lambda: not run_pids(out, run_id), 60, "every process of the run to end")
+        assert not run_alive(run_id, out)
+        assert status(out) == "interrupted", status(out)
+    finally:
+        for pid in run_pids(out, run_id):
+            os.kill(pid, signal.SIGKILL)
+        if wrapper.poll() is None:
+            os.killpg(wrapper.pid, signal.SIGKILL)
+            wrapper.wait()
+
+
+@pytest.mark.parametrize("wrapper", ["bash", "time", "python"])
+def test_ctrl_c_stops_zuav_up_under_a_wrapper(tmp_path: Path, wrapper: str) -> None:
+    out = tmp_path / "up"
+    cmd = shlex.join(zuav_up(out))
+    argv = {
+        # Two commands: bash does not exec zuav up in its own place.
+        "bash": ["bash", "-c", f"{cmd}; echo ended $?"],
+        "time": ["bash", "-c", f"time ( {cmd} ); echo ended $?"],
+        "python": [sys.executable, "-c", "import subprocess, sys; "
+                   "subprocess.run(sys.argv[1:])", *zuav_up(out)],
+    }[wrapper]
+    # The wrapper leads a new session's process group, as a terminal's job does.
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        wait_for(lambda: learning(out), 240, "an episode done")
+    except AssertionError:
+        stopped_cleanly(out, proc)
+        raise
+    os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C
+    stopped_cleanly(out, proc)
+
+
+def test_a_killed_launcher_leaves_nothing_behind(tmp_path: Path, up_runs) -> None:
+    out = tmp_path / "up"
+    run: ZuavUp = up_runs(out, *ARGS)
+    wait_for(lambda: learning(out), 240, "an episode done")
+    members = run.members()
+    assert len(members) >= 5  # router, supervisor, env, two agents
+    os.kill(run.proc.pid, signal.SIGKILL)  # the launcher only
+    run.proc.wait(timeout=10)
+    wait_for(lambda: group_members(run.pgid) == [], 60, "every process of the run to end")
+    assert status(out) == "interrupted"
