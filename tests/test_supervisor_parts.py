@@ -174,3 +174,33 @@ def test_resume_with_bad_input_writes_nothing(tmp_path: Path) -> None:
         pass  # ran through: complete
     r = CliRunner().invoke(cli, ["up", "--resume", str(path)])
     assert r.exit_code == 2 and "the run is complete" in r.output
+
+
+def test_a_checkpoint_is_missed_only_when_nothing_as_new_comes_in_time(tmp_path: Path) -> None:
+    # Issue #13: a collection overtaken by the next one is no fault (a snapshot of that
+    # episode or a later one will do, as keep_checkpoints would prune it anyway); a UAV
+    # left COLLECT_GIVE_UP_S with nothing as new is one, however many collections came.
+    from zuav.mesh.codec import DropCounter
+    from zuav.nodes.checkpoint_store import CheckpointStore
+
+    s = Settings()
+    s.world.uavs = 2
+    rundir = RunDir.create(tmp_path / "run", s.validate(), "r1")
+    recorded: list[dict] = []
+    asked: list[int] = []
+    store = CheckpointStore(rundir, FaultLog(lambda kind, msg: recorded.append(msg)),
+                            DropCounter(), asked.append)
+    store.torch_ready.set()
+    store.collect(1, {0, 1})
+    store.collect(3, {0, 1})  # episode 1's snapshots are still not in
+    assert recorded == [] and {j: c[0] for j, c in store.collecting.items()} == {0: 3, 1: 3}
+    assert sorted(asked) == [0, 0, 1, 1]
+    store.collecting[0] = (3, 0.0, 0.0, 1)  # UAV 0's time is up (since episode 1's ask)
+    store.ask_due()
+    assert [(f["kind"], f["uav"]) for f in recorded] == [("checkpoint_missed", 0)]
+    assert "episode 3 or later" in recorded[0]["detail"]
+    assert "since episode 1" in recorded[0]["detail"]
+    store.give_up_all("before the run ended")  # the run ends with UAV 1's still owed
+    assert [(f["kind"], f["uav"]) for f in recorded][1:] == [("checkpoint_missed", 1)]
+    assert not store.collecting
+    rundir.close("complete")

@@ -271,6 +271,10 @@ class MeshSettings:
                                "older ones are deleted")
     max_restarts: int = _f(3, "the supervisor restarts an agent it started at most this many "
                            "times; after that its UAV hovers for the rest of the run")
+    record_every: int = _f(1, "zuav up's supervisor records the world state and the actions "
+                           "of every this many ticks in recording.mcap (1: every tick; 0: "
+                           "none, only episode lines, statistics, faults); the CSV files "
+                           "keep every tick")
     scene_every: int = _f(10, "zuav up's supervisor and zuav sim record the Foxglove 3-D "
                           "scene (scene.mcap, docs/foxglove.md) every this many ticks; 0: no "
                           "scene.mcap")
@@ -440,6 +444,7 @@ class Settings:
         _check(m.checkpoint_every >= 1, "mesh.checkpoint_every", "must be at least 1")
         _check(m.max_restarts >= 0, "mesh.max_restarts", "must be >= 0")
         _check(m.scene_every >= 0, "mesh.scene_every", "must be >= 0")
+        _check(m.record_every >= 0, "mesh.record_every", "must be >= 0")
         _check(m.keep_checkpoints >= 1, "mesh.keep_checkpoints", "must be at least 1")
         _check(m.beacon_wait_ms < m.deadline_ms, "mesh.beacon_wait_ms",
                f"must be shorter than mesh.deadline_ms ({m.deadline_ms:g}): an agent "

@@ -3,7 +3,8 @@
 Episodes done (of those asked for), ticks recorded per episode (from the MCAP
 recording's world states, all segments, or from steps.csv.gz for `zuav sim` runs) and
 which ticks of the finished episodes the recording lacks (those of a window with no
-supervisor), the agents, restarts (of agents and of the supervisor) and other faults,
+supervisor) or a resumed run recorded again (replaced), the agents, restarts over
+every part of the run (and the checkpoints restarted agents loaded) (of agents and of the supervisor) and other faults,
 missed and late actions, dropped bad messages, the latest checkpoint of every UAV and
 whether the trained policies are there.
 """
@@ -17,27 +18,23 @@ from pathlib import Path
 from typing import Any
 
 from zuav.errors import InputError
-from zuav.recording import read_messages, segments
+from zuav.recording import read_messages, segments, tick_report
 from zuav.runlog import latest_checkpoint, read_episodes, read_run
 
 
-def _ticks_from_recordings(files: list[Path]) -> tuple[set[tuple[int, int]],
+def _ticks_from_recordings(files: list[Path]) -> tuple[dict[str, Any],
                                                         list[dict[str, Any]]]:
-    """Distinct (episode, tick) world states over every segment (a resumed run repeats
-    the ticks of the episode it was killed in), and the faults."""
-    seen: set[tuple[int, int]] = set()
+    """`recording.tick_report` of every segment (distinct ticks; those a resumed run
+    recorded again, replaced), and the faults."""
     faults: list[dict[str, Any]] = []
-    for f in files:
-        try:
-            for topic, _, d in read_messages(f, ["/world", "/fault"]):
-                if topic == "/world":
-                    if d["tick"] > 0:
-                        seen.add((d["episode"], d["tick"]))
-                else:
-                    faults.append(d)
-        except Exception as e:  # noqa: BLE001 - a damaged segment
-            raise InputError(f"{f} cannot be read as MCAP: {e}") from None
-    return seen, faults
+    try:
+        report = tick_report(files)
+        for f in files:
+            faults += [d for _, _, d in read_messages(f, ["/fault"])]
+    except Exception as e:  # noqa: BLE001 - a damaged segment
+        raise InputError(f"a recording segment of {files[0].parent} cannot be read as "
+                         f"MCAP: {e}") from None
+    return report, faults
 
 
 def _ranges(ticks: list[int]) -> str:
@@ -84,14 +81,23 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     lines = read_episodes(path)
     recordings = segments(path)
     missing: dict[int, list[int]] = {}
+    replaced: dict[str, dict[int, list[int]]] = {}
     if recordings:
-        seen, faults = _ticks_from_recordings(recordings)
+        report, faults = _ticks_from_recordings(recordings)
+        seen = report["ticks"]
+        for name, got in report["replaced"].items():
+            by_episode: dict[int, list[int]] = {}
+            for e, t in sorted(got):
+                by_episode.setdefault(e, []).append(t)
+            replaced[name] = by_episode
         ticks = Counter(e for e, _ in seen)
         for x in lines:  # the finished episodes' ticks that no segment holds
             e = int(x["episode"])
             # An episode the goal ended early (goal.end_episode) has fewer steps.
             n = int(x.get("steps", settings.run.steps))
-            gone = [t for t in range(1, n + 1) if (e, t) not in seen]
+            every = settings.mesh.record_every  # the ticks the recording is to hold
+            gone = [t for t in range(1, n + 1)
+                    if every > 0 and t % every == 0 and (e, t) not in seen]
             if gone:
                 missing[e] = gone
     else:
@@ -108,6 +114,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "steps_of": {int(x["episode"]): int(x.get("steps", settings.run.steps))
                      for x in lines},
         "ticks_per_episode": dict(sorted(ticks.items())),
+        "record_every": settings.mesh.record_every if recordings else 1,
         "recording_segments": [p.name for p in recordings],
         "missed_actions": sum(int(x.get("missed_actions", 0)) for x in lines),
         "deaths": sum(int(x.get("agent_deaths", 0)) for x in lines),
@@ -115,9 +122,13 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "bad_messages_env": sum(int(x.get("bad_messages", 0)) for x in lines),
         "bad_messages_supervisor": sum((meta.get("bad_messages") or {}).values()),
         "ticks_missing": missing,
+        "ticks_replaced": replaced,
         "supervisor_restarts": int(meta.get("supervisor_restarts", 0)),
         "restarts": {int(k): v for k, v in (meta.get("restarts") or {}).items()},
         "given_up": meta.get("given_up") or [],
+        "given_up_before_resume": meta.get("given_up_before_resume") or [],
+        "resumes": len(meta.get("resumes") or []),
+        "loaded": _loaded(meta),
         "faults": Counter(f["kind"] for f in faults),
         "checkpoints": latest,
         "policies": (path / "policies" / "manifest.json").exists(),
@@ -125,10 +136,25 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     }
 
 
+def _loaded(meta: dict[str, Any]) -> dict[int, list[int]]:
+    """Per UAV, the checkpoint episodes its restarted agents loaded (run.json
+    ``restored``: what the supervisor served them)."""
+    out: dict[int, list[int]] = {}
+    for r in meta.get("restored") or []:
+        out.setdefault(int(r["uav"]), []).append(int(r["episode"]))
+    return dict(sorted(out.items()))
+
+
 def format_summary(s: dict[str, Any]) -> str:
     steps = s["steps"]
     per_ep = s["ticks_per_episode"]
-    short = {e: n for e, n in per_ep.items() if n != s.get("steps_of", {}).get(e, steps)}
+    every = s.get("record_every", 1)
+
+    def expected(e: int) -> int:  # the ticks an episode's recording holds
+        n = s.get("steps_of", {}).get(e, steps)
+        return n // every if every else 0
+
+    short = {e: n for e, n in per_ep.items() if n != expected(e)}
     out = [
         f"run {s['run']}: {s['status']}"
         + (" (but no process of it is left on this machine: it was killed; "
@@ -136,9 +162,16 @@ def format_summary(s: dict[str, Any]) -> str:
         + f", {s['approach']} on {s['scenario']}, {s['uavs']} UAVs",
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done",
         f"ticks recorded: {sum(per_ep.values())} in {len(per_ep)} episodes"
-        + (f", every episode all {steps}" if per_ep and not short else "")
+        + (f", every episode all {steps}" if per_ep and not short and every == 1 else "")
+        + (f", every {every}th tick of each (mesh.record_every)" if per_ep and not short
+           and every > 1 else "")
         + (f"; short or over: {short}" if short else ""),
     ]
+    for name, by_episode in sorted(s.get("ticks_replaced", {}).items()):
+        out.append(f"ticks replaced (recorded again by a later segment, the run resumed): "
+                   f"{sum(map(len, by_episode.values()))} of {name} ("
+                   + "; ".join(f"episode {e}: {_ranges(t)}" for e, t in by_episode.items())
+                   + ")")
     if s["recording_segments"]:
         out.append(f"recording: {', '.join(s['recording_segments'])}")
     if s["ticks_missing"]:
@@ -148,10 +181,16 @@ def format_summary(s: dict[str, Any]) -> str:
                    + ")")
     if s["supervisor_restarts"]:
         out.append(f"supervisor restarts: {s['supervisor_restarts']}")
-    restarts = s["restarts"]
-    out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
-                               if restarts else "none")
-               + (f"; given up: UAVs {s['given_up']}" if s["given_up"] else ""))
+    restarts, loaded = s["restarts"], s.get("loaded", {})
+    out.append("restarts: " + (", ".join(
+        f"UAV {j} x{n}" + (f" (loaded the checkpoints of episodes {loaded[j]})"
+                           if loaded.get(j) else "") for j, n in restarts.items())
+        if restarts else "none")
+        + (f" over {s['resumes'] + 1} parts (resumed {s['resumes']}x)" if s.get("resumes")
+           else "")
+        + (f"; given up: UAVs {s['given_up']}" if s["given_up"] else "")
+        + (f"; given up before a resume: UAVs {s['given_up_before_resume']}"
+           if s.get("given_up_before_resume") else ""))
     if s["faults"]:
         out.append("faults: " + ", ".join(f"{k} {n}" for k, n in sorted(s["faults"].items())))
     out.append(f"agent deaths: {s['deaths']}, missed actions: {s['missed_actions']}, "

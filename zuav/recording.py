@@ -205,3 +205,31 @@ def _finished(path: Path) -> bool:
             return False
         f.seek(-8, 2)
         return f.read(8) == b"\x89MCAP0\r\n"
+
+
+def world_ticks(path: Path) -> set[tuple[int, int]]:
+    """The (episode, tick) of every world state past tick 0 in a recording segment."""
+    got = set()
+    for _, _, data in read_records(path, ["/world"]):
+        d = orjson.loads(data)
+        if d["tick"] > 0:
+            got.add((int(d["episode"]), int(d["tick"])))
+    return got
+
+
+def tick_report(files: list[Path]) -> dict[str, Any]:
+    """What the segments of a run's recording hold, in the order written: ``ticks`` the
+    distinct (episode, tick) world states of all of them, and ``replaced`` per segment
+    the ticks a later segment recorded again (a resumed run runs the episode it was
+    stopped in again: the earlier copies are of a run that was thrown away)."""
+    per = [world_ticks(f) for f in files]
+    ticks: set[tuple[int, int]] = set().union(*per) if per else set()
+    replaced: dict[str, set[tuple[int, int]]] = {}
+    later: set[tuple[int, int]] = set()
+    for f, got in zip(reversed(files), reversed(per)):
+        if got & later:
+            replaced[f.name] = got & later
+        later |= got
+    return {"ticks": ticks, "replaced": replaced,
+            "per_segment": {f.name: len(got) for f, got in zip(files, per)}}
+

@@ -49,9 +49,11 @@ class CheckpointStore:
         self.run, self.run_dir, self.settings = rundir.run_id, rundir.path, rundir.settings
         self.faults, self.drops, self._ask = faults, drops, ask
         """Send UAV j's agent a state query (its reply goes to `on_state_reply`)."""
+        self.rundir = rundir
         self.torch_ready = threading.Event()
-        self.collecting: dict[int, tuple[int, float, float]] = {}
-        """Per UAV: the episode being collected, when to ask again, when to give up."""
+        self.collecting: dict[int, tuple[int, float, float, int]] = {}
+        """Per UAV: the episode being collected, when to ask again, when to give up, and
+        the episode it has been owed since (an earlier collection it overtook)."""
         uavs = range(self.settings.world.uavs)
         # A resumed run continues from the checkpoints of the episode before its first.
         self.latest: dict[int, int] = (
@@ -91,15 +93,16 @@ class CheckpointStore:
         now = time.monotonic()
         for j in agents:
             before = self.collecting.get(j)
-            if before is not None and before[0] < episode and self.torch_ready.is_set():
-                # Asked for and still not in when the next one is due (e.g. its reply held
-                # up by a dead router): a fault, not a silent drop; a late reply is still
-                # stored. One never asked for (a new supervisor still loading torch) is
-                # simply superseded by the later one.
-                self.faults.on_fault("checkpoint_missed", j,
-                                     f"no snapshot of episode {before[0]} before episode "
-                                     f"{episode}'s was due")
-            self.collecting[j] = (episode, now, now + COLLECT_GIVE_UP_S)
+            if before is not None and before[0] < episode:
+                # Still not in when the next one is due (its reply held up by a dead
+                # router, say): the new collection takes over, a snapshot of this episode
+                # or a later one will do, and the clock of the first goes on. No fault
+                # yet: a late reply is still stored, and a newer snapshot supersedes it
+                # (as keep_checkpoints would prune it). A fault is a UAV left with
+                # nothing as new for COLLECT_GIVE_UP_S (ask_due).
+                self.collecting[j] = (episode, now, before[2], before[3])
+            else:
+                self.collecting[j] = (episode, now, now + COLLECT_GIVE_UP_S, episode)
         self.ask_due()
 
     def ask_due(self) -> None:
@@ -107,13 +110,26 @@ class CheckpointStore:
         if not self.torch_ready.is_set():
             return  # a reply could not be checked yet: ask once torch is in
         now = time.monotonic()
-        for j, (episode, when, give_up) in list(self.collecting.items()):
+        for j, (episode, when, give_up, since) in list(self.collecting.items()):
             if now >= give_up:
-                del self.collecting[j]
-                self.faults.on_fault("checkpoint_missed", j, f"no snapshot of episode {episode}")
+                self.missed(j, f"within {COLLECT_GIVE_UP_S:g} s")
             elif now >= when:
-                self.collecting[j] = (episode, now + ASK_AGAIN_S, give_up)
+                self.collecting[j] = (episode, now + ASK_AGAIN_S, give_up, since)
                 self._ask(j)
+
+    def missed(self, j: int, why: str) -> None:
+        """Give up collecting UAV j's snapshot: a `checkpoint_missed` fault (its latest
+        stored checkpoint stays older than the episode asked for)."""
+        episode, _, _, since = self.collecting.pop(j)
+        owed = f" (owed since episode {since}'s)" if since != episode else ""
+        self.faults.on_fault("checkpoint_missed", j, f"no snapshot of episode {episode} or "
+                                                     f"later {why}{owed}; the latest stored "
+                                                     f"is of episode {self.latest.get(j, -1)}")
+
+    def give_up_all(self, why: str) -> None:
+        """The run ends: every snapshot still awaited is missed."""
+        for j in sorted(self.collecting):
+            self.missed(j, why)
 
     def on_state_reply(self, reply: Any) -> None:
         """An agent's snapshot: checked, stored, `latest` moved, old ones pruned."""
@@ -165,6 +181,11 @@ class CheckpointStore:
         episode = self.latest.get(j)
         data = b"" if episode is None else self.path(j, episode).read_bytes()
         query.reply(query.key_expr, data)
+        # Which checkpoint a (re)started agent actually loads: what it is served (-1:
+        # none, it starts afresh), which may be newer than the latest at its restart.
+        self.rundir.update(restored=[*(self.rundir.meta.get("restored") or []),
+                                     {"uav": j, "episode": -1 if episode is None else episode,
+                                      "time": time.time()}])
 
     def save_policies(self) -> None:
         """The last checkpoint of every UAV as the run's policies (for `zuav eval`)."""

@@ -85,11 +85,25 @@ class Children:
         self.procs: dict[str, Child] = {}
         self.agents: dict[int, Child] = {}
         """The agents we drive (started or adopted), by UAV; not those given up."""
-        # A supervisor that takes over goes on counting; a resumed run starts afresh.
-        meta = rundir.meta if adopting else {}
-        self.restarts: dict[int, int] = {int(j): n for j, n in
-                                         (meta.get("restarts") or {}).items()}
-        self.given_up: set[int] = set(meta.get("given_up") or [])
+        # run.json's `restarts` count over the whole run, resumes included. The budget
+        # (mesh.max_restarts) is per part: a supervisor that takes over goes on with it,
+        # a resumed run (every agent started afresh) gets it whole again, and what was
+        # given up before moves to `given_up_before_resume`.
+        meta = rundir.meta
+        total = {int(j): int(n) for j, n in (meta.get("restarts") or {}).items()}
+        if adopting:
+            self.before = {int(j): int(n) for j, n in
+                           (meta.get("restarts_before_resume") or {}).items()}
+            self.given_up: set[int] = set(meta.get("given_up") or [])
+            self.given_up_before: list[int] = list(meta.get("given_up_before_resume") or [])
+        else:
+            self.before, self.given_up = total, set()
+            self.given_up_before = sorted(set(meta.get("given_up_before_resume") or [])
+                                          | set(meta.get("given_up") or []))
+        self.restarts: dict[int, int] = {j: n - self.before.get(j, 0)
+                                         for j, n in total.items()
+                                         if n - self.before.get(j, 0) > 0}
+        """This part's restarts (the budget); run.json has the totals."""
         self.frozen: dict[int, tuple[Child, float]] = {}
         self.adopted_down: dict[int, float] = {}
         """Adopted agents whose token went: when to decide (a `done` may be on its way)."""
@@ -282,15 +296,26 @@ class Children:
         else:
             self.restarts[j] = n + 1
             self.start_agent(j, restore=True)
-            self.faults.on_fault("restarted", j, f"restart {n + 1}, from the checkpoint of "
-                                                 f"episode {self.checkpoint_of(j)}")
+            self.faults.on_fault("restarted", j, f"restart {n + 1}; the latest stored "
+                                                 f"checkpoint is of episode "
+                                                 f"{self.checkpoint_of(j)} (run.json "
+                                                 "`restored` says which one it loaded)")
         # What a supervisor that replaces this one must know.
         self.rundir.update(**self.counters())
 
     def counters(self) -> dict[str, object]:
-        """run.json's restarts and given_up."""
-        return {"restarts": {str(k): n for k, n in sorted(self.restarts.items())},
-                "given_up": sorted(self.given_up)}
+        """run.json's restarts (over the whole run) and given_up (in this part)."""
+        total = dict(self.before)
+        for j, n in self.restarts.items():
+            total[j] = total.get(j, 0) + n
+        out: dict[str, object] = {
+            "restarts": {str(k): n for k, n in sorted(total.items())},
+            "given_up": sorted(self.given_up)}
+        if self.before:
+            out["restarts_before_resume"] = {str(k): n for k, n in sorted(self.before.items())}
+        if self.given_up_before:
+            out["given_up_before_resume"] = self.given_up_before
+        return out
 
     # -- chaos -------------------------------------------------------------------------
     def on_tick(self) -> None:

@@ -45,7 +45,7 @@ from zuav.nodes.ledger import EpisodeLedger
 from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.wire import record_other_kinds
 from zuav.progress import Bar, Joining, Progress
-from zuav.recording import Recorder
+from zuav.recording import Recorder, segments, tick_report
 from zuav.runlog import RunDir, read_episodes
 
 log = logging.getLogger("zuav.supervisor")
@@ -117,6 +117,12 @@ class SupervisorNode(Node):
         run = self.run
         self.store.load_torch()  # meanwhile; snapshots are asked for once it is in
         self.recorder = Recorder.for_run(self.rundir.path, run, self.config_toml)
+        if not self.adopt and self.first_episode > 0:  # a resumed run: a new part
+            meta = self.rundir.meta
+            self.rundir.update(**self.children.counters(), resumes=[
+                *(meta.get("resumes") or []),
+                {"time": time.time(), "first_episode": self.first_episode,
+                 "segment": self.recorder.path.name}])
         self.scene = SceneFeed(self.rundir.path, self.settings, self.live)
         self.queryable(keys.config(run), self.on_config_query)
         for j in range(self.settings.world.uavs):
@@ -195,6 +201,10 @@ class SupervisorNode(Node):
     def on_stop(self) -> None:
         self.children.stop()
         try:
+            self.store.give_up_all("before the run ended")
+        except OSError:  # its fault could not be recorded (a full disk): on_failure said
+            pass
+        try:
             self.recorder.close()
         except OSError as e:
             self.failed = self.failed or describe_os_error(e, self.recorder.path)
@@ -218,12 +228,27 @@ class SupervisorNode(Node):
         self.learning.flush()
         if self.bar:
             self.bar.finish()
-        self.rundir.note(bad_messages=self.drops.as_dict(), ticks_recorded=self.ticks,
+        self.rundir.note(bad_messages=self.drops.as_dict(), **self.ticks_recorded(),
                          **self.children.counters())
         if self.adoption is not None:  # what was known only later (the entry is run.json's)
             self.adoption["first_tick"] = list(self.first_tick) if self.first_tick else None
             self.adoption["episodes_fetched"] = list(self.ledger.fetched)
         self.rundir.close(status, self.failed)
+
+    def ticks_recorded(self) -> dict[str, int]:
+        """run.json's `ticks_recorded`: the distinct ticks of every recording segment
+        (earlier ones are read: a resumed or adopted run's), and `ticks_replaced`, those
+        of earlier segments that a later one recorded again (a resumed episode)."""
+        files = segments(self.rundir.path)
+        if len(files) <= 1:
+            return {"ticks_recorded": self.ticks, "ticks_replaced": 0}
+        try:
+            report = tick_report(files)
+        except Exception as e:  # noqa: BLE001 - a damaged earlier segment: ours counts
+            log.warning("cannot count the ticks of the earlier recording segments: %s", e)
+            return {"ticks_recorded": self.ticks, "ticks_replaced": 0}
+        return {"ticks_recorded": len(report["ticks"]),
+                "ticks_replaced": sum(map(len, report["replaced"].values()))}
 
     def adopt_run(self) -> None:
         """Take over from a dead supervisor: the tokens of what runs, the episode lines
@@ -315,7 +340,8 @@ class SupervisorNode(Node):
         w = self.decode(sample, WorldState)
         if w is None:
             return
-        self.recorder.write("world", w)
+        if self.records(w.tick):
+            self.recorder.write("world", w)
         self.scene.world(w)
         if self.first_tick is None:
             self.first_tick = (w.episode, w.tick)
@@ -323,7 +349,7 @@ class SupervisorNode(Node):
         self.rundir.write_rows(w.episode, w.tick, w.users, w.uav_xy, w.connected, w.energy,
                                w.bits, w.battery)
         if w.tick > 0:
-            self.ticks += 1
+            self.ticks += self.records(w.tick)
             self.children.on_tick()
             if self.bar and self.ticks % PROGRESS_EVERY == 0:
                 self.bar(Progress(w.episode, w.tick, self.ticks, self.last_line))
@@ -351,8 +377,14 @@ class SupervisorNode(Node):
 
     def on_action(self, sample: Any) -> None:
         a = self.decode(sample, Action, max_step=self.settings.world.step_size)
-        if a is not None:
+        if a is not None and self.records(a.tick):
             self.recorder.write("action", a)
+
+    def records(self, tick: int) -> bool:
+        """Whether the recording holds this tick's world state and actions
+        (`mesh.record_every`)."""
+        n = self.settings.mesh.record_every
+        return n > 0 and tick % n == 0
 
     def on_stats(self, sample: Any) -> None:
         st = self.decode(sample, AgentStats)
