@@ -164,7 +164,9 @@ def test_a_supervisor_frozen_over_the_runs_end_does_not_wait_forever(
 def test_after_the_router_died_no_checkpoint_is_lost_silently(tmp_path: Path, up_runs) -> None:
     # Short episodes, a checkpoint after each, the router killed: a query opened before
     # the kill may answer only at its timeout, after the next episode's collection
-    # began. Every checkpoint episode must end up on disk or as a recorded fault.
+    # began. Every checkpoint episode must end up on disk, superseded by a later one
+    # (the overtaking collection got it: nothing is lost, as pruning would drop it), or
+    # as a recorded fault; and every UAV has the last episode's.
     out = tmp_path / "up"
     episodes = 6
     run = up_runs(out, *SMALL, "--episodes", str(episodes), "--steps", "30",
@@ -180,9 +182,11 @@ def test_after_the_router_died_no_checkpoint_is_lost_silently(tmp_path: Path, up
     missed = {(f["uav"], int(f["detail"].split("episode ")[1].split()[0]))
               for f in faults if f["kind"] == "checkpoint_missed"}
     for j in range(4):
+        assert (ckpt / f"uav-{j}" / f"ep-{episodes - 1}.pt").exists()
         for e in range(episodes):
-            assert (ckpt / f"uav-{j}" / f"ep-{e}.pt").exists() or (j, e) in missed, \
-                (j, e, sorted(missed))
+            superseded = (ckpt / f"uav-{j}" / f"ep-{e + 1}.pt").exists()
+            assert (ckpt / f"uav-{j}" / f"ep-{e}.pt").exists() or superseded \
+                or (j, e) in missed, (j, e, sorted(missed))
 
 
 @pytest.fixture

@@ -134,10 +134,10 @@ def test_a_killed_supervisor_is_replaced_and_the_run_goes_on(tmp_path: Path, up_
     missing = [x for x in every if x not in set(first) | set(second) and x[1] > 0]
     assert (1, STEPS) in missing  # at least the frozen window
     faults = records(out / "recording-1.mcap", "/fault")
-    # (Episode 1's snapshots, asked for by the new supervisor, may be overtaken by the next
-    # collection: since #13 that is recorded as missed; the checkpoints below are whole.)
-    assert [f["kind"] for f in faults if f["kind"] != "checkpoint_missed"] == \
-        ["supervisor_restarted"]
+    # Episode 1's snapshots, asked for by the new supervisor, may be overtaken by the next
+    # collection; a snapshot of that episode or a later one does, so no checkpoint is
+    # missed (issue #13: a fault only for a UAV left with nothing as new).
+    assert [f["kind"] for f in faults] == ["supervisor_restarted"]
 
     # The new supervisor collected the checkpoints (episode 1's, missed by the dead one,
     # and the last), and wrote the policies.
@@ -150,7 +150,7 @@ def test_a_killed_supervisor_is_replaced_and_the_run_goes_on(tmp_path: Path, up_
     assert r.exit_code == 0, r.output
     assert "recording: recording.mcap, recording-1.mcap" in r.output
     assert f"ticks missing from the recording: {len(missing)} (" in r.output
-    assert "supervisor restarts: 1" in r.output and "supervisor_restarted 1" in r.output
+    assert "supervisor restarts: 1" in r.output and "faults: supervisor_restarted 1" in r.output
 
 
 def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(

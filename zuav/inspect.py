@@ -182,15 +182,18 @@ def format_summary(s: dict[str, Any]) -> str:
     if s["supervisor_restarts"]:
         out.append(f"supervisor restarts: {s['supervisor_restarts']}")
     restarts, loaded = s["restarts"], s.get("loaded", {})
-    out.append("restarts: " + (", ".join(
-        f"UAV {j} x{n}" + (f" (loaded the checkpoints of episodes {loaded[j]})"
-                           if loaded.get(j) else "") for j, n in restarts.items())
-        if restarts else "none")
+    out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
+                               if restarts else "none")
         + (f" over {s['resumes'] + 1} parts (resumed {s['resumes']}x)" if s.get("resumes")
            else "")
         + (f"; given up: UAVs {s['given_up']}" if s["given_up"] else "")
         + (f"; given up before a resume: UAVs {s['given_up_before_resume']}"
            if s.get("given_up_before_resume") else ""))
+    if loaded:
+        out.append("checkpoints loaded (by restarted or resumed agents): " + "; ".join(
+            f"UAV {j}: episode{'s' if len(eps) > 1 else ''} "
+            + ", ".join("none (afresh)" if e < 0 else str(e) for e in eps)
+            for j, eps in loaded.items()))
     if s["faults"]:
         out.append("faults: " + ", ".join(f"{k} {n}" for k, n in sorted(s["faults"].items())))
     out.append(f"agent deaths: {s['deaths']}, missed actions: {s['missed_actions']}, "

@@ -211,25 +211,68 @@ def world_ticks(path: Path) -> set[tuple[int, int]]:
     """The (episode, tick) of every world state past tick 0 in a recording segment."""
     got = set()
     for _, _, data in read_records(path, ["/world"]):
-        d = orjson.loads(data)
-        if d["tick"] > 0:
+        # The fields come in declaration order: run, episode, tick first (parsing the
+        # whole state, 20 KB in a paper-sized run, would cost 20 times as much).
+        m = _EPISODE_TICK.search(data, 0, 200)
+        d = m.groupdict() if m else orjson.loads(data)
+        if int(d["tick"]) > 0:
             got.add((int(d["episode"]), int(d["tick"])))
     return got
 
 
+_EPISODE_TICK = re.compile(rb'"episode":(?P<episode>\d+),"tick":(?P<tick>\d+)')
+
+
 def tick_report(files: list[Path]) -> dict[str, Any]:
-    """What the segments of a run's recording hold, in the order written: ``ticks`` the
-    distinct (episode, tick) world states of all of them, and ``replaced`` per segment
-    the ticks a later segment recorded again (a resumed run runs the episode it was
-    stopped in again: the earlier copies are of a run that was thrown away)."""
-    per = [world_ticks(f) for f in files]
-    ticks: set[tuple[int, int]] = set().union(*per) if per else set()
+    """What the segments of a run's recording hold (`overlap_report`), read from them."""
+    return overlap_report([(f.name, world_ticks(f)) for f in files])
+
+
+def overlap_report(per: list[tuple[str, set[tuple[int, int]]]]) -> dict[str, Any]:
+    """Of segments given in the order written (name, their ticks): ``ticks`` the distinct
+    (episode, tick) world states of all of them, and ``replaced`` per segment the ticks
+    a later segment recorded again (a resumed run runs the episode it was stopped in
+    again: the earlier copies are of a run that was thrown away)."""
+    ticks: set[tuple[int, int]] = set().union(*(got for _, got in per)) if per else set()
     replaced: dict[str, set[tuple[int, int]]] = {}
     later: set[tuple[int, int]] = set()
-    for f, got in zip(reversed(files), reversed(per)):
+    for name, got in reversed(per):
         if got & later:
-            replaced[f.name] = got & later
+            replaced[name] = got & later
         later |= got
     return {"ticks": ticks, "replaced": replaced,
-            "per_segment": {f.name: len(got) for f, got in zip(files, per)}}
+            "per_segment": {name: len(got) for name, got in per}}
 
+
+class TickSpans:
+    """The ticks a segment holds, kept as runs ``[episode, first, last]`` of ticks `every`
+    apart (one run per episode normally): what run.json's ``segments`` stores, so that
+    no one reads a finished segment again to count its ticks."""
+
+    def __init__(self, every: int = 1, spans: list[list[int]] | None = None) -> None:
+        self.every = max(int(every), 1)
+        self.spans = [[int(e), int(a), int(b)] for e, a, b in spans or []]
+
+    def add(self, episode: int, tick: int) -> None:
+        last = self.spans[-1] if self.spans else None
+        if last is not None and last[0] == episode and last[2] + self.every == tick:
+            last[2] = tick
+        elif last is None or last[0] != episode or not last[1] <= tick <= last[2]:
+            self.spans.append([episode, tick, tick])
+
+    @classmethod
+    def of(cls, ticks: set[tuple[int, int]], every: int = 1) -> TickSpans:
+        spans = cls(every)
+        for e, t in sorted(ticks):
+            spans.add(e, t)
+        return spans
+
+    def ticks(self) -> set[tuple[int, int]]:
+        return {(e, t) for e, a, b in self.spans for t in range(a, b + 1, self.every)}
+
+    def as_json(self) -> dict[str, Any]:
+        return {"every": self.every, "spans": self.spans}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TickSpans:
+        return cls(int(d.get("every", 1)), d.get("spans") or [])

@@ -26,6 +26,7 @@ The node wires its parts, each with its own module and `on_*` entry points:
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -45,7 +46,7 @@ from zuav.nodes.ledger import EpisodeLedger
 from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.wire import record_other_kinds
 from zuav.progress import Bar, Joining, Progress
-from zuav.recording import Recorder, segments, tick_report
+from zuav.recording import Recorder, TickSpans, overlap_report, segments, world_ticks
 from zuav.runlog import RunDir, read_episodes
 
 log = logging.getLogger("zuav.supervisor")
@@ -98,6 +99,13 @@ class SupervisorNode(Node):
         self.first_tick: tuple[int, int] | None = None
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
+        self.spans = TickSpans(s.mesh.record_every)
+        """The ticks our recording segment holds (run.json `segments`)."""
+        self.segments: dict[str, Any] = {  # those their supervisor closed are whole
+            n: d for n, d in (self.rundir.meta.get("segments") or {}).items()
+            if d.get("closed")}
+        """run.json `segments`: per earlier segment the ticks it holds (a killed
+        supervisor's is counted from its file, on a thread: `count_earlier_segments`)."""
         self.faults = FaultLog(lambda kind, msg: self.recorder.write(kind, msg), first_episode)
         self.ledger = EpisodeLedger(first_episode, self.on_line, self.query_episodes)
         self.store = CheckpointStore(self.rundir, self.faults, self.drops, self.ask_state,
@@ -117,9 +125,11 @@ class SupervisorNode(Node):
         run = self.run
         self.store.load_torch()  # meanwhile; snapshots are asked for once it is in
         self.recorder = Recorder.for_run(self.rundir.path, run, self.config_toml)
+        self.count_earlier_segments()
         if not self.adopt and self.first_episode > 0:  # a resumed run: a new part
             meta = self.rundir.meta
-            self.rundir.update(**self.children.counters(), resumes=[
+            self.rundir.update(**self.children.counters(), episodes_done=self.first_episode,
+                               resumes=[
                 *(meta.get("resumes") or []),
                 {"time": time.time(), "first_episode": self.first_episode,
                  "segment": self.recorder.path.name}])
@@ -235,20 +245,46 @@ class SupervisorNode(Node):
             self.adoption["episodes_fetched"] = list(self.ledger.fetched)
         self.rundir.close(status, self.failed)
 
-    def ticks_recorded(self) -> dict[str, int]:
-        """run.json's `ticks_recorded`: the distinct ticks of every recording segment
-        (earlier ones are read: a resumed or adopted run's), and `ticks_replaced`, those
-        of earlier segments that a later one recorded again (a resumed episode)."""
-        files = segments(self.rundir.path)
-        if len(files) <= 1:
-            return {"ticks_recorded": self.ticks, "ticks_replaced": 0}
-        try:
-            report = tick_report(files)
-        except Exception as e:  # noqa: BLE001 - a damaged earlier segment: ours counts
-            log.warning("cannot count the ticks of the earlier recording segments: %s", e)
-            return {"ticks_recorded": self.ticks, "ticks_replaced": 0}
-        return {"ticks_recorded": len(report["ticks"]),
-                "ticks_replaced": sum(map(len, report["replaced"].values()))}
+    def count_earlier_segments(self) -> None:
+        """The ticks of the earlier segments run.json does not list (their supervisor was
+        killed), read from their files on a thread: about 0.14 ms a tick."""
+        files = [f for f in segments(self.rundir.path)
+                 if f != self.recorder.path and f.name not in self.segments]
+        every = self.settings.mesh.record_every
+
+        def count() -> None:
+            for f in files:
+                try:
+                    self.segments[f.name] = TickSpans.of(world_ticks(f), every).as_json()
+                except Exception as e:  # noqa: BLE001 - a damaged segment: not counted
+                    log.warning("cannot count the ticks of %s: %s", f, e)
+
+        if files:
+            threading.Thread(target=count, name="count-segments", daemon=True).start()
+
+    def segments_now(self, closed: bool = False) -> dict[str, Any]:
+        """run.json `segments`: every segment counted so far, ours included (`closed`
+        once it is finished: before, a successor counts it again from its file)."""
+        return {**self.segments,
+                self.recorder.path.name: {**self.spans.as_json(), "closed": closed}}
+
+    def ticks_recorded(self) -> dict[str, Any]:
+        """run.json's `ticks_recorded`: the distinct ticks of every recording segment,
+        `ticks_replaced`, those of earlier segments that a later one recorded again (a
+        resumed episode), `segments` (per segment its ticks) and, if any, the segments
+        not counted (a damaged one, or one still being read when the run stopped)."""
+        known = self.segments_now(closed=self.recorder.closed)
+        names = [f.name for f in segments(self.rundir.path)]
+        report = overlap_report([(n, TickSpans.from_json(known[n]).ticks())
+                                 for n in names if n in known])
+        out: dict[str, Any] = {
+            "ticks_recorded": len(report["ticks"]),
+            "ticks_replaced": sum(map(len, report["replaced"].values())),
+            "segments": known}
+        uncounted = [n for n in names if n not in known]
+        if uncounted:
+            out["segments_uncounted"] = uncounted
+        return out
 
     def adopt_run(self) -> None:
         """Take over from a dead supervisor: the tokens of what runs, the episode lines
@@ -349,7 +385,9 @@ class SupervisorNode(Node):
         self.rundir.write_rows(w.episode, w.tick, w.users, w.uav_xy, w.connected, w.energy,
                                w.bits, w.battery)
         if w.tick > 0:
-            self.ticks += self.records(w.tick)
+            if self.records(w.tick):
+                self.ticks += 1
+                self.spans.add(w.episode, w.tick)
             self.children.on_tick()
             if self.bar and self.ticks % PROGRESS_EVERY == 0:
                 self.bar(Progress(w.episode, w.tick, self.ticks, self.last_line))
@@ -366,6 +404,7 @@ class SupervisorNode(Node):
         faults = self.faults.take_counts(e.episode)
         line["agent_deaths"] = faults["died"]
         line["agent_restarts"] = faults["restarted"]
+        self.rundir.note(segments=self.segments_now())  # written with the line
         self.rundir.write_episode(line)
         self.recorder.flush()
         self.faults.at_episode(e.episode + 1)
