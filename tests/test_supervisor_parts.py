@@ -204,3 +204,42 @@ def test_a_checkpoint_is_missed_only_when_nothing_as_new_comes_in_time(tmp_path:
     assert [(f["kind"], f["uav"]) for f in recorded][1:] == [("checkpoint_missed", 1)]
     assert not store.collecting
     rundir.close("complete")
+
+
+def test_inspect_counts_distinct_ticks_and_names_those_a_resume_replaced(
+        tmp_path: Path) -> None:
+    # Segment 0 (its writer killed) holds episode 0 and ticks 1-2 of episode 1; the
+    # resumed part's segment 1 holds all of episode 1: those two ticks were replaced.
+    from zuav.inspect import format_summary, summarize
+    from zuav.recording import TickSpans, tick_report, world_ticks
+
+    path = tmp_path / "run"
+    settings = small_settings()
+    settings.run.steps, settings.run.episodes = 3, 2
+    run = RunDir.create(path, settings, "r1")
+    for e in (0, 1):
+        run.write_episode({"episode": e, "steps": 3, "cdr": 1.0, "ee_bits_per_joule": 1.0,
+                           "energy_j": 1.0})
+    run.close("complete")
+    killed = Recorder.for_run(path, "r1", "[run]\n")
+    for e, t in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1), (1, 2)]:
+        killed.write("world", {"run": "r1", "episode": e, "tick": t})
+    killed.flush()  # and never closed: killed
+    resumed = Recorder(segment_path(path), "r1", "[run]\n", [], {"world": {
+        "title": "W", "type": "object", "properties": {}}})
+    for t in range(4):
+        resumed.write("world", {"run": "r1", "episode": 1, "tick": t})
+    resumed.close()
+    assert world_ticks(path / "recording.mcap") == {(0, 1), (0, 2), (0, 3), (1, 1), (1, 2)}
+    report = tick_report(segments(path))
+    assert len(report["ticks"]) == 6 and report["replaced"] == {
+        "recording.mcap": {(1, 1), (1, 2)}}
+    s = summarize(path)
+    assert s["ticks_replaced"] == {"recording.mcap": {1: [1, 2]}} and not s["ticks_missing"]
+    out = format_summary(s)
+    assert "ticks recorded: 6 in 2 episodes, every episode all 3" in out
+    assert ("ticks replaced (recorded again by a later segment, the run resumed): 2 of "
+            "recording.mcap (episode 1: 1-2)") in out
+    spans = TickSpans.of(report["ticks"])
+    assert spans.spans == [[0, 1, 3], [1, 1, 3]] and spans.ticks() == report["ticks"]
+    killed.close()
