@@ -47,8 +47,9 @@ MAX_SUPERVISOR_RESTARTS = 3
 EXIT_UNRECOVERABLE = 3
 """`zuav supervisor`'s exit code for an error a restart cannot cure (a full disk, a
 refused write): it has said so in one line; no other supervisor is started."""
-ROUTER_START_S = 20.0
-"""How long the router may take to listen on its port."""
+ROUTER_START_S = 120.0
+"""How long the router may take to listen on its port (on a loaded machine importing
+zenoh alone was seen to take 60 s)."""
 SUPERVISOR_STOP_S = 10.0
 """How long a supervisor asked to stop (SIGINT) may take to close the run (then SIGKILL)."""
 ROUTER_STOP_S = 5.0
