@@ -101,9 +101,11 @@ def served(node: Any) -> int:
     interpreter's own shutdown with a traceback."""
     import signal
 
-    from zuav.nodes.procgroup import watch_lifeline
+    from zuav.nodes.procgroup import LIFELINE_CHILD_DELAY_S, watch_lifeline
 
-    watch_lifeline()  # started by `zuav up`: stop when its launcher is gone, even killed
+    # Started by `zuav up`: stop once its launcher is gone, even killed (the env and the
+    # agents give the supervisor a moment to stop them first).
+    watch_lifeline(LIFELINE_CHILD_DELAY_S if node.role in ("env", "agent") else 0.0)
     try:
         return node.serve()
     finally:

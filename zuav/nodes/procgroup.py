@@ -33,6 +33,9 @@ LIFELINE_ENV = "ZUAV_LIFELINE_FD"
 LIFELINE_GRACE_S = 30.0
 """After the launcher died: how long a process stopping on its own may take before it
 exits outright."""
+LIFELINE_CHILD_DELAY_S = 10.0
+"""After the launcher died: how long the env and the agents leave the supervisor to stop
+them (so that it sees a stop, not an env that failed) before they stop on their own."""
 
 
 def _stat(pid: int | str) -> list[str]:
@@ -158,10 +161,11 @@ def lifeline_fds() -> tuple[int, ...]:
     return () if fd is None else (fd,)
 
 
-def watch_lifeline(grace_s: float = LIFELINE_GRACE_S) -> bool:
+def watch_lifeline(delay_s: float = 0.0, grace_s: float = LIFELINE_GRACE_S) -> bool:
     """If this process holds a lifeline, watch it on a thread: once it ends (the
-    launcher is gone), stop as on SIGTERM, and exit outright if that takes over
-    `grace_s`. Returns whether there is a lifeline."""
+    launcher is gone), wait `delay_s` (the supervisor's children: it stops them), then
+    stop as on SIGTERM, and exit outright if that takes over `grace_s`. Returns whether
+    there is a lifeline."""
     fd = lifeline_fd()
     if fd is None:
         return False
@@ -175,6 +179,7 @@ def watch_lifeline(grace_s: float = LIFELINE_GRACE_S) -> bool:
                 continue
             except OSError:
                 return
+        time.sleep(delay_s)
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(grace_s)
         os._exit(1)
