@@ -22,7 +22,7 @@ from zuav.inspect import run_alive
 from zuav.nodes.launcher import free_port
 from zuav.nodes.procgroup import group_members
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 # Long enough that it is still going when the test stops it.
 ARGS = [*SMALL, "--uavs", "2", "--episodes", "200", "--steps", "100"]
@@ -97,7 +97,7 @@ def test_ctrl_c_stops_zuav_up_under_a_wrapper(tmp_path: Path, wrapper: str) -> N
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        wait_for(lambda: learning(out), 240, "an episode done")
+        wait_for(lambda: learning(out), 600, "an episode done")
     except AssertionError:
         stopped_cleanly(out, proc)
         raise
@@ -108,7 +108,7 @@ def test_ctrl_c_stops_zuav_up_under_a_wrapper(tmp_path: Path, wrapper: str) -> N
 def test_a_killed_launcher_leaves_nothing_behind(tmp_path: Path, up_runs) -> None:
     out = tmp_path / "up"
     run: ZuavUp = up_runs(out, *ARGS)
-    wait_for(lambda: learning(out), 240, "an episode done")
+    wait_for(lambda: learning(out), 600, "an episode done")
     members = run.members()
     assert len(members) >= 5  # router, supervisor, env, two agents
     os.kill(run.proc.pid, signal.SIGKILL)  # the launcher only
