@@ -26,19 +26,25 @@ in points of CDR.
 
 The SUMO city costs most of a run (SUMO's warm-up and steps, docs/performance.md), and
 its traffic is a pure function of (seed, episode, tick) and the scenario settings, never
-of the UAVs: so the city's vehicles are simulated once per seed (``OUT/traces/``,
-every tick of every episode; one trace per distinct `source_key`, the scenario settings
-a run's traffic depends on) and every city run of that seed replays them (`Trace`)
-instead of running SUMO again. The replay gives the same users at the same positions
-(float64, bit for bit), so the same episodes.jsonl as a live run (tests/test_ablation.py);
-`--live-sumo` runs SUMO in every run instead.
+of the UAVs: so the city's vehicles are recorded once per seed and traffic (`zuav trace
+record` into ``OUT/traces/<city-sSEED-KEY>/``, KEY the `source_key` of the settings the
+traffic depends on) and every city run with that key replays them (``--set
+scenario.trace=DIR``) instead of running SUMO again. The replay gives the same users at
+the same positions (float64, bit for bit), so the same episodes.jsonl as a live run
+(tests/test_ablation.py); `--live-sumo` runs SUMO in every run instead.
 
 Scales (`--scale`): ``ablation`` (100 episodes x 50 steps, batch 64, an update every 4
 steps: 8,906 CPU s measured, 74 minutes on 2 cores, docs/performance.md section 4),
 ``paper`` (MODEL.md's 250 x 1500, for bigger machines) and ``smoke`` (a few ticks).
-Runs go `--jobs` at a time in worker processes that import torch once each; a run
-directory already complete is kept, so an interrupted ablation continues where it
-stopped (`--fresh` starts over).
+
+Every recording and every run is a plain `zuav` command executed by zuav.study, as
+scripts/reproduce.py's are: `--jobs` at a time in a local pool, or one Ray task each on
+a cluster (`--ray auto|ADDRESS`; OUT on a filesystem the workers share, or
+`--ray-collect`, which then runs SUMO in every city run); a run directory already
+complete is kept, so an interrupted ablation continues where it stopped (`--fresh`
+starts over); a failed run is tried again `--retries` times; OUT/traces.json and
+OUT/study.json hold every recording's and run's status, attempts and CPU time, and the
+ETA.
 """
 
 from __future__ import annotations
@@ -47,13 +53,13 @@ import argparse
 import json
 import math
 import os
-import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
+
+from zuav import study
+from zuav.study import RunSpec
 
 APPROACHES = ("dacemad", "cmad", "mad", "maddpg")
 PRESET_ONLY = ("maddpg",)
@@ -186,7 +192,7 @@ def plan(scenarios: list[str], approaches: list[str], mechanisms: list[str],
     return jobs
 
 
-def zuav_args(job: Job, scale: Scale, out: Path, smoke: bool) -> list[str]:
+def zuav_args(job: Job, scale: Scale, out: Path | str, smoke: bool) -> list[str]:
     args = ["sim", "--out", str(out), "--quiet", "--preset", job.preset,
             "--approach", job.approach, "--scenario", job.scenario, "--seed", str(job.seed),
             "--episodes", str(scale.episodes), "--steps", str(scale.steps)]
@@ -194,58 +200,6 @@ def zuav_args(job: Job, scale: Scale, out: Path, smoke: bool) -> list[str]:
               *(f"{k}={v}" for k, v in job.sets.items())]:
         args += ["--set", s]
     return args
-
-
-def complete(path: Path) -> bool:
-    try:
-        return json.loads((path / "run.json").read_text()).get("status") == "complete"
-    except (OSError, ValueError):
-        return False
-
-
-class Trace:
-    """A `UserSource` replaying the users `record_trace` saved: the same ids and float64
-    positions at every tick as the SUMO source that made them."""
-
-    dynamic = True
-
-    def __init__(self, folder: Path, width: float, height: float) -> None:
-        self.folder, self.width, self.height = Path(folder), width, height
-        self._episode: int | None = None
-        self._tick = 0
-
-    def reset(self, episode: int):
-        import numpy as np
-
-        with np.load(self.folder / f"{episode}.npz") as z:
-            self._ids, self._xy, self._at = z["ids"], z["xy"], z["at"]
-        self._xy.setflags(write=False)
-        self._episode, self._tick = episode, 0
-        return self._users()
-
-    def step(self):
-        self._tick += 1
-        return self._users()
-
-    def _users(self):
-        from zuav.model.users import Users
-
-        if self._tick + 1 >= len(self._at):
-            raise RuntimeError(f"trace {self.folder} episode {self._episode} has "
-                               f"{len(self._at) - 1} ticks")
-        a, b = self._at[self._tick], self._at[self._tick + 1]
-        return Users(ids=self._ids[a:b], xy=self._xy[a:b])
-
-    def get_state(self) -> dict:
-        return {"episode": self._episode, "tick": self._tick}
-
-    def set_state(self, state: dict) -> None:
-        self.reset(int(state["episode"]))
-        for _ in range(int(state.get("tick", 0))):
-            self.step()
-
-    def close(self) -> None:
-        pass
 
 
 def settings_of(args: list[str]):
@@ -257,95 +211,37 @@ def settings_of(args: list[str]):
 
 
 def source_key(settings) -> str:
-    """What a user source's ticks depend on: the scenario's settings, the seed, the
-    length, dt and the area. Runs with the same key see the same users."""
-    import dataclasses
-    import hashlib
+    """What a run's users depend on (`zuav.scenarios.trace.source_key`): runs with the
+    same key see the same users, and replay one trace."""
+    from zuav.scenarios.trace import source_key as key
 
-    w = settings.world
-    d = {"scenario": dataclasses.asdict(settings.scenario), "seed": settings.run.seed,
-         "steps": settings.run.steps, "episodes": settings.run.episodes, "dt": w.dt,
-         "area": [w.width, w.height]}
-    return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+    return key(settings)
 
 
-def record_trace(args: list[str], folder: str) -> tuple[float, float]:
-    """Simulate the users of the run `args` (a `zuav sim` command line) once: every tick
-    of every episode into `folder`/<episode>.npz, and its `source_key` into key.txt."""
-    import numpy as np
-
-    from zuav.scenarios import build_user_source
-
-    wall, cpu = time.monotonic(), time.process_time()
-    settings = settings_of(args)
-    out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "key.txt").write_text(source_key(settings) + "\n")
-    src = build_user_source(settings)
-    try:
-        for ep in range(settings.run.episodes):
-            if (out / f"{ep}.npz").is_file():
-                continue
-            ticks = [src.reset(ep)] + [src.step() for _ in range(settings.run.steps)]
-            at = np.cumsum([0] + [len(u) for u in ticks])
-            tmp = out / f"{ep}.tmp.npz"
-            np.savez(tmp, ids=np.concatenate([u.ids for u in ticks]),
-                     xy=np.concatenate([u.xy for u in ticks]), at=at)
-            tmp.replace(out / f"{ep}.npz")
-    finally:
-        src.close()
-    return time.monotonic() - wall, time.process_time() - cpu
+def cost(job: Job, scale: Scale) -> float:
+    """A run's weight in the study's ETA: its steps, MADDPG's two networks twice."""
+    return scale.episodes * scale.steps * (2.0 if job.approach == "maddpg" else 1.0)
 
 
-def run_zuav(args: list[str], log: str, trace: str | None = None) -> tuple[float, float]:
-    """One `zuav` command in this (worker) process; (wall s, CPU s). Output to `log`.
-    With `trace`, the run's users come from that recorded trace (`Trace`)."""
-    import contextlib
-
-    import torch
-
-    torch.set_num_threads(1)
-    import zuav.scenarios
-    import zuav.sim
-    from zuav.cli import cli
-
-    live = zuav.scenarios.build_user_source
-    # Every module that calls the builder by its own name: the runner's `train`, and the
-    # CLI's check of the input before a run.
-    holders = (zuav.scenarios, zuav.sim)
-
-    def replay(settings):
-        key = (Path(trace) / "key.txt").read_text().strip()
-        if source_key(settings) != key:
-            raise RuntimeError(f"trace {trace} was made for other scenario settings")
-        return Trace(Path(trace), settings.world.width, settings.world.height)
-
-    if trace is not None:  # `zuav sim` looks the builder up when it runs
-        for module in holders:
-            module.build_user_source = replay
-
-    wall, cpu = time.monotonic(), time.process_time()
-    with open(log, "a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
-        print("$ zuav " + " ".join(args), flush=True)
-        try:
-            cli.main(args=args, prog_name="zuav", standalone_mode=False)
-        except SystemExit as e:
-            if e.code not in (0, None):
-                raise RuntimeError(f"zuav {args[0]} exited with {e.code}; see {log}") from None
-        except Exception as e:
-            raise RuntimeError(f"zuav {args[0]} failed ({type(e).__name__}: {e}); "
-                               f"see {log}") from None
-        finally:
-            for module in holders:
-                module.build_user_source = live
-    return time.monotonic() - wall, time.process_time() - cpu
+def run_spec(job: Job, scale: Scale, smoke: bool, trace: Path | None = None,
+             memory_mb: int = 1536) -> RunSpec:
+    """A job as a plain `zuav sim` run of the study; with `trace`, its users replayed
+    from that recorded trace (`scenario.trace`)."""
+    args = zuav_args(job, scale, "{out}", smoke)
+    if trace is not None:
+        args += ["--set", f"scenario.trace={json.dumps(str(trace.resolve()))}"]
+    return RunSpec(job.name, (tuple(args),), cost=cost(job, scale), memory_mb=memory_mb)
 
 
-def warm() -> None:
-    """Pay torch's imports once per worker (an optimiser's first use imports dynamo)."""
-    import torch
+def trace_spec(job: Job, scale: Scale, smoke: bool, folder: Path,
+               memory_mb: int = 1536) -> RunSpec:
+    """The recording of `folder` (`zuav trace record`, with the job's `zuav sim` options)
+    as a run of the study, done when its trace.json says complete."""
+    from zuav.scenarios.trace import TRACE_FILE
 
-    torch.optim.RMSprop([torch.zeros(1, requires_grad=True)])
+    args = ["trace", "record", *zuav_args(job, scale, "{out}", smoke)[1:]]
+    return RunSpec(folder.name, (tuple(args),), cost=scale.episodes * scale.steps,
+                   memory_mb=memory_mb, marker=TRACE_FILE)
 
 
 def trace_dirs(jobs: list[Job], scale: Scale, out: Path, smoke: bool) -> dict[str, Path]:
@@ -359,58 +255,51 @@ def trace_dirs(jobs: list[Job], scale: Scale, out: Path, smoke: bool) -> dict[st
     return dirs
 
 
-def record_traces(jobs: list[Job], scale: Scale, out: Path, n: int, smoke: bool,
-                  dirs: dict[str, Path]) -> None:
-    """One trace per folder of `dirs`, `n` at a time (a folder already made is kept)."""
+def adopt_old_trace(folder: Path, job: Job, scale: Scale, smoke: bool) -> bool:
+    """A trace the script recorded before `zuav trace record` existed (key.txt, then one
+    .npz per episode, no trace.json): given its trace.json when every episode is there and
+    its key is the job's, so that it is kept, not recorded again."""
+    from zuav.files import write_atomic
+    from zuav.scenarios.trace import FORMAT, TRACE_FILE, made_for
+
+    if (folder / TRACE_FILE).exists() or not (folder / "key.txt").is_file():
+        return False
+    settings = settings_of(zuav_args(job, scale, folder / "unused", smoke)[1:])
+    key = source_key(settings)
+    if (folder / "key.txt").read_text().strip() != key or not all(
+            (folder / f"{ep}.npz").is_file() for ep in range(settings.run.episodes)):
+        return False
+    write_atomic(folder / TRACE_FILE, json.dumps(
+        {"status": "complete", "format": FORMAT, "key": key,
+         "episodes": settings.run.episodes, "steps": settings.run.steps,
+         "adopted": "recorded by scripts/ablation.py before zuav trace record",
+         "made_for": made_for(settings)}, indent=1) + "\n")
+    return True
+
+
+def trace_specs(jobs: list[Job], scale: Scale, smoke: bool, dirs: dict[str, Path],
+                memory_mb: int = 1536) -> list[RunSpec]:
+    """One recording per folder of `dirs` (an old script's complete trace is adopted)."""
     want: dict[Path, Job] = {}
     for j in jobs:
-        if j.name in dirs and not (dirs[j.name] / "key.txt").is_file():
+        if j.name in dirs:
             want.setdefault(dirs[j.name], j)
-    if not want:
-        return
-    print(f"simulating {len(want)} SUMO trace(s) once each", flush=True)
-    with ProcessPoolExecutor(max_workers=max(n, 1), mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(record_trace, zuav_args(j, scale, out / "unused", smoke)[1:],
-                               str(d)): d for d, j in want.items()}
-        for f in as_completed(futures):
-            wall, cpu = f.result()
-            print(f"trace {futures[f].name}: {wall:.0f} s ({cpu:.0f} CPU s)", flush=True)
+    specs = []
+    for d, j in want.items():
+        if adopt_old_trace(d, j, scale, smoke):
+            print(f"trace {d.name}: recorded by an earlier version of this script, kept",
+                  flush=True)
+        specs.append(trace_spec(j, scale, smoke, d, memory_mb))
+    return specs
 
 
-def train(jobs: list[Job], scale: Scale, runs: Path, n: int, fresh: bool,
-          smoke: bool, traces: dict[str, Path] | None = None) -> list[str]:
-    todo = []
-    for j in jobs:
-        if j.alias:
-            continue
-        path = runs / j.name
-        if fresh or not complete(path):
-            shutil.rmtree(path, ignore_errors=True)
-            todo.append(j)
-    print(f"{len(todo)} runs to train ({len(jobs)} in the ablation), {n} at a time",
-          flush=True)
-    failed, t0 = [], time.monotonic()
-    with ProcessPoolExecutor(max_workers=max(n, 1), mp_context=get_context("spawn"),
-                             initializer=warm) as pool:
-        futures = {pool.submit(run_zuav, zuav_args(j, scale, runs / j.name, smoke),
-                               str(runs / f"{j.name}.log"),
-                               str(traces[j.name]) if traces and j.name in traces
-                               else None): j for j in todo}
-        try:
-            for i, f in enumerate(as_completed(futures), 1):
-                j = futures[f]
-                try:
-                    wall, cpu = f.result()
-                    print(f"[{i}/{len(todo)}] {j.name}: {wall:.0f} s ({cpu:.0f} CPU s; "
-                          f"{time.monotonic() - t0:.0f} s in)", flush=True)
-                except RuntimeError as e:
-                    failed.append(str(e))
-                    print(f"[{i}/{len(todo)}] FAILED: {e}", flush=True)
-        except KeyboardInterrupt:
-            print("interrupted: the complete runs are kept", flush=True)
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return failed
+def run_phase(specs: list[RunSpec], out: Path, executor: study.Executor, retries: int,
+              fresh: bool, **where) -> int:
+    """One study (traces, or runs) through zuav.study; the number of runs that failed."""
+    if not specs:
+        return 0
+    done = study.run_study(specs, out, executor, retries=retries, fresh=fresh, **where)
+    return done.counts()["failed"]
 
 
 def after_range(episodes: int) -> tuple[int, int]:
@@ -488,48 +377,56 @@ def _pm(st: tuple[float, float, int], fmt: str = ".4f", k: float = 1.0) -> str:
 
 
 def measure(scale: Scale, scenarios: list[str], approaches: list[str], out: Path,
-            episodes: int, total_jobs: list[Job], n: int, live: bool) -> dict:
-    """Time one run per (scenario, approach) of `episodes` episodes at the scale, in
-    worker processes, and extrapolate the whole ablation's CPU time and wall time (with
-    the city's trace recorded once per seed unless `live`)."""
+            episodes: int, total_jobs: list[Job], executor: study.Executor, live: bool,
+            retries: int) -> dict:
+    """Time one run per (scenario, approach) of `episodes` episodes at the scale, as the
+    study runs them (zuav.study: a process per run), and extrapolate the whole ablation's
+    CPU time and wall time (with the city's trace recorded once per seed and traffic unless
+    `live`). A run's CPU time is its process's start-up (measured by a run of one step)
+    plus its episodes."""
     probe = Scale(episodes, scale.steps, scale.batch, scale.target_update, scale.train_every,
                   scale.sumo_warmup, 1)
+    root = out / "time"
+    trace = root / "traces" / "city-trace"
+    specs = []
+    if "city" in scenarios and not live:
+        specs = [trace_spec(Job("city", "paper", "hover", 0, "paper"), probe, False, trace)]
+        run_phase(specs, root, executor, retries, True, runs_dir="traces",
+                  study_file="traces.json")
+    one_step = Scale(1, 1, scale.batch, scale.target_update, scale.train_every, 0.0, 1)
+    specs = [RunSpec("start-up", (tuple(zuav_args(Job("clusters", "paper", "dacemad", 0,
+                                                      "paper"), one_step, "{out}", False)),))]
+    for sc in scenarios:
+        for ap in approaches:
+            specs.append(run_spec(Job(sc, "paper", ap, 0, "paper"), probe, False,
+                                  trace if sc == "city" and not live else None))
+    if run_phase(specs, root, executor, retries, True):
+        raise SystemExit(f"a probe failed: see {root / study.STUDY_FILE}")
+    runs = study.read_study(root)["runs"]
+    start = float(runs.pop("start-up")["cpu_s"])
     per_episode: dict[str, dict[str, float]] = {}
-    (out / "time").mkdir(parents=True, exist_ok=True)
+    for name, r in runs.items():
+        sc, _, ap, _ = name.split("-")
+        per_episode.setdefault(sc, {})[ap] = round((r["cpu_s"] - start) / episodes, 3)
+        print(f"{sc} {ap}: {per_episode[sc][ap]:.2f} CPU s per episode "
+              f"({r['seconds'] / episodes:.2f} s wall)", flush=True)
     trace_cpu = 0.0
     if "city" in scenarios and not live:
-        shutil.rmtree(out / "time" / "trace", ignore_errors=True)
-        _, cpu = record_trace(zuav_args(Job("city", "paper", "hover", 0, "paper"), probe,
-                                        out / "unused", False)[1:], str(out / "time" / "trace"))
-        trace_cpu = cpu / episodes
+        trace_cpu = study.read_study(root, "traces.json")["runs"][trace.name]["cpu_s"] / episodes
         print(f"city trace: {trace_cpu:.2f} CPU s per episode", flush=True)
-    with ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"),
-                             initializer=warm) as pool:
-        futures = {}
-        for sc in scenarios:
-            for ap in approaches:
-                j = Job(sc, "paper", ap, 0, "paper")
-                path = out / "time" / j.name
-                shutil.rmtree(path, ignore_errors=True)
-                futures[pool.submit(run_zuav, zuav_args(j, probe, path, False),
-                                    str(out / "time" / f"{j.name}.log"),
-                                    str(out / "time" / "trace")
-                                    if sc == "city" and not live else None)] = (sc, ap)
-        for f in as_completed(futures):
-            sc, ap = futures[f]
-            wall, cpu = f.result()
-            per_episode.setdefault(sc, {})[ap] = cpu / episodes
-            print(f"{sc} {ap}: {cpu / episodes:.2f} CPU s per episode "
-                  f"({wall / episodes:.2f} s wall)", flush=True)
     trained = [j for j in total_jobs if not j.alias]
-    cpu_total = sum(per_episode[j.scenario][j.approach] * scale.episodes for j in trained)
-    traces = len({j.seed for j in total_jobs if j.scenario == "city"}) if trace_cpu else 0
+    cpu_total = sum(start + per_episode[j.scenario][j.approach] * scale.episodes
+                    for j in trained)
+    traces = (len(set(trace_dirs(total_jobs, scale, out, False).values()))
+              if trace_cpu else 0)
     cpu_total += traces * trace_cpu * scale.episodes
+    n = executor.jobs or os.cpu_count() or 1
     result = {"scale": scale.__dict__, "probe_episodes": episodes,
-              "cpu_s_per_episode": per_episode, "trace_cpu_s_per_episode": trace_cpu,
+              "start_up_cpu_s": start, "cpu_s_per_episode": per_episode,
+              "trace_cpu_s_per_episode": round(trace_cpu, 3),
               "traces": traces, "runs": len(trained),
-              "cpu_s_total": round(cpu_total), f"wall_min_at_{n}_cores":
-              round(cpu_total / n / 60, 1)}
+              "cpu_s_total": round(cpu_total), "core_hours": round(cpu_total / 3600, 2),
+              f"wall_min_at_{n}_cores": round(cpu_total / n / 60, 1)}
     print(json.dumps(result, indent=1), flush=True)
     return result
 
@@ -544,14 +441,15 @@ def main() -> int:
     p.add_argument("--approaches", default=",".join(APPROACHES))
     p.add_argument("--scenarios", default=",".join(SCENARIOS))
     p.add_argument("--mechanisms", default=",".join(MECHANISMS))
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--fresh", action="store_true", help="retrain runs already complete")
     p.add_argument("--live-sumo", action="store_true",
-                   help="run SUMO in every city run instead of replaying one trace per seed")
+                   help="run SUMO in every city run instead of replaying one trace per seed "
+                        "and traffic (implied by --ray-collect: the workers share no traces)")
     p.add_argument("--time", type=int, nargs="?", const=5, default=None, metavar="EPISODES",
                    help="only measure: one run of EPISODES (default 5) episodes per scenario "
                         "and approach, and the whole ablation's time extrapolated from them")
+    study.add_arguments(p)
     a = p.parse_args()
+    executor = study.executor_from_args(p, a)
     scale = SCALES[a.scale]
     chosen = {}
     for name, text, known in (("approach", a.approaches, APPROACHES),
@@ -563,25 +461,44 @@ def main() -> int:
             p.error(f"unknown {name} {', '.join(bad) or '(none)'}; "
                     f"choose from {', '.join(known)}")
         chosen[name] = given
+    live = a.live_sumo or executor.files == "collect"
+    if live and not a.live_sumo and "city" in chosen["scenario"]:
+        print("--ray-collect: the workers share no recorded traces, so every city run "
+              "runs SUMO itself (--live-sumo)", flush=True)
     seeds = range(a.seeds if a.seeds is not None else scale.seeds)
     out = a.out or Path("results") / f"ablation-{a.scale}"
     runs = out / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
     jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds)
-    if a.time is not None:
-        res = measure(scale, chosen["scenario"], chosen["approach"], out, a.time, jobs,
-                      max(a.jobs, 1), a.live_sumo)
-        (out / "time.json").write_text(json.dumps(res, indent=1) + "\n")
-        return 0
-    print(f"ablation at scale {a.scale} ({scale}): {len(jobs)} runs, "
-          f"{sum(not j.alias for j in jobs)} to train, into {out}", flush=True)
-    t0 = time.monotonic()
-    smoke = a.scale == "smoke"
-    dirs = {} if a.live_sumo else trace_dirs(jobs, scale, out, smoke)
-    record_traces(jobs, scale, out, a.jobs, smoke, dirs)
-    failed = train(jobs, scale, runs, a.jobs, a.fresh, smoke, dirs)
+    try:
+        if a.time is not None:
+            res = measure(scale, chosen["scenario"], chosen["approach"], out, a.time, jobs,
+                          executor, live, a.retries)
+            (out / "time.json").write_text(json.dumps(res, indent=1) + "\n")
+            return 0
+        print(f"ablation at scale {a.scale} ({scale}): {len(jobs)} runs, "
+              f"{sum(not j.alias for j in jobs)} to train, into {out}", flush=True)
+        t0 = time.monotonic()
+        smoke = a.scale == "smoke"
+        dirs = {} if live else trace_dirs(jobs, scale, out, smoke)
+        failed = run_phase(trace_specs(jobs, scale, smoke, dirs, a.memory), out, executor,
+                           a.retries, False, runs_dir="traces", study_file="traces.json")
+        if failed:
+            print(f"{failed} traces failed (see {out / 'traces.json'}); not training",
+                  file=sys.stderr)
+            return 1
+        specs = [run_spec(j, scale, smoke, dirs.get(j.name), a.memory)
+                 for j in jobs if not j.alias]
+        failed = run_phase(specs, out, executor, a.retries, a.fresh)
+    except KeyboardInterrupt:
+        print(f"interrupted: the complete runs are kept; the same command continues "
+              f"({out / study.STUDY_FILE})", file=sys.stderr)
+        return 130
+    except ConnectionError as e:
+        print(f"cannot join the Ray cluster {a.ray}: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
     if failed:
-        print(f"{len(failed)} runs failed; not reporting", file=sys.stderr)
+        print(f"{failed} runs failed (see {out / study.STUDY_FILE}); not reporting",
+              file=sys.stderr)
         return 1
     md = summarise(jobs, runs, out, scale)
     (out / "scale.json").write_text(json.dumps(

@@ -1,8 +1,11 @@
-"""scripts/ablation.py: the plan of variants, every variant's settings valid, and a smoke
-run end to end (train, report, summary)."""
+"""scripts/ablation.py: the plan of variants, every variant's settings valid, a smoke run
+end to end (train, report, summary) and one in the city (traces recorded by the study and
+replayed, resumed), and a recorded trace (`zuav trace record`, `scenario.trace`) giving
+the live run's episodes bit for bit."""
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import importlib.util
 import json
@@ -90,28 +93,99 @@ def test_ablation_smoke_trains_reports_and_summarises(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_ablation_city_smoke_records_traces_replays_them_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "abl"
+    args = [sys.executable, str(SCRIPT), "--scale", "smoke", "--out", str(out), "--scenarios",
+            "city", "--approaches", "dacemad", "--mechanisms", "", "--jobs", "2"]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # One trace per preset (the authors' city is replayed and scaled), recorded by the
+    # study (traces.json), and each run replays its own.
+    traces = json.loads((out / "traces.json").read_text())
+    assert traces["status"] == "complete" and traces["counts"]["done"] == 2, traces
+    runs = json.loads((out / "study.json").read_text())
+    assert runs["status"] == "complete" and set(runs["runs"]) == {
+        "city-paper-dacemad-s0", "city-authors-dacemad-s0"}, runs
+    used = set()
+    for name in runs["runs"]:
+        config = (out / "runs" / name / "config.toml").read_text()
+        trace = next(x for x in config.splitlines() if x.startswith("trace = "))
+        used.add(Path(json.loads(trace.split("= ", 1)[1])).name)
+        assert len((out / "runs" / name / "episodes.jsonl").read_text().splitlines()) == 2
+    assert used == set(traces["runs"]) and len(used) == 2
+    assert "| authors | DACEMAD-DDQN |" in (out / "ablation.md").read_text()
+    # Again: every trace and run kept, nothing recorded or trained twice.
+    stamp = (out / "runs" / "city-paper-dacemad-s0" / "episodes.jsonl").stat().st_mtime_ns
+    r = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2 runs (2 done before, kept), 0 to run" in r.stdout, r.stdout
+    assert json.loads((out / "traces.json").read_text())["counts"]["kept"] == 2
+    assert (out / "runs" / "city-paper-dacemad-s0" / "episodes.jsonl").stat().st_mtime_ns \
+        == stamp
+
+
+def zuav(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "zuav", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["paper", "authors"])
 def test_a_recorded_city_trace_gives_the_same_run_as_live_sumo(tmp_path: Path,
                                                                preset: str) -> None:
+    from zuav import study
+
     ab = load_script()
     scale = ab.SCALES["smoke"]
     job = ab.Job("city", preset, "dacemad", 0, preset)
-    ab.record_trace(ab.zuav_args(job, scale, tmp_path / "unused", True)[1:],
-                    str(tmp_path / "trace"))
-    assert sorted(p.name for p in (tmp_path / "trace").iterdir()) == ["0.npz", "1.npz", "key.txt"]
-    ab.run_zuav(ab.zuav_args(job, scale, tmp_path / "live", True), str(tmp_path / "l.log"))
-    ab.run_zuav(ab.zuav_args(job, scale, tmp_path / "replay", True), str(tmp_path / "r.log"),
-                str(tmp_path / "trace"))
+    trace = tmp_path / "trace"
+    # Recorded as the ablation records it (`zuav trace record`, the run's sim options).
+    study.execute(ab.trace_spec(job, scale, True, trace), trace, tmp_path / "t.log")
+    assert sorted(p.name for p in trace.iterdir()) == ["0.npz", "1.npz", "trace.json"]
+    study.execute(ab.run_spec(job, scale, True), tmp_path / "live", tmp_path / "l.log")
+    study.execute(ab.run_spec(job, scale, True, trace), tmp_path / "replay",
+                  tmp_path / "r.log")
     for name in ("episodes.jsonl", "trajectory.csv.gz", "steps.csv.gz"):
         live, replay = ((tmp_path / d / name).read_bytes() for d in ("live", "replay"))
         if name.endswith(".gz"):  # the gzip header holds a time stamp
             live, replay = gzip.decompress(live), gzip.decompress(replay)
         assert live and live == replay, name
-    # A trace is refused for a run whose traffic would differ (another seed here).
-    other = ab.Job("city", preset, "dacemad", 1, preset)
-    with pytest.raises(RuntimeError, match="made for other scenario settings"):
-        ab.run_zuav(ab.zuav_args(other, scale, tmp_path / "other", True),
-                    str(tmp_path / "o.log"), str(tmp_path / "trace"))
+    if preset == "authors":
+        return
+    # A trace is refused, in one line and before any run directory exists, for a run
+    # whose traffic would differ (another seed here) or that is longer.
+    other = ab.zuav_args(ab.Job("city", preset, "dacemad", 1, preset), scale,
+                         tmp_path / "other", True)
+    r = zuav(*other, "--set", f"scenario.trace={trace}")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == (
+        f"zuav: error: scenario.trace {trace} was made for other scenario settings: "
+        "run.seed 0 there, 1 in this run")
+    assert not (tmp_path / "other").exists()
+    longer = ab.zuav_args(job, dataclasses.replace(scale, episodes=3),
+                          tmp_path / "longer", True)
+    r = zuav(*longer, "--set", f"scenario.trace={trace}")
+    assert r.returncode == 2 and "holds 2 episodes, the run has 3" in r.stderr, r.stderr
+    # A trace of the script before `zuav trace record` (key.txt, no trace.json) is
+    # adopted: it serves the run it was made for, and no other.
+    from zuav.errors import InputError
+    from zuav.scenarios import trace as tr
+
+    old = tmp_path / "old"
+    old.mkdir()
+    for ep in (0, 1):
+        (old / f"{ep}.npz").write_bytes((trace / f"{ep}.npz").read_bytes())
+    (old / "key.txt").write_text(json.loads((trace / "trace.json").read_text())["key"] + "\n")
+    with pytest.raises(InputError, match="not a recorded trace"):
+        tr.check(old, ab.settings_of(ab.zuav_args(job, scale, tmp_path / "x", True)[1:]))
+    assert ab.adopt_old_trace(old, job, scale, True)
+    assert not ab.adopt_old_trace(old, job, scale, True)  # once
+    tr.check(old, ab.settings_of(ab.zuav_args(job, scale, tmp_path / "x", True)[1:]))
+    with pytest.raises(InputError, match="run.seed 0 there, 1 in this run"):
+        tr.check(old, ab.settings_of(other[1:]))
+    (old / "trace.json").unlink()
+    (old / "1.npz").unlink()  # cut short: recorded again, not adopted
+    assert not ab.adopt_old_trace(old, job, scale, True)
 
 
 def test_trace_folders_are_one_per_seed_and_traffic() -> None:

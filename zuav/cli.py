@@ -299,6 +299,31 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     echo_summary(path, lines)
 
 
+@cli.group(cls=click.Group, context_settings={"help_option_names": HELP_OPTIONS})
+def trace() -> None:
+    """Record a scenario's users once, to replay them in many runs (scenario.trace)."""
+
+
+@trace.command("record", context_settings={"help_option_names": HELP_OPTIONS})
+@run_options
+@click.option("--quiet", is_flag=True, help="No line per episode.")
+@user_errors
+def trace_record(out: str | None, quiet: bool, **opts: Any) -> None:
+    """Simulate the users of the run these options describe (the options of `zuav sim`)
+    once, every tick of every episode, into the new directory --out. A run with the same
+    scenario settings, seed, steps and area and `--set scenario.trace=DIR` replays them:
+    the same users, so the same episodes.jsonl as with the live scenario."""
+    from zuav.scenarios.trace import record
+
+    if out is None:
+        raise UserError("--out DIR is required: the directory the trace goes into")
+    settings = resolve_settings(**opts)
+    info = record(settings, out, None if quiet else lambda m: click.echo(m, err=True))
+    click.echo(f"{Path(out).resolve()}: trace of {plural(info['episodes'], 'episode')} x "
+               f"{info['steps']} steps, {info['users_per_tick']:g} users per tick, "
+               f"{info['seconds']:.0f} s")
+
+
 def start_live(address: str | None, settings: Settings) -> tuple[Any, Any]:
     """(sink, watch) of `--live`, or (None, None) without it."""
     if address is None:

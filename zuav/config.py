@@ -176,6 +176,10 @@ class ScenarioSettings:
                   "world.width x world.height)")
     window: list = _f([], "SUMO area: [x0, y0, x1, y1] in network coordinates, a part of a "
                       "large network; empty = the whole bounding box")
+    trace: str = _f("", "a recorded trace of this scenario (a directory `zuav trace record` "
+                    "wrote) to replay instead of running it: the same users at every tick, "
+                    "bit for bit, without SUMO; it must have been recorded with the same "
+                    "scenario settings, seed, steps, dt and area. Empty = run the scenario")
 
 
 @dataclass

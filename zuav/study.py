@@ -17,9 +17,10 @@ this module only executes. Layout under the study's directory ROOT:
     ROOT/study.json          the study's progress: every run's status and attempts,
                              done / running / failed counts and the ETA
 
-A run is done when every `outputs` directory under its run directory holds a run.json
-that says "complete"; such a run is kept when the study starts again (a killed study
-reruns only the rest). A run that is not done is started over from an empty directory.
+(`run_study` takes other names for runs/ and study.json.) A run is done when every
+`outputs` directory under its run directory holds a run.json (or the spec's `marker`
+file) that says "complete"; such a run is kept when the study starts again (a killed
+study reruns only the rest). A run that is not done is started over from an empty directory.
 A run whose commands fail, or whose process or Ray worker dies, is tried again up to
 `retries` more times, and each attempt's error is kept in study.json.
 
@@ -70,29 +71,31 @@ FILES = ("shared", "collect")
 class RunSpec:
     """One run of a study: `commands` are `zuav` argument lists, run in order, in which
     "{out}" stands for the run's directory; `outputs` are the directories (relative to
-    it) whose run.json must say complete; `cost` weighs the run in the ETA (e.g. its
-    steps); `memory_mb` is what a Ray task asks for."""
+    it) whose `marker` file (run.json of a run; trace.json of a recorded trace) must say
+    complete; `cost` weighs the run in the ETA (e.g. its steps); `memory_mb` is what a
+    Ray task asks for."""
 
     name: str
     commands: tuple[tuple[str, ...], ...]
     outputs: tuple[str, ...] = (".",)
     cost: float = 1.0
     memory_mb: int = 1024
+    marker: str = "run.json"
 
 
 class RunFailed(RuntimeError):
     """A run's command exited with an error (or the run did not complete)."""
 
 
-def complete(path: Path) -> bool:
+def complete(path: Path, marker: str = "run.json") -> bool:
     try:
-        return json.loads((path / "run.json").read_text()).get("status") == "complete"
+        return json.loads((path / marker).read_text()).get("status") == "complete"
     except (OSError, ValueError, AttributeError):
         return False
 
 
 def is_done(spec: RunSpec, run: Path) -> bool:
-    return all(complete(run / o) for o in spec.outputs)
+    return all(complete(run / o, spec.marker) for o in spec.outputs)
 
 
 # --- executing one run (in the driver's pool, or in a Ray worker) -------------------------
@@ -296,13 +299,14 @@ class Study:
     """The study's state, as study.json says it."""
 
     def __init__(self, specs: Sequence[RunSpec], root: Path, executor: Executor,
-                 retries: int) -> None:
+                 retries: int, runs_dir: str = "runs", study_file: str = STUDY_FILE) -> None:
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
             raise ValueError("run names must be unique in a study")
         self.specs = {s.name: s for s in specs}
         self.root = root
-        self.runs = root / "runs"
+        self.runs = root / runs_dir
+        self.file = root / study_file
         self.executor = executor
         self.retries = retries
         self.t0 = time.time()
@@ -344,20 +348,23 @@ class Study:
                "counts": self.counts(), "eta_s": None if eta is None else round(eta),
                "core_hours": round(cpu / 3600, 3),
                "runs": self.state}
-        write_atomic(self.root / STUDY_FILE, json.dumps(doc, indent=1) + "\n")
+        write_atomic(self.file, json.dumps(doc, indent=1) + "\n")
 
 
 def run_study(specs: Sequence[RunSpec], root: Path, executor: Executor, *, retries: int = 2,
               fresh: bool = False, say: Callable[[str], None] | None = None,
-              heartbeat: float = 60.0) -> Study:
+              heartbeat: float = 60.0, runs_dir: str = "runs",
+              study_file: str = STUDY_FILE) -> Study:
     """Executes the runs not done yet; returns the study (its `counts()["failed"]` is the
     number of runs that failed `retries` + 1 times). Ctrl-C stops the runs in flight,
-    records the study as interrupted, and raises KeyboardInterrupt."""
+    records the study as interrupted, and raises KeyboardInterrupt. The runs go into
+    ROOT/`runs_dir`/, the progress into ROOT/`study_file` (a study in two phases, such as
+    traces recorded before the runs that replay them, gives each its own)."""
     say = say or (lambda m: print(m, flush=True))
-    study = Study(specs, root, executor, retries)
+    study = Study(specs, root, executor, retries, runs_dir, study_file)
     queue: deque[RunSpec] = deque()
     try:  # a kept run keeps what the last study file said of it (attempts, CPU time)
-        before = read_study(root).get("runs", {})
+        before = read_study(root, study_file).get("runs", {})
     except (OSError, ValueError, AttributeError):
         before = {}
     for spec in specs:
@@ -374,7 +381,7 @@ def run_study(specs: Sequence[RunSpec], root: Path, executor: Executor, *, retri
         study.runs.mkdir(parents=True, exist_ok=True)
         c = study.counts()
         say(f"{len(specs)} runs ({c['kept']} done before, kept), {len(queue)} to run on "
-            f"{executor.describe()}; progress in {root / STUDY_FILE}")
+            f"{executor.describe()}; progress in {study.file}")
         study.write()
         last_say = time.monotonic()
         while queue or inflight:
@@ -403,7 +410,7 @@ def run_study(specs: Sequence[RunSpec], root: Path, executor: Executor, *, retri
                         _unpack(archive, study.runs, spec.name)
                     if not is_done(spec, study.runs / spec.name):
                         raise RunFailed(
-                            f"finished on {info.get('host')}, but its run.json is not "
+                            f"finished on {info.get('host')}, but its {spec.marker} is not "
                             f"complete under {study.runs / spec.name}: is the study's "
                             "directory on a filesystem the workers share? (else --ray-collect)")
                 except Exception as e:  # noqa: BLE001 - every failure is an attempt's
@@ -449,8 +456,8 @@ def run_study(specs: Sequence[RunSpec], root: Path, executor: Executor, *, retri
         executor.stop()
 
 
-def read_study(root: Path) -> dict[str, Any]:
-    return json.loads((root / STUDY_FILE).read_text())
+def read_study(root: Path, study_file: str = STUDY_FILE) -> dict[str, Any]:
+    return json.loads((root / study_file).read_text())
 
 
 # --- the options every study script shares ------------------------------------------------

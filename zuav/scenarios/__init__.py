@@ -1,4 +1,5 @@
-"""Scenarios: where a world's users come from (static layouts, a CSV file, SUMO).
+"""Scenarios: where a world's users come from (static layouts, a CSV file, SUMO, a
+recorded trace of any of them: `zuav.scenarios.trace`).
 
 Which builder serves which `scenario.name` is `zuav.registry.SCENARIOS`.
 """
@@ -12,7 +13,12 @@ from zuav.scenarios import static
 
 
 def build_user_source(settings: Settings) -> UserSource:
-    """The user source the settings name. Raises ZuavError for unusable input."""
+    """The user source the settings name (a recorded trace of it when `scenario.trace`
+    is set). Raises ZuavError for unusable input."""
+    if settings.scenario.trace:
+        from zuav.scenarios.trace import replay
+
+        return replay(settings)
     entry = registry.SCENARIOS.get(settings.scenario.name)
     if entry is None:  # pragma: no cover - Settings.validate checks
         raise AssertionError(f"unvalidated scenario {settings.scenario.name!r}")
