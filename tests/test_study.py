@@ -9,6 +9,7 @@ import gzip
 import json
 import os
 import re
+import secrets
 import shutil
 import signal
 import socket
@@ -76,18 +77,28 @@ def end_session(sid: int) -> None:
     psutil.wait_procs(alive, timeout=10)
 
 
+RAY_ENV: dict[str, str] = {}
+"""What the test cluster's head and its drivers share: its authentication token's file."""
+
+
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[str]:
-    """A Ray head of 2 CPUs, no dashboard, a small object store; its address."""
+    """A Ray head of 2 CPUs on loopback, no dashboard, a small object store, and token
+    authentication (Ray's default since 2.6x) with a token of its own; its address."""
     tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths
+    token = Path(tmp) / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    RAY_ENV.update(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN_PATH=str(token))
     port = free_port()
     head = subprocess.Popen(
         [str(RAY), "start", "--head", "--num-cpus=2", "--num-gpus=0",
+         "--node-ip-address=127.0.0.1",
          "--memory=4000000000", "--object-store-memory=100000000",
          "--include-dashboard=false", "--disable-usage-stats", f"--port={port}",
          f"--dashboard-agent-listen-port={free_port()}", f"--temp-dir={tmp}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True, env=dict(os.environ, RAY_USAGE_STATS_ENABLED="0"))
+        start_new_session=True, env=dict(os.environ, RAY_USAGE_STATS_ENABLED="0", **RAY_ENV))
     try:
         out, _ = head.communicate(timeout=240)
         assert head.returncode == 0, out
@@ -99,13 +110,14 @@ def ray_cluster() -> Iterator[str]:
             head.kill()
         end_session(head.pid)
         assert not session_members(head.pid), "a Ray process outlived the test"
+        RAY_ENV.clear()
         shutil.rmtree(tmp, ignore_errors=True)
 
 
 def driver(out: Path, *args: str) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, str(DRIVER), "--out", str(out), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env=dict(os.environ, **RAY_ENV))
 
 
 def finish(p: subprocess.Popen[str], timeout: float = 900) -> str:
@@ -159,6 +171,19 @@ def test_ray_study_gives_the_local_pool_s_runs(tmp_path: Path, ray_cluster: str)
     # The seeds differ, so the runs do: the comparison above is not of four copies.
     assert ((local / "runs/run0/episodes.jsonl").read_bytes()
             != (local / "runs/run1/episodes.jsonl").read_bytes())
+    # `zuav report` over either study's output: the same figures and report.md, byte for
+    # byte (run directories named relative to the study, as report.md shows them).
+    for root in (local, cluster):
+        r = subprocess.run([sys.executable, "-m", "zuav", "report",
+                            *(f"runs/run{i}" for i in range(4)), "--out", "report"],
+                           cwd=root, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and "for 4 run(s)" in r.stdout, r.stdout + r.stderr
+    made = sorted(p.name for p in (local / "report").iterdir())
+    assert "report.md" in made and "cdr_episodes.png" in made
+    assert made == sorted(p.name for p in (cluster / "report").iterdir())
+    for name in made:
+        assert ((local / "report" / name).read_bytes()
+                == (cluster / "report" / name).read_bytes()), name
 
 
 def test_a_killed_ray_worker_s_run_is_retried(tmp_path: Path, ray_cluster: str) -> None:
