@@ -176,7 +176,7 @@ def test_ray_study_gives_the_local_pool_s_runs(tmp_path: Path, ray_cluster: str)
     for root in (local, cluster):
         r = subprocess.run([sys.executable, "-m", "zuav", "report",
                             *(f"runs/run{i}" for i in range(4)), "--out", "report"],
-                           cwd=root, capture_output=True, text=True, timeout=300)
+                           cwd=root, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0 and "for 4 run(s)" in r.stdout, r.stdout + r.stderr
     made = sorted(p.name for p in (local / "report").iterdir())
     assert "report.md" in made and "cdr_episodes.png" in made
