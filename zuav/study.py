@@ -8,8 +8,8 @@ and its progress in study.json.
     run_study(specs, Path("results/quick"), Executor(jobs=2))        # local pool
     run_study(specs, Path("results/paper"), Executor(ray="auto"))    # a Ray cluster
 
-What a study is made of (the runs, their settings) is the caller's (scripts/reproduce.py);
-this module only executes. Layout under the study's directory ROOT:
+What a study is made of (the runs, their settings) is the caller's (scripts/reproduce.py,
+scripts/ablation.py); this module only executes. Layout under the study's directory ROOT:
 
     ROOT/runs/<name>/        a run directory (`zuav sim --out`), and whatever else the
                              run's commands write into it (`zuav eval` writes eval/)
@@ -32,7 +32,7 @@ archive (`files="collect"`). Ray is imported only when it is asked for (`zuav[cl
 
 Length: over 400 lines because the two executors (a local pool, Ray tasks) and the
 study's bookkeeping (retries, kept runs, study.json, the ETA) are one job, the run of a
-study, tested together; the study's contents stay in scripts/reproduce.py.
+study, tested together; the study's contents stay in the scripts.
 """
 
 from __future__ import annotations
