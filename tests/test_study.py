@@ -83,8 +83,9 @@ RAY_ENV: dict[str, str] = {}
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[str]:
-    """A Ray head of 2 CPUs on loopback, no dashboard, a small object store, and token
-    authentication (Ray's default since 2.6x) with a token of its own; its address."""
+    """A Ray head of 2 CPUs, no dashboard, a small object store, and token authentication
+    (Ray's default since 2.6x) with a token of its own; its address. (Ray binds the node's
+    routable address whatever --node-ip-address says: 127.0.0.1 is replaced by it.)"""
     tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths
     token = Path(tmp) / "auth_token"
     token.write_text(secrets.token_hex(32))
@@ -93,7 +94,6 @@ def ray_cluster() -> Iterator[str]:
     port = free_port()
     head = subprocess.Popen(
         [str(RAY), "start", "--head", "--num-cpus=2", "--num-gpus=0",
-         "--node-ip-address=127.0.0.1",
          "--memory=4000000000", "--object-store-memory=100000000",
          "--include-dashboard=false", "--disable-usage-stats", f"--port={port}",
          f"--dashboard-agent-listen-port={free_port()}", f"--temp-dir={tmp}"],
