@@ -315,6 +315,7 @@ def start_live(address: str | None, settings: Settings) -> tuple[Any, Any]:
 
 zenoh_config_option = click.option(
     "--zenoh-config", type=click.Path(dir_okay=False), metavar="FILE.json5",
+    envvar="ZUAV_ZENOH_CONFIG", show_envvar=True,
     help="Zenoh config file to start from (TLS, access control; see deploy/).")
 
 
@@ -324,8 +325,11 @@ def mesh_options(fn: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--connect", multiple=True, metavar="ENDPOINT",
                      help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)."),
         click.option("--listen", multiple=True, metavar="ENDPOINT",
-                     help="Endpoint to listen on for direct peer links "
-                          "(default tcp/127.0.0.1:0: loopback, any free port)."),
+                     envvar="ZUAV_LISTEN", show_envvar=True,
+                     help="Endpoint to listen on for direct peer links (repeatable; "
+                          "default tcp/127.0.0.1:0: loopback, any free port; the "
+                          "processes `zuav up --listen-host` starts get it from "
+                          "ZUAV_LISTEN)."),
         click.option("--lease-ms", type=click.IntRange(100, 60000), default=1000,
                      show_default=True,
                      help="Zenoh lease: a frozen process is declared dead after about this."),
@@ -390,8 +394,14 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
 @click.option("--port", type=click.IntRange(1, 65535),
               help="Router port (default: any free port).")
 @click.option("--listen-host", default="127.0.0.1", show_default=True,
-              help="Address the router listens on; 0.0.0.0 (or an interface's address) "
-                   "lets processes on other machines join.")
+              help="Address every process started here listens on (the router on "
+                   "--port); 0.0.0.0 (or an interface's address) lets processes on "
+                   "other machines join (deploy/README.md).")
+@click.option("--protocol", type=click.Choice(["tcp", "tls"]), default="tcp",
+              show_default=True,
+              help="Link protocol of every process started here; tls needs a "
+                   "--zenoh-config with this host's certificates (deploy/make-certs.sh).")
+@zenoh_config_option
 @click.option("--local-agents", callback=uav_list, metavar="IDS",
               help="UAVs whose agents run on this machine, e.g. 0-4 (default: all); "
                    "the others join with `zuav agent` from other machines.")
@@ -403,7 +413,8 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
               help="No progress bar and no phases: the run's first and last lines only.")
 @live_option
 @user_errors
-def up(out: str | None, port: int | None, listen_host: str, local_agents: list[int] | None,
+def up(out: str | None, port: int | None, listen_host: str, protocol: str,
+       zenoh_config: str | None, local_agents: list[int] | None,
        resume_dir: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     """Run everything on this machine: a router, a supervisor, the env and one agent
     process per UAV, talking over Zenoh. Takes every option `zuav sim` takes and
@@ -438,7 +449,18 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
     n = settings.world.uavs
     if local_agents is not None and any(u >= n for u in local_agents):
         raise UserError(f"--local-agents names a UAV outside the fleet of {n} (0-{n - 1})")
-    port = port or launcher.free_port(listen_host)
+    if protocol == "tls" and zenoh_config is None:
+        raise UserError("--protocol tls needs --zenoh-config FILE with this host's "
+                        "certificates (deploy/make-certs.sh makes one per host)")
+    if zenoh_config is not None:
+        from zuav.mesh.session import make_config
+
+        try:  # a bad file is bad input: nothing starts
+            make_config("router", base_file=zenoh_config, listen=[])
+        except ValueError as e:
+            raise UserError(str(e)) from None
+    layout = launcher.Layout.make(listen_host, port, protocol=protocol,
+                                  zenoh_config=zenoh_config)
     from zuav.files import describe_os_error, is_storage_error
 
     try:
@@ -459,12 +481,14 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
           "episodes)", quiet)
     remote = sorted(set(range(n)) - set(range(n) if local_agents is None else local_agents))
     if remote:
-        click.echo(f"waiting for UAVs {remote} to join, e.g. on another machine:\n"
-                   f"  zuav agent --run {run_id} --uav {remote[0]} "
-                   f"--connect tcp/<this host>:{port} --listen tcp/0.0.0.0:0", err=True)
-    rc = launcher.up(path, port=port, lease_ms=settings.mesh.lease_ms, progress=not quiet,
-                     listen_host=listen_host, local_agents=local_agents,
-                     first_episode=first_episode, live=live)
+        host = layout.listen_host if layout.listen_host not in ("0.0.0.0", "::") \
+            else launcher.HOST_PLACEHOLDER
+        click.echo(f"waiting for UAVs {', '.join(map(str, remote))} to join: on the other "
+                   "host, one command per UAV (deploy/README.md), e.g.\n  "
+                   + launcher.remote_command(run_id, remote[0], layout, host), err=True)
+    rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
+                     local_agents=local_agents, first_episode=first_episode, live=live,
+                     layout=layout)
     _, meta = read_run(path)
     if rc != 0 or meta.get("status") != "complete":
         click.echo(f"{path}: run {meta.get('status')} (exit code {rc})", err=True)

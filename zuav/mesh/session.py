@@ -18,8 +18,12 @@ tokens).
 Topology: a run has one router (any session opened with ``mode="router"`` is a full
 router, no zenohd needed); the other processes are peers that ``connect`` to it and
 learn each other's locators through gossip, then connect directly (a full mesh).
-Peers must listen on an address the others can reach for that (e.g.
-``tcp/127.0.0.1:0`` on one host). Multicast scouting is off unless asked for.
+Peers must listen on an address the others can reach for that (``tcp/127.0.0.1:0`` on
+one host; ``tcp/0.0.0.0:0`` or the host's address across hosts: `zuav up
+--listen-host` gives it to every process it starts, see docs/architecture.md).
+Multicast scouting is off unless asked for. A lost link is dialled again at least every
+`RECONNECT_MAX_MS` (Zenoh's default backs off to 4 s), so that a host whose link was cut
+rejoins soon after the link is back.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ __all__ = [
     "Endpoint",
     "check_endpoint",
     "close_session",
+    "local_endpoint",
     "make_config",
     "parse_endpoint",
 ]
@@ -141,11 +146,24 @@ def check_endpoint(text: str, *, listen: bool = False) -> str:
     return str(parse_endpoint(text, listen=listen))
 
 
+_WILDCARDS = {"0.0.0.0": "127.0.0.1", "::": "::1"}
+
+
+def local_endpoint(text: str) -> str:
+    """The endpoint a process on this host connects to for listen endpoint `text`: a
+    wildcard address (``0.0.0.0``, ``[::]``) becomes loopback, anything else stays."""
+    e = parse_endpoint(text, listen=True)
+    host = _WILDCARDS.get(e.host, e.host)
+    return str(Endpoint(e.proto, host, e.port, e.suffix))
+
+
 # -- configuration ---------------------------------------------------------------------
 
 _GOSSIP_TARGET = {"router": ["router", "peer"], "peer": ["router", "peer"]}
 _GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router", "peer"]}
 _GOSSIP_STRATEGY = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+RECONNECT_MAX_MS = 1000
+"""The longest pause between two attempts to dial a lost ``connect`` endpoint again."""
 
 
 def make_config(
@@ -215,6 +233,8 @@ def make_config(
         ("scouting/multicast/enabled", bool(multicast_scouting)),
         ("transport/link/tx/lease", lease_ms),
         ("scouting/gossip/enabled", bool(gossip)),
+        ("connect/retry", {"period_init_ms": min(500, RECONNECT_MAX_MS),
+                           "period_max_ms": RECONNECT_MAX_MS, "period_increase_factor": 2}),
         # Zenoh's shared-memory transport only takes messages over 3 KiB; zuav's are a
         # few hundred bytes. Left on, every pair of local peers negotiates it and each
         # process runs its watchdog threads (about 0.1 ms of CPU per process per tick).

@@ -33,6 +33,7 @@ wait with its fetches) and the tick loop share one agent's state under one lock.
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -66,6 +67,12 @@ DONE_GRACE_S = 15.0
 collection must not keep it forever)."""
 DONE_POLL_S = 0.5
 """After `done`, how often the agent looks whether it may leave."""
+ENV_GONE_S = 15.0
+"""An agent whose env has been unreachable this long (its liveliness token gone: the
+run ended or failed, or this host is cut off) leaves with a one-line message: longer
+than a link cut the run rides out (a few seconds), bounded for a run that is over."""
+ENV_POLL_S = 0.5
+"""How often an agent waiting for its next Obs looks whether its env is still there."""
 
 
 def cell_size(settings: Settings) -> float:
@@ -104,6 +111,9 @@ class AgentNode(Node):
         self.cell_centres: tuple[tuple[int, int], ...] = ()
         self.beacon_pubs: dict[tuple[int, int], Any] = {}
         self.done_episode: int | None = None
+        self.env_gone_since: float | None = time.monotonic()
+        """When the env's token went (at start: not seen yet); None while it is up."""
+        self.env_seen = False
         self.processed: tuple[int, int, bool] = (-1, -1, False)
         self.episode = -1
         # One update at a time runs on this thread while the node handles the next tick's
@@ -133,6 +143,7 @@ class AgentNode(Node):
         self.stats_pub = self.publisher(keys.agent_stats(run, self.uav))
         self.subscribe(keys.obs(run, self.uav), self.on_obs)
         self.subscribe(keys.control(run), self.on_control)
+        self.watch_liveliness(keys.alive(run, "env"), self.on_env_alive)
         self.queryable(keys.agent_state(run, self.uav), self.on_state_query)
         if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), self.on_alive)
@@ -293,6 +304,29 @@ class AgentNode(Node):
                     self.dead_peers.add(uav)
                     self.missing.discard(uav)  # no longer waited for
 
+    def on_env_alive(self, sample: Any) -> None:
+        up = sample.kind == zenoh.SampleKind.PUT
+        self.env_seen |= up
+        self.env_gone_since = None if up else (self.env_gone_since or time.monotonic())
+
+    def env_lost(self) -> str | None:
+        """Why to leave a run whose env is gone, if it has been too long; None if not.
+        Before the env is first seen the bound is the run's start timeout (the env
+        waits that long for its agents), after that `ENV_GONE_S`."""
+        since = self.env_gone_since
+        if since is None or self.done_episode is not None:
+            return None
+        never = not self.env_seen
+        bound = max(self.settings.mesh.start_timeout_s, ENV_GONE_S) if never else ENV_GONE_S
+        gone = time.monotonic() - since
+        if gone < bound:
+            return None
+        if never:
+            return (f"no env of run {self.run!r} within {gone:.0f} s (has it started? "
+                    "is the --connect endpoint right?)")
+        return (f"the env of run {self.run!r} has been unreachable for {gone:.0f} s: the "
+                "run ended or failed, or this host is cut off from it")
+
     def on_control(self, sample: Any) -> None:
         c = self.decode(sample, Control)
         if c is not None and c.command in ("done", "stop"):
@@ -353,9 +387,13 @@ class AgentNode(Node):
     def main(self) -> int:
         while not self.finished():
             self.pump(lambda: bool(self.pending) or self.finished(),
-                      timeout=None if self.done_episode is None else DONE_POLL_S)
+                      timeout=ENV_POLL_S if self.done_episode is None else DONE_POLL_S)
             if self.stop_requested.is_set():
                 return 130
+            lost = None if self.pending else self.env_lost()
+            if lost is not None:
+                print(f"zuav agent {self.uav}: {lost}; leaving", file=sys.stderr, flush=True)
+                return 1
             while self.pending:
                 self.step(self.pending.pop(0))
         return 0

@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from zuav.mesh.session import local_endpoint
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.procgroup import Adopted, Child, node_pids
 from zuav.runlog import RunDir
@@ -106,7 +107,7 @@ class Children:
 
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
-        connect = [self.connect, *([self.env_listen] if self.env_listen else [])]
+        connect = [self.connect, *([local_endpoint(self.env_listen)] if self.env_listen else [])]
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
                            *(["--restore"] if restore else []))
         self.agents[j] = self._popen(f"agent-{j}", cmd)

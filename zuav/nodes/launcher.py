@@ -22,10 +22,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
+from zuav.mesh.session import local_endpoint, parse_endpoint
 from zuav.nodes.procgroup import become_subreaper, end_group, group_members, reap_orphans
 
 MAX_SUPERVISOR_RESTARTS = 3
@@ -44,7 +46,8 @@ WAIT_POLL_S = 0.2
 
 
 def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
 
@@ -87,28 +90,129 @@ def how(rc: int) -> str:
     return f"exit code {rc}"
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Where the processes `up` starts listen and connect.
+
+    Every process listens on `listen_host` (the router on `port`, the env on `env_port`,
+    the others on a port the OS picks), so that a process on another host can open a
+    direct link to any of them: the mesh is a full mesh of peers, and a peer links to
+    another only if one of the two can dial the other (docs/architecture.md). The
+    processes started here connect over loopback when `listen_host` is a wildcard
+    (0.0.0.0), else to `listen_host` itself. `protocol` is tcp or tls (with a
+    `zenoh_config` that holds the certificates); `zenoh_config` reaches every process.
+    """
+
+    listen_host: str = "127.0.0.1"
+    port: int = 0
+    env_port: int = 0
+    protocol: str = "tcp"
+    zenoh_config: str | None = None
+
+    @classmethod
+    def make(cls, listen_host: str = "127.0.0.1", port: int | None = None,
+             env_port: int | None = None, protocol: str = "tcp",
+             zenoh_config: str | None = None) -> Layout:
+        """Free ports for those not given; ZuavError for an address zuav cannot use."""
+        if protocol not in PROTOCOLS:
+            raise ZuavError(f"--protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+        host = listen_host.strip("[]")
+        try:
+            parse_endpoint(f"tcp/{'[' + host + ']' if ':' in host else host}:1")
+            bind = free_port(host)
+        except (ValueError, OSError) as e:
+            raise ZuavError(f"--listen-host {listen_host}: cannot listen there ({e})") from None
+        path = None if zenoh_config is None else str(Path(zenoh_config).resolve())
+        return cls(host, port or bind, env_port or free_port(host), protocol, path)
+
+    def _ep(self, host: str, port: int) -> str:
+        return f"{self.protocol}/{'[' + host + ']' if ':' in host else host}:{port}"
+
+    @property
+    def router_listen(self) -> str:
+        return self._ep(self.listen_host, self.port)
+
+    @property
+    def env_listen(self) -> str:
+        return self._ep(self.listen_host, self.env_port)
+
+    @property
+    def router_local(self) -> str:
+        """The router's endpoint for a process on this host."""
+        return local_endpoint(self.router_listen)
+
+    @property
+    def env_local(self) -> str:
+        return local_endpoint(self.env_listen)
+
+    def remote_connect(self, host: str) -> list[str]:
+        """What a process on another host connects to, if this host is `host` there: the
+        router, and the env (so that it finds the run when the router is gone)."""
+        return [self._ep(host, self.port), self._ep(host, self.env_port)]
+
+    def child_env(self) -> dict[str, str]:
+        """The environment of every process started here: each node command reads its
+        default --listen and --zenoh-config from it (ZUAV_LISTEN, ZUAV_ZENOH_CONFIG)."""
+        env = {k: v for k, v in os.environ.items() if k not in NODE_ENV}
+        env["ZUAV_LISTEN"] = self._ep(self.listen_host, 0)
+        if self.zenoh_config is not None:
+            env["ZUAV_ZENOH_CONFIG"] = self.zenoh_config
+        return env
+
+
+PROTOCOLS = ("tcp", "tls")
+"""The link protocols `zuav up` can listen on."""
+NODE_ENV = ("ZUAV_LISTEN", "ZUAV_ZENOH_CONFIG")
+"""The environment variables node commands read their default mesh options from."""
+CREDENTIALS_HOOK: list[Callable[[int], list[str]]] = []
+"""Functions of a UAV id that return the options a remote agent needs for its own
+credentials (part of #18: per-node identity adds one); `remote_command` appends them."""
+
+
+HOST_PLACEHOLDER = "<address-of-this-host>"
+"""Stands for this host's address in `remote_command` when it listens on a wildcard."""
+CONFIG_PLACEHOLDER = "HOST.json5"
+"""Stands for the other host's Zenoh config (make-certs.sh makes one per host)."""
+
+
+def remote_command(run_id: str, uav: int, layout: Layout, host: str = HOST_PLACEHOLDER,
+                   zenoh_config: str | None = None) -> str:
+    """The exact command that starts UAV `uav`'s agent on another host (one line, the
+    placeholders single words)."""
+    parts = ["zuav", "agent", "--run", run_id, "--uav", str(uav)]
+    for e in layout.remote_connect(host):
+        parts += ["--connect", e]
+    parts += ["--listen", f"{layout.protocol}/0.0.0.0:0"]
+    if layout.zenoh_config is not None or layout.protocol == "tls":
+        parts += ["--zenoh-config", zenoh_config or CONFIG_PLACEHOLDER]
+    for hook in CREDENTIALS_HOOK:
+        parts += hook(uav)
+    return " ".join(parts)
+
+
 def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
        progress: bool = True, listen_host: str = "127.0.0.1",
        local_agents: list[int] | None = None, first_episode: int = 0,
        max_supervisor_restarts: int = MAX_SUPERVISOR_RESTARTS,
-       live: str | None = None) -> int:
+       live: str | None = None, layout: Layout | None = None) -> int:
     """Run a prepared run directory to the end; returns the (last) supervisor's exit code.
 
-    The router listens on `listen_host`:`port` (loopback by default; an interface or
-    0.0.0.0 lets processes on other machines join). The processes started here reach it
-    over loopback. `local_agents` are the UAVs whose agents run here (default: all);
-    the others are expected to join from elsewhere. A supervisor that dies is replaced
-    by one that adopts the run, up to `max_supervisor_restarts` times. `live` is
-    `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server.
+    `layout` says where every process listens (default: loopback, the router on `port`
+    on `listen_host`); see `Layout`. `local_agents` are the UAVs whose agents run here
+    (default: all); the others are expected to join from elsewhere. A supervisor that
+    dies is replaced by one that adopts the run, up to `max_supervisor_restarts` times.
+    `live` is `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server.
     """
     if os.getpgrp() != os.getpid():
         os.setpgid(0, 0)  # our own group, so that ending it ends only what we started
     become_subreaper()
-    host = "127.0.0.1"
-    port = port or free_port(listen_host)
-    endpoint = f"tcp/{host}:{port}"
-    router_listen = f"tcp/{listen_host}:{port}"
+    layout = layout or Layout.make(listen_host, port)
+    endpoint = layout.router_local
+    local = parse_endpoint(endpoint)
+    host, port = local.host, local.port
+    router_listen = layout.router_listen
     py = [sys.executable, "-m", "zuav"]
+    child_env = layout.child_env()
     agents = [] if local_agents is None else ["--agents", ",".join(map(str, local_agents))]
     stop: list[int] = []
 
@@ -124,19 +228,19 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     try:
         phase(f"starting the router on {router_listen}", not progress)
         router = subprocess.Popen([*py, "router", "--listen", router_listen],
-                                  stdin=subprocess.DEVNULL)
+                                  stdin=subprocess.DEVNULL, env=child_env)
+        assert port is not None
         wait_for_port(host, port, router, timeout_s=ROUTER_START_S)
         phase("starting the supervisor, the env and the agents (each loads torch)", not progress)
         # The env listens on a port of its own that every process also connects to, so
         # that a process restarted after the router died still finds the run.
-        env_endpoint = f"tcp/{host}:{free_port(host)}"
         command = [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint,
-                   "--connect", env_endpoint, "--env-listen", env_endpoint,
+                   "--connect", layout.env_local, "--env-listen", layout.env_listen,
                    "--spawn", *agents, "--lease-ms", str(lease_ms),
                    *(["--progress"] if progress else []),
                    *(["--live", live] if live else [])]
         supervisor = subprocess.Popen([*command, "--first-episode", str(first_episode)],
-                                      stdin=subprocess.DEVNULL)
+                                      stdin=subprocess.DEVNULL, env=child_env)
         restarts = 0
         while True:
             rc = _wait(supervisor, stop, keep={router.pid}, tell=stopping)
@@ -157,7 +261,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             print(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
                   f"(restart {restarts} of at most {max_supervisor_restarts})",
                   file=sys.stderr, flush=True)
-            supervisor = subprocess.Popen([*command, "--adopt"], stdin=subprocess.DEVNULL)
+            supervisor = subprocess.Popen([*command, "--adopt"], stdin=subprocess.DEVNULL,
+                                          env=child_env)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -1,0 +1,185 @@
+"""The documented two-host layout (deploy/README.md) with real processes on two emulated
+hosts: network namespaces joined by a veth pair (tests/netns.py), made and deleted by
+each test. Host A runs `zuav up --listen-host 0.0.0.0 --local-agents ...`, host B the
+remaining `zuav agent`s, with the commands deploy/README.md gives.
+
+- plain TCP, B's agent started late: the run completes and equals `zuav sim`;
+- mutual TLS with name checking on, certificates from deploy/make-certs.sh: the same;
+- a 5 s cut of B's link: A's agents miss no tick, B's agent rejoins; then a permanent
+  cut: B's agent leaves with a one-line message within a bounded time.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from meshrun import records, sim, wait_for
+from netns import A_ADDR, B_ADDR, skip_reason, two_hosts
+
+from zuav.nodes.launcher import CONFIG_PLACEHOLDER, HOST_PLACEHOLDER
+
+pytestmark = pytest.mark.slow
+
+_why = skip_reason()
+if _why is not None:
+    pytest.skip(_why, allow_module_level=True)
+
+DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
+PORT = 7447  # each namespace has its own ports: the documented one is always free
+ZUAV = [sys.executable, "-m", "zuav"]
+TINY = ["--uavs", "3", "--episodes", "2", "--steps", "12", "--scenario", "clusters",
+        "--set", "world.width=1500.0", "--set", "world.height=1500.0",
+        "--set", "scenario.users=200", "--set", "agent.batch_size=8",
+        "--set", "agent.target_update=10", "--set", "agent.hidden=[16]"]
+RUN_S = 240.0
+"""The longest a run may take on a loaded machine."""
+LEAVE_S = 60.0
+"""Bound on how long an agent cut off for good takes to leave (agent.ENV_GONE_S, plus
+the lease, plus a loaded machine)."""
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    out = tmp_path_factory.mktemp("sim") / "sim"
+    sim(out, *TINY)
+    return (out / "episodes.jsonl").read_bytes()
+
+
+def start_up(hosts, out: Path, local: str, *extra: str, run_args=TINY):
+    """Host A's command of deploy/README.md."""
+    return hosts.start("a", [*ZUAV, "up", "--out", str(out), "--quiet", "--listen-host",
+                             "0.0.0.0", "--port", str(PORT), "--local-agents", local,
+                             *extra, *run_args],
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def printed_command(up: subprocess.Popen, out: Path) -> list[str]:
+    """The agent command `zuav up` printed for the other host, as words (the address
+    placeholder filled in with host A's)."""
+    wait_for(lambda: (out / "run.json").exists(), 60, "run.json")
+    line = ""
+    while "zuav agent" not in line:
+        line = up.stderr.readline()
+        assert line, "zuav up ended without printing the remote command"
+    return line.replace(HOST_PLACEHOLDER, A_ADDR).split()
+
+
+def agent_command(words: list[str], uav: int, zenoh_config: str | None = None) -> list[str]:
+    """The printed command for UAV `uav` (it names the first missing one), run with this
+    interpreter, with host B's Zenoh config for the placeholder."""
+    assert words[:2] == ["zuav", "agent"], words
+    cmd = [*ZUAV, *words[1:]]
+    cmd[cmd.index("--uav") + 1] = str(uav)
+    assert (CONFIG_PLACEHOLDER in cmd) == (zenoh_config is not None), cmd
+    return [zenoh_config if w == CONFIG_PLACEHOLDER else w for w in cmd]
+
+
+def finish(up: subprocess.Popen, agents: list[subprocess.Popen]) -> str:
+    try:
+        _, err = up.communicate(timeout=RUN_S)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("zuav up did not finish") from None
+    assert up.returncode == 0, err[-3000:]
+    for p in agents:
+        _, b_err = p.communicate(timeout=60)
+        assert p.returncode == 0, b_err[-2000:]
+    return err
+
+
+def test_two_hosts_plain_with_a_late_agent_equal_sim(tmp_path: Path, reference: bytes) -> None:
+    with two_hosts() as hosts:
+        up = start_up(hosts, tmp_path / "up", "0-1")
+        words = printed_command(up, tmp_path / "up")
+        assert "--listen" in words and f"tcp/{A_ADDR}:{PORT}" in words
+        # B's agent starts late: well after A's agents joined and the env is waiting.
+        time.sleep(5.0)
+        b = hosts.start("b", agent_command(words, 2), stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE, text=True)
+        finish(up, [b])
+    assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
+    meta = json.loads((tmp_path / "up" / "run.json").read_text())
+    assert meta["status"] == "complete" and meta["bad_messages"] == {}
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
+                                                            reference: bytes) -> None:
+    subprocess.run(["bash", str(DEPLOY / "make-certs.sh"), f"hosta={A_ADDR}",
+                    f"hostb={B_ADDR}"], cwd=tmp_path, check=True,
+                   capture_output=True, timeout=120)
+    certs = tmp_path / "certs"
+    assert "verify_name_on_connect: true" in (certs / "hosta.json5").read_text()
+    with two_hosts() as hosts:
+        up = start_up(hosts, tmp_path / "up", "0", "--protocol", "tls", "--zenoh-config",
+                      str(certs / "hosta.json5"))
+        words = printed_command(up, tmp_path / "up")
+        assert f"tls/{A_ADDR}:{PORT}" in words and "tls/0.0.0.0:0" in words
+        bs = [hosts.start("b", agent_command(words, u, str(certs / "hostb.json5")),
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+              for u in (1, 2)]
+        finish(up, bs)
+    assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
+
+
+CUT = ["--uavs", "3", "--episodes", "60", "--steps", "20", "--greedy", "--scenario",
+       "clusters", "--set", "world.width=1500.0", "--set", "world.height=1500.0",
+       "--set", "scenario.users=100", "--set", "agent.hidden=[8]"]
+"""Long enough to outlast both cuts however fast the ticks go; stopped once they are
+done."""
+
+
+def episode_lines(out: Path) -> list[dict]:
+    try:
+        text = (out / "episodes.jsonl").read_text()
+    except OSError:
+        return []
+    return [json.loads(x) for x in text.splitlines() if x.endswith("}")]
+
+
+def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Path) -> None:
+    out = tmp_path / "up"
+    with two_hosts() as hosts:
+        up = start_up(hosts, out, "0-1", run_args=CUT)
+        words = printed_command(up, out)
+        b = hosts.start("b", agent_command(words, 2), stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE, text=True)
+        wait_for(lambda: episode_lines(out), RUN_S, "the first episode")
+        cut_after = len(episode_lines(out))
+        hosts.cut("b")
+        time.sleep(5.0)  # the cut: 5 s of nothing either way
+        hosts.heal("b")
+        # B's agent is back once an episode after the cut has no missed action at all.
+        rejoined = wait_for(lambda: [e for e in episode_lines(out)[cut_after + 1:]
+                                     if e["missed_actions"] == 0], RUN_S,
+                            "an episode after the cut with B's agent in every tick")
+        assert b.poll() is None
+        # For good now: B's agent leaves on its own, with one line that says why.
+        hosts.cut("b")
+        cut_at = time.monotonic()
+        try:
+            _, err = b.communicate(timeout=LEAVE_S)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"B's agent did not leave within {LEAVE_S:.0f} s") from None
+        left_after = time.monotonic() - cut_at
+        assert b.returncode == 1, err[-2000:]
+        leaving = [x for x in err.splitlines() if "leaving" in x]
+        assert len(leaving) == 1 and "unreachable" in leaving[0], err[-2000:]
+        # A's run goes on without it: one more whole episode, then stop it.
+        seen = len(episode_lines(out))
+        wait_for(lambda: len(episode_lines(out)) > seen, RUN_S, "an episode after B left")
+        up.send_signal(2)  # SIGINT to the launcher: the run stops, the recording is closed
+        up.communicate(timeout=60)
+    worlds = records(out / "recording.mcap", "/world")
+    missed = [(w["episode"], w["tick"], w["missed"]) for w in worlds if w["missed"]]
+    # A's agents never missed a tick, whatever happened to B's link.
+    assert not [m for m in missed if {0, 1} & set(m[2])], missed[:20]
+    # B's agent missed ticks during the first cut and none in the episode it rejoined by.
+    assert any(e <= rejoined[0]["episode"] for e, _, _ in missed)
+    assert not [m for m in missed if m[0] == rejoined[0]["episode"]]
+    assert left_after < LEAVE_S
