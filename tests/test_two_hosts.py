@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -127,11 +128,11 @@ def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
 
 
-CUT = ["--uavs", "3", "--episodes", "60", "--steps", "20", "--greedy", "--scenario",
+CUT = ["--uavs", "3", "--episodes", "100000", "--steps", "20", "--greedy", "--scenario",
        "clusters", "--set", "world.width=1500.0", "--set", "world.height=1500.0",
        "--set", "scenario.users=100", "--set", "agent.hidden=[8]"]
-"""Long enough to outlast both cuts however fast the ticks go; stopped once they are
-done."""
+"""A run that outlasts both cuts however fast its ticks go: it is stopped (Ctrl-C) once
+they are over."""
 
 
 def episode_lines(out: Path) -> list[dict]:
@@ -173,7 +174,7 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
         # A's run goes on without it: one more whole episode, then stop it.
         seen = len(episode_lines(out))
         wait_for(lambda: len(episode_lines(out)) > seen, RUN_S, "an episode after B left")
-        up.send_signal(2)  # SIGINT to the launcher: the run stops, the recording is closed
+        up.send_signal(signal.SIGINT)  # Ctrl-C: the run stops, the recording is closed
         up.communicate(timeout=60)
     worlds = records(out / "recording.mcap", "/world")
     missed = [(w["episode"], w["tick"], w["missed"]) for w in worlds if w["missed"]]

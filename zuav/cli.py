@@ -595,15 +595,21 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
 @cli.command()
 @click.option("--listen", multiple=True, metavar="ENDPOINT", default=("tcp/127.0.0.1:7447",),
               show_default=True, help="Endpoint to accept peers on (repeatable).")
+@click.option("--lease-ms", type=click.IntRange(100, 60000), default=10000,
+              show_default=True,
+              help="Zenoh lease the router announces: its peers notice it frozen or cut "
+                   "off after about this (zuav up gives it the run's mesh.lease_ms).")
 @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]),
               default="warning", show_default=True, help="Logging to stderr.")
 @zenoh_config_option
 @user_errors
-def router(listen: tuple[str, ...], log_level: str, zenoh_config: str | None) -> None:
+def router(listen: tuple[str, ...], lease_ms: int, log_level: str,
+           zenoh_config: str | None) -> None:
     """A Zenoh router (in Python): the meeting point of a run's processes."""
     from zuav.nodes.router import RouterNode
 
-    conf = peer_config((), listen, 10000, log_level, mode="router", zenoh_config=zenoh_config)
+    conf = peer_config((), listen, lease_ms, log_level, mode="router",
+                       zenoh_config=zenoh_config)
     raise SystemExit(served(RouterNode(conf)))
 
 

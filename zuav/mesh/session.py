@@ -232,6 +232,11 @@ def make_config(
         ("connect/endpoints", connect_eps),
         ("scouting/multicast/enabled", bool(multicast_scouting)),
         ("transport/link/tx/lease", lease_ms),
+        # What may block waits at most a lease for room on a stuck link, then the link
+        # is closed (Zenoh waits 5 s): a peer that stopped reading that long is as good
+        # as gone, and a send to it must not hold up the rest (issue #18).
+        ("transport/link/tx/queue/congestion_control/block/wait_before_close",
+         lease_ms * 1000),
         ("scouting/gossip/enabled", bool(gossip)),
         ("connect/retry", {"period_init_ms": min(500, RECONNECT_MAX_MS),
                            "period_max_ms": RECONNECT_MAX_MS, "period_increase_factor": 2}),

@@ -261,8 +261,8 @@ class AgentNode(Node):
         """The latest beacon, or for an agent that shares (and sends no beacons) the
         latest share."""
         payload = self.latest_payload
-        if payload:
-            query.reply(query.key_expr, payload)
+        if payload:  # superseded next tick: never wait for a stuck link (see fetch_missing)
+            query.reply(query.key_expr, payload, congestion_control=zenoh.CongestionControl.DROP)
 
     def on_latest_reply(self, reply: Any) -> None:
         if reply.ok is None:
@@ -289,7 +289,10 @@ class AgentNode(Node):
         assert self.session is not None
         on_reply = self.later(self.on_latest_reply)
         for uav in sorted(missing):
-            self.session.get(keys.latest_beacon(self.run, uav), on_reply, timeout=LATEST_GET_S)
+            # DROP: a query to a peer whose link is stuck must not hold this tick up
+            # (the default, BLOCK, waits for room in that link's queue).
+            self.session.get(keys.latest_beacon(self.run, uav), on_reply, timeout=LATEST_GET_S,
+                             congestion_control=zenoh.CongestionControl.DROP)
 
     def on_alive(self, sample: Any) -> None:
         try:

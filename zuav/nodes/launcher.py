@@ -227,7 +227,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
 
     try:
         phase(f"starting the router on {router_listen}", not progress)
-        router = subprocess.Popen([*py, "router", "--listen", router_listen],
+        router = subprocess.Popen([*py, "router", "--listen", router_listen,
+                                   "--lease-ms", str(lease_ms)],
                                   stdin=subprocess.DEVNULL, env=child_env)
         assert port is not None
         wait_for_port(host, port, router, timeout_s=ROUTER_START_S)
