@@ -1,10 +1,13 @@
-"""The deploy/ examples work: they load, the ACL router carries zuav keys only, and the
-TLS configs give a working mutual-TLS link with certificates from make-certs.sh."""
+"""The deploy/ examples work: they load, the ACL router carries zuav keys only, and
+make-certs.sh's per-host configs give a working mutual-TLS link with names checked (a
+certificate is refused for an address it does not name). tests/test_two_hosts.py runs
+deploy/README.md's two-host layout itself."""
 
 from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -12,7 +15,7 @@ import pytest
 import zenoh
 
 from zuav.mesh.session import make_config
-from zuav.nodes.launcher import free_port
+from zuav.nodes.launcher import CONFIG_PLACEHOLDER, Layout, free_port, remote_command
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 
@@ -56,14 +59,63 @@ def test_acl_router_carries_only_zuav_keys() -> None:
     assert exchange(router, client, ["zuav/r/world", "other/secret"]) == {"zuav/r/world"}
 
 
-@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
-def test_tls_configs_link_with_certificates_from_make_certs(tmp_path: Path, monkeypatch) -> None:
-    subprocess.run(["bash", str(DEPLOY / "make-certs.sh"), "localhost"], cwd=tmp_path,
-                   check=True, capture_output=True, timeout=60)
-    monkeypatch.chdir(tmp_path)  # the configs name certs/... relative to where zuav runs
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if shutil.which("openssl") is None:
+        pytest.skip("needs openssl")
+    where = tmp_path_factory.mktemp("certs")
+    r = subprocess.run(["bash", str(DEPLOY / "make-certs.sh"), "hosta=127.0.0.1",
+                        "hostb=10.18.0.2,uav-b.example.org"], cwd=where,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return where / "certs"
+
+
+def test_make_certs_names_each_hosts_addresses(certs: Path) -> None:
+    r = subprocess.run(["openssl", "x509", "-in", str(certs / "hostb.pem"), "-noout", "-ext",
+                        "subjectAltName"], capture_output=True, text=True, check=True)
+    for name in ("DNS:hostb", "DNS:uav-b.example.org", "IP Address:10.18.0.2",
+                 "IP Address:127.0.0.1", "DNS:localhost"):
+        assert name in r.stdout
+    text = (certs / "hostb.json5").read_text()
+    assert "verify_name_on_connect: true" in text and "enable_mtls: true" in text
+    assert (certs / "hostb.json5").stat().st_mode & 0o077 == 0  # it holds the private key
+    bad = subprocess.run(["bash", str(DEPLOY / "make-certs.sh"), "bad name=1.2.3.4"],
+                         cwd=certs.parent, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
+
+
+def test_per_host_tls_configs_link_with_names_checked(certs: Path) -> None:
     port = free_port()
-    router = make_config("router", listen=[f"tls/localhost:{port}"], scouting_delay_ms=0,
-                         base_file=str(DEPLOY / "router-tls.json5"))
-    client = make_config("client", connect=[f"tls/localhost:{port}"],
-                         base_file=str(DEPLOY / "peer-tls.json5"))
-    assert exchange(router, client, ["zuav/r/world"]) == {"zuav/r/world"}
+    router = make_config("router", listen=[f"tls/0.0.0.0:{port}"], scouting_delay_ms=0,
+                         base_file=str(certs / "hosta.json5"))
+    for host in ("127.0.0.1", "localhost"):  # names hosta's certificate has
+        client = make_config("client", connect=[f"tls/{host}:{port}"],
+                             base_file=str(certs / "hostb.json5"))
+        assert exchange(router, client, ["zuav/r/world"]) == {"zuav/r/world"}
+    # 127.0.0.2 is this machine too, but hosta's certificate does not name it.
+    client = make_config("client", connect=[f"tls/127.0.0.2:{port}"],
+                         base_file=str(certs / "hostb.json5"))
+    with zenoh.open(router), pytest.raises(zenoh.ZError):
+        zenoh.open(client).close()
+
+
+def test_up_with_tls_needs_a_zenoh_config(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--uavs", "2", "--protocol", "tls",
+                        "--out", str(tmp_path / "x")], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--zenoh-config" in r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_remote_command_names_every_endpoint_and_the_config() -> None:
+    layout = Layout.make("0.0.0.0", 7447, env_port=7450, protocol="tls",
+                         zenoh_config="a.json5")
+    cmd = remote_command("r1", 3, layout, "10.0.0.1").split()
+    assert cmd[:6] == ["zuav", "agent", "--run", "r1", "--uav", "3"]
+    assert " ".join(cmd).count("--connect") == 2
+    assert "tls/10.0.0.1:7447" in cmd and "tls/10.0.0.1:7450" in cmd
+    assert cmd[cmd.index("--listen") + 1] == "tls/0.0.0.0:0"
+    assert cmd[cmd.index("--zenoh-config") + 1] == CONFIG_PLACEHOLDER
+    assert layout.router_local == "tls/127.0.0.1:7447"  # this host's own processes
+    assert layout.child_env()["ZUAV_LISTEN"] == "tls/0.0.0.0:0"
