@@ -397,6 +397,9 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
               help="Address every process started here listens on (the router on "
                    "--port); 0.0.0.0 (or an interface's address) lets processes on "
                    "other machines join (deploy/README.md).")
+@click.option("--env-port", type=click.IntRange(1, 65535),
+              help="The env's own port, which agents on other hosts connect to besides "
+                   "the router's (default: any free port; fix it for a firewall).")
 @click.option("--protocol", type=click.Choice(["tcp", "tls"]), default="tcp",
               show_default=True,
               help="Link protocol of every process started here; tls needs a "
@@ -413,7 +416,8 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
               help="No progress bar and no phases: the run's first and last lines only.")
 @live_option
 @user_errors
-def up(out: str | None, port: int | None, listen_host: str, protocol: str,
+def up(out: str | None, port: int | None, listen_host: str, env_port: int | None,
+       protocol: str,
        zenoh_config: str | None, local_agents: list[int] | None,
        resume_dir: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     """Run everything on this machine: a router, a supervisor, the env and one agent
@@ -459,7 +463,7 @@ def up(out: str | None, port: int | None, listen_host: str, protocol: str,
             make_config("router", base_file=zenoh_config, listen=[])
         except ValueError as e:
             raise UserError(str(e)) from None
-    layout = launcher.Layout.make(listen_host, port, protocol=protocol,
+    layout = launcher.Layout.make(listen_host, port, env_port=env_port, protocol=protocol,
                                   zenoh_config=zenoh_config)
     from zuav.files import describe_os_error, is_storage_error
 

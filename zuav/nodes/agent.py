@@ -219,7 +219,9 @@ class AgentNode(Node):
 
     def on_state_query(self, query: Any) -> None:
         if self.snapshot:
-            query.reply(query.key_expr, self.snapshot)
+            # MiBs: at a low priority, so that the ticks' small messages on the same link
+            # go first; BLOCK (the default), since a lost checkpoint is worse than a wait.
+            query.reply(query.key_expr, self.snapshot, priority=zenoh.Priority.DATA_LOW)
             self.served_episode = self.snapshot_episode
 
     def restore_checkpoint(self) -> None:

@@ -122,6 +122,8 @@ class Layout:
             bind = free_port(host)
         except (ValueError, OSError) as e:
             raise ZuavError(f"--listen-host {listen_host}: cannot listen there ({e})") from None
+        if port is not None and port == env_port:
+            raise ZuavError(f"--env-port {env_port} is the router's --port: give another")
         path = None if zenoh_config is None else str(Path(zenoh_config).resolve())
         return cls(host, port or bind, env_port or free_port(host), protocol, path)
 
