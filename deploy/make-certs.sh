@@ -24,7 +24,7 @@ done
 mkdir -p certs && cd certs
 umask 077
 if [ ! -f ca.key ]; then
-  openssl req -x509 -newkey rsa:3072 -nodes -days 365 -subj "/CN=zuav-ca" \
+  openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 365 -subj "/CN=zuav-ca" \
     -keyout ca.key -out ca.pem 2>/dev/null
 fi
 b64() { base64 -w0 < "$1"; }
@@ -38,7 +38,7 @@ for spec in "$@"; do
     [ -n "$a" ] || continue
     if [[ $a =~ ^[0-9.]+$ || $a == *:* ]]; then san="$san,IP:$a"; else san="$san,DNS:$a"; fi
   done
-  openssl req -newkey rsa:3072 -nodes -subj "/CN=$name" -keyout "$name.key" \
+  openssl req -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -subj "/CN=$name" -keyout "$name.key" \
     -out "$name.csr" 2>/dev/null
   printf "subjectAltName=%s\n" "$san" > "$name.ext"
   openssl x509 -req -in "$name.csr" -CA ca.pem -CAkey ca.key -CAcreateserial -days 365 \
