@@ -26,7 +26,7 @@ class EastAgent(Agent):
 registry.register_approach("toy_east", "Toy east", EastAgent)
 
 
-@message("uav", record=True)
+@message("uav", sender="uav", record=True)
 @dataclass(frozen=True, slots=True)
 class Ping:
     """A toy message: UAV `uav` says hello (test -> supervisor, recorded)."""

@@ -338,6 +338,23 @@ def mesh_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def key_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--key", "key_file", type=click.Path(dir_okay=False), metavar="FILE",
+        help="This node's credentials (its private key and the run's public keys): "
+             "RUN_DIR/keys/<node>.key, made with the run; for another machine, "
+             "`zuav keys`. Every message is signed and checked (docs/protocol.md).")(fn)
+
+
+def load_key(key_file: str | None, run_id: str, principal: str) -> Any:
+    from zuav.mesh import identity
+
+    if key_file is None:
+        raise UserError(f"the {principal} needs --key FILE: its credentials (RUN_DIR/keys/"
+                        f"{principal.replace('/', '-')}.key, or `zuav keys`)")
+    return identity.load(key_file, run=run_id, principal=principal)
+
+
 def run_id_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option("--run", "run_id", required=True,
                         help="Id of the run to join (printed by `zuav up`, in run.json).")(fn)
@@ -436,6 +453,8 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
         run_id = new_run_id()
         path = Path(out) if out else default_run_dir(settings, run_id)
     n = settings.world.uavs
+    from zuav.mesh.identity import credential_path, make_run_credentials
+
     if local_agents is not None and any(u >= n for u in local_agents):
         raise UserError(f"--local-agents names a UAV outside the fleet of {n} (0-{n - 1})")
     port = port or launcher.free_port(listen_host)
@@ -444,9 +463,11 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
     try:
         if resume_dir is None:
             prepare(path, settings, run_id)
+            make_run_credentials(path, run_id, n)  # every node's key, in keys/ (0600)
             click.echo(f"run {run_id}: {n} agents, writing {path}", err=True)
         else:  # written only now that the input is checked
             resume.apply()
+            make_run_credentials(path, run_id, n)  # kept if the run has them
             click.echo(f"run {run_id}: resuming at episode {first_episode + 1} "
                        "(counted from 1)", err=True)
     except OSError as e:  # a full disk: one line, exit code 1
@@ -459,8 +480,11 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
           "episodes)", quiet)
     remote = sorted(set(range(n)) - set(range(n) if local_agents is None else local_agents))
     if remote:
-        click.echo(f"waiting for UAVs {remote} to join, e.g. on another machine:\n"
-                   f"  zuav agent --run {run_id} --uav {remote[0]} "
+        key = credential_path(path, f"uav/{remote[0]}")
+        click.echo(f"waiting for UAVs {remote} to join, e.g. on another machine, with "
+                   f"a copy of {key} (or `zuav keys --run-dir {path} --uav {remote[0]} "
+                   f"--out FILE`) there:\n"
+                   f"  zuav agent --run {run_id} --uav {remote[0]} --key {key.name} "
                    f"--connect tcp/<this host>:{port} --listen tcp/0.0.0.0:0", err=True)
     rc = launcher.up(path, port=port, lease_ms=settings.mesh.lease_ms, progress=not quiet,
                      listen_host=listen_host, local_agents=local_agents,
@@ -478,15 +502,20 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
 @run_id_option
 @click.option("--first-episode", type=click.IntRange(min=0), default=0, show_default=True,
               help="Episode to start from (a resumed run).")
+@key_option
 @mesh_options
 @user_errors
-def env(run_id: str, first_episode: int, connect: tuple[str, ...], listen: tuple[str, ...],
-        lease_ms: int, log_level: str, zenoh_config: str | None) -> None:
+def env(run_id: str, first_episode: int, key_file: str | None, connect: tuple[str, ...],
+        listen: tuple[str, ...], lease_ms: int, log_level: str,
+        zenoh_config: str | None) -> None:
     """The environment process: owns the world and steps it tick by tick."""
     from zuav.nodes.env import EnvNode
 
+    ident = load_key(key_file, check_run_id(run_id), "env")
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
-    raise SystemExit(served(EnvNode(check_run_id(run_id), conf, first_episode=first_episode)))
+    node = EnvNode(run_id, conf, first_episode=first_episode)
+    node.identity = ident
+    raise SystemExit(served(node))
 
 
 @cli.command()
@@ -494,16 +523,20 @@ def env(run_id: str, first_episode: int, connect: tuple[str, ...], listen: tuple
 @click.option("--uav", type=click.IntRange(min=0), required=True, help="The UAV this agent flies.")
 @click.option("--restore", is_flag=True,
               help="Continue from the supervisor's latest checkpoint of this UAV (a restart).")
+@key_option
 @mesh_options
 @user_errors
-def agent(run_id: str, uav: int, restore: bool, connect: tuple[str, ...],
-          listen: tuple[str, ...], lease_ms: int, log_level: str,
+def agent(run_id: str, uav: int, restore: bool, key_file: str | None,
+          connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int, log_level: str,
           zenoh_config: str | None) -> None:
     """One UAV's learner, in its own process."""
+    ident = load_key(key_file, check_run_id(run_id), f"uav/{uav}")
     from zuav.nodes.agent import AgentNode
 
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
-    raise SystemExit(served(AgentNode(check_run_id(run_id), uav, conf, restore=restore)))
+    node = AgentNode(run_id, uav, conf, restore=restore)
+    node.identity = ident
+    raise SystemExit(served(node))
 
 
 @cli.command()
@@ -526,11 +559,12 @@ def agent(run_id: str, uav: int, restore: bool, connect: tuple[str, ...],
                    "rejoins through the env when the router is gone (zuav up does this).")
 @click.option("--live", metavar="[HOST:]PORT", default=None,
               help="Serve the fleet to the Foxglove app on this address (zuav up --live).")
+@key_option
 @mesh_options
 @user_errors
 def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bool,
                first_episode: int, adopt: bool, env_listen: str | None, live: str | None,
-               connect: tuple[str, ...],
+               key_file: str | None, connect: tuple[str, ...],
                listen: tuple[str, ...], lease_ms: int, log_level: str,
                zenoh_config: str | None) -> None:
     """Watch a run's processes and write its run directory and MCAP recording."""
@@ -545,6 +579,10 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
             env_listen = check_endpoint(env_listen)
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="--env-listen") from None
+    from zuav.mesh import identity
+
+    ident = identity.load(key_file or identity.credential_path(run_dir, "supervisor"),
+                          principal="supervisor")
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
     from zuav.files import describe_os_error, is_storage_error
     from zuav.nodes.launcher import EXIT_UNRECOVERABLE
@@ -559,6 +597,7 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
             raise
         click.echo(f"zuav supervisor: {describe_os_error(e, run_dir)}", err=True)
         raise SystemExit(EXIT_UNRECOVERABLE) from None
+    node.identity = ident  # its run is checked against the run directory's in serve
     try:
         rc = served(node)
     except OSError as e:
@@ -581,6 +620,33 @@ def router(listen: tuple[str, ...], log_level: str, zenoh_config: str | None) ->
 
     conf = peer_config((), listen, 10000, log_level, mode="router", zenoh_config=zenoh_config)
     raise SystemExit(served(RouterNode(conf)))
+
+
+@cli.command("keys")
+@click.option("--run-dir", type=click.Path(file_okay=False, exists=True), required=True,
+              help="The run directory (made by `zuav up`), whose keys/ holds every node's.")
+@click.option("--uav", type=click.IntRange(min=0), help="The credentials of this UAV's agent.")
+@click.option("--env", "env_key", is_flag=True, help="The env's credentials instead.")
+@click.option("--out", type=click.Path(dir_okay=False), required=True,
+              help="File to write (0600), to copy to the machine that runs the node.")
+@user_errors
+def keys_cmd(run_dir: str, uav: int | None, env_key: bool, out: str) -> None:
+    """Write one node's credentials, for a node started by hand on another machine
+    (`zuav agent --key FILE`). Anyone who holds them can speak for that node."""
+    from zuav.mesh import identity
+    from zuav.runlog import read_run
+
+    if (uav is None) == (not env_key):
+        raise UserError("give exactly one of --uav N and --env")
+    principal = "env" if env_key else f"uav/{uav}"
+    _, meta = read_run(Path(run_dir))
+    src = identity.credential_path(run_dir, principal)
+    if not src.exists():
+        raise UserError(f"{run_dir} has no credentials of {principal} ({src})")
+    if Path(out).exists():
+        raise UserError(f"{out} exists already: not overwritten")
+    identity.load(src, run=meta.get("run"), principal=principal).write(out)
+    click.echo(f"{out}: the credentials of {principal} in run {meta.get('run')}", err=True)
 
 
 @cli.command("config")

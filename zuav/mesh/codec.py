@@ -476,8 +476,15 @@ class DropCounter:
     """Counts rejected messages per (kind, reason) and logs them, rate-limited.
 
     The first `first` drops of each (kind, reason) are logged at WARNING, then only
-    every `every`-th, so a flood of bad messages cannot flood the log. Thread-safe.
+    every `every`-th, so a flood of bad messages cannot flood the log. A drop that names
+    its `sender` (a refused signature, `zuav.mesh.identity`) is logged once per (kind,
+    reason, sender) only. At most `MAX_REASONS` (kind, reason) pairs are told apart (a
+    sender can make up reasons: ``extra_field:<any name>``); further ones count as
+    ``(kind, "other")``. Thread-safe.
     """
+
+    MAX_REASONS = 1024
+    MAX_SENDERS = 4096
 
     def __init__(self, name: str = "", *, first: int = 5, every: int = 1000,
                  logger: logging.Logger | None = None) -> None:
@@ -486,11 +493,13 @@ class DropCounter:
         self.every = every
         self._log = logger or log
         self._counts: dict[tuple[str, str], int] = {}
+        self._told: set[tuple[str, str, str]] = set()
         self._lock = threading.Lock()
         self.total = 0
         """Drops of every kind and reason so far."""
 
-    def drop(self, kind: str | type, reason: str | BadMessage, key: str | None = None) -> int:
+    def drop(self, kind: str | type, reason: str | BadMessage, key: str | None = None,
+             *, sender: str | None = None) -> int:
         """Count one dropped message; returns the count of its (kind, reason)."""
         if isinstance(kind, type):
             kind = getattr(kind, "KIND", kind.__name__)
@@ -498,9 +507,24 @@ class DropCounter:
         if isinstance(reason, BadMessage):
             reason, detail = reason.reason, reason.detail
         with self._lock:
+            if (kind, reason) not in self._counts and len(self._counts) >= self.MAX_REASONS:
+                reason = "other"
             n = self._counts.get((kind, reason), 0) + 1
             self._counts[(kind, reason)] = n
             self.total += 1
+            tell = False
+            if sender is not None:
+                told = (kind, reason, sender)
+                tell = told not in self._told and len(self._told) < self.MAX_SENDERS
+                if tell:
+                    self._told.add(told)
+        if sender is not None:
+            if tell:
+                who = f"{self.name}: " if self.name else ""
+                self._log.warning("%srefused %s message on %s from %s: %s (logged once "
+                                  "per kind, reason and sender)", who, kind, key, sender,
+                                  reason)
+            return n
         if n <= self.first or n % self.every == 0:
             who = f"{self.name}: " if self.name else ""
             more = (f" (from now on logged every {self.every}th)"

@@ -21,7 +21,8 @@ key                                       what                                 d
 ``zuav/<run>/control``                    run lifecycle (stop / done)          any
 ``zuav/<run>/config``                     the run's settings (a queryable)     sup. -> any
 ``zuav/<run>/episodes``                   queryable: every Episode published   sup. -> env
-``zuav/<run>/alive/<role>[/<uav>]``       liveliness tokens                    every node
+``zuav/<run>/alive/<role>[/<uav>]/<p>``   liveliness tokens; <p>: the node's   every node
+                                          signature (zuav.mesh.identity)
 ========================================  ===================================  ============
 
 Grid cells (range-limited discovery, see ZENOH-NOTES "Range-limited discovery by key"):
@@ -246,12 +247,16 @@ class ParsedKey(NamedTuple):
     uav: int | None = None
     cell: tuple[int, int] | None = None
     role: str | None = None
+    proof: str | None = None
+    """A liveliness key's last chunk: its node's signature (`zuav.mesh.identity`)."""
 
 
 _UAV_KINDS = {"obs", "action", "stats", "latest", "state", "share"}
 _RUN_KINDS = {"world", "episode", "control", "config", "episodes"}
 _RESERVED = {"uav", "beacon", "checkpoint", "alive"}
 _KIND_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
+_PROOF_RE = re.compile(r"[A-Za-z0-9_-]{86}")
+"""An Ed25519 signature in unpadded base64url: a liveliness token's proof chunk."""
 
 
 def register_kind(kind: str, scope: str) -> None:
@@ -322,10 +327,14 @@ def parse_key(key: str) -> ParsedKey:
     if what == "checkpoint" and n == 4:
         return ParsedKey(run, "checkpoint", uav=_nat(parts[3], key))
     if what == "alive":
+        proof = None
+        if n >= 5 and _PROOF_RE.fullmatch(parts[-1]) is not None:
+            proof, n = parts[-1], n - 1
         if n == 4 and parts[3] in ROLES and parts[3] != "agent":
-            return ParsedKey(run, "alive", role=parts[3])
+            return ParsedKey(run, "alive", role=parts[3], proof=proof)
         if n == 5 and parts[3] == "agent":
-            return ParsedKey(run, "alive", uav=_nat(parts[4], key), role="agent")
+            return ParsedKey(run, "alive", uav=_nat(parts[4], key), role="agent",
+                             proof=proof)
     raise ValueError(f"not a zuav key: {key!r}")
 
 

@@ -31,8 +31,12 @@ import numpy as np
 
 from zuav.mesh import keys
 
-SCHEMA_VERSION = 3
-"""Version of every message schema in this module (the ``"v"`` entry on the wire)."""
+SCHEMA_VERSION = 4
+"""Version of every message schema in this module (the ``"v"`` entry on the wire).
+4: every payload is signed by its sender (`zuav.mesh.identity`)."""
+
+SENDERS = ("uav", "env", "supervisor")
+"""Who may send a kind: ``uav`` is the UAV whose id is in the key (`message`)."""
 
 CONTROL_COMMANDS = ("stop", "done")
 """Values of `Control.command`."""
@@ -157,15 +161,24 @@ KINDS: dict[str, type] = {}
 """Every message class by kind, zuav's and the plugins'."""
 
 
-def message(scope: str, record: bool = False) -> Any:
+def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False) -> Any:
     """Class decorator: register a message kind (its class has ``KIND``).
 
     scope:   where its key lives: ``uav`` (``zuav/<run>/uav/<j>/<kind>``, the message has
              a ``uav`` field that must equal j), ``run`` (``zuav/<run>/<kind>``) or
              ``cell`` (beacons, ``zuav/<run>/beacon/<cx>/<cy>/<j>``).
+    sender:  who may publish it: ``uav`` (only the UAV of the key: a uav or cell scope),
+             ``env``, ``supervisor``, or a tuple of those. Receivers refuse a message
+             signed by anyone else (`zuav.mesh.identity`).
     record:  the supervisor records every message of the kind (``/<kind>`` channel).
     Every field must carry a wire rule; a second class of a kind is refused.
     """
+    senders = (sender,) if isinstance(sender, str) else tuple(sender)
+    if not senders or any(s not in SENDERS for s in senders) or (
+            "uav" in senders and scope == "run"):
+        raise ValueError(f"invalid sender {sender!r}: one or more of {', '.join(SENDERS)} "
+                         "(uav only for a uav or cell scope)")
+
     def register(cls: type) -> type:
         kind = cls.KIND  # type: ignore[attr-defined]
         if kind in KINDS and KINDS[kind] is not cls:
@@ -181,6 +194,7 @@ def message(scope: str, record: bool = False) -> Any:
             keys.register_kind(kind, scope)
         cls.SCOPE = scope  # type: ignore[attr-defined]
         cls.RECORD = record  # type: ignore[attr-defined]
+        cls.SENDER = sender  # type: ignore[attr-defined]
         KINDS[kind] = cls
         return cls
     return register
@@ -209,7 +223,7 @@ class UavTick:
     in the key."""
 
 
-@message("uav")
+@message("uav", sender="env")
 @dataclass(frozen=True, slots=True)
 class Obs(UavTick):
     """What the environment tells agent `uav` at the start of tick `tick` (env -> agent)."""
@@ -250,7 +264,7 @@ class Obs(UavTick):
     of a centralised-critic approach waits for."""
 
 
-@message("uav", record=True)
+@message("uav", sender="uav", record=True)
 @dataclass(frozen=True, slots=True)
 class Action(UavTick):
     """Agent `uav`'s move for tick `tick` (agent -> env)."""
@@ -268,7 +282,7 @@ class Action(UavTick):
     once every UAV has (``goal.end_episode``)."""
 
 
-@message("cell")
+@message("cell", sender="uav")
 @dataclass(frozen=True, slots=True)
 class Beacon(UavTick):
     """A UAV's neighbour beacon (agent -> agents in the 3 x 3 cells around)."""
@@ -287,7 +301,7 @@ class Beacon(UavTick):
     """C_o of the sender: connected users of it and its neighbours, >= 0."""
 
 
-@message("uav")
+@message("uav", sender="uav")
 @dataclass(frozen=True, slots=True, eq=False)
 class Share(UavTick):
     """What a UAV of a centralised-critic approach (MADDPG) tells the whole fleet each
@@ -313,7 +327,7 @@ class Share(UavTick):
     __hash__ = None  # type: ignore[assignment]
 
 
-@message("run", record=True)
+@message("run", sender="env", record=True)
 @dataclass(frozen=True, slots=True, eq=False)
 class WorldState:
     """The world after one tick, for the supervisor (env -> supervisor).
@@ -383,7 +397,7 @@ class WorldState:
     __hash__ = None  # type: ignore[assignment]  # holds arrays: unhashable
 
 
-@message("run", record=True)
+@message("run", sender="env", record=True)
 @dataclass(frozen=True, slots=True)
 class Episode:
     """The summary of one finished episode (env -> supervisor)."""
@@ -399,7 +413,7 @@ class Episode:
     or None."""
 
 
-@message("uav", record=True)
+@message("uav", sender="uav", record=True)
 @dataclass(frozen=True, slots=True)
 class AgentStats:
     """One agent's statistics of one episode (agent -> supervisor)."""
@@ -417,7 +431,7 @@ class AgentStats:
     bytes sent and received."""
 
 
-@message("run", record=True)
+@message("run", sender=("env", "supervisor"), record=True)
 @dataclass(frozen=True, slots=True)
 class Control:
     """A run lifecycle command (supervisor, env or launcher -> everyone)."""

@@ -11,10 +11,21 @@ subscription is declared, so a misspelt one fails there, never as an unhandled i
 
 Every subscriber, queryable, liveliness token and the session itself are released in
 `close`, with a bounded wait: a session whose peer is frozen can take ~10 s to close.
+
+Trust (issue #18): a node holds its credentials (`identity`, `zuav.mesh.identity`) and
+signs every payload it sends: its publishers, its query replies and its liveliness token
+key are wrapped here, so a node's own code puts plain payloads. What it receives is
+checked in that order, each failure dropped, counted and logged (once per kind, reason
+and sender): the size (`max_message`, on Zenoh's thread, before the payload is queued),
+the signature and its signer's right to send on the key (`decode`, `reply_body`; tokens
+on Zenoh's thread), the message itself (`zuav.mesh.codec`), and whether its episode and
+tick fit the run (`absurd`). The inbox is bounded (`Inbox`): when it is full the oldest
+item goes, and is counted.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import queue
 import signal
@@ -29,6 +40,7 @@ import zenoh
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
+from zuav.mesh.identity import Identity, Refused
 from zuav.mesh.session import close_session
 
 log = logging.getLogger("zuav.node")
@@ -42,6 +54,16 @@ SETTINGS_GET_S = 1.0
 SETTINGS_RETRY_S = 0.2
 """The pause between two asks."""
 
+MAX_MESSAGE = 4 * 1024 * 1024
+"""The largest publication a node takes, bytes (4 MiB: a world state of some 170 000
+users); a larger one is refused on arrival, before it is queued or decoded."""
+MAX_REPLY = codec.MAX_PAYLOAD
+"""The largest query reply a node takes (a checkpoint with its replay buffer)."""
+INBOX_ITEMS = 100_000
+"""The most items an inbox holds; beyond it the oldest is dropped (and counted)."""
+INBOX_BYTES = 256 * 1024 * 1024
+"""The most payload bytes an inbox holds (the oldest items go first beyond it)."""
+
 Handler = Callable[[Any], None]
 """What handles one inbox item (a sample, a query, a reply) on the node's thread."""
 
@@ -51,23 +73,149 @@ def STOP(reason: Any) -> None:  # noqa: N802 - a sentinel, named as one
     never calls it."""
 
 
+class Inbox:
+    """A FIFO bounded in items and in payload bytes: a put beyond either bound drops the
+    oldest items first (`dropped` counts them, `on_drop` hears of each)."""
+
+    def __init__(self, max_items: int = INBOX_ITEMS, max_bytes: int = INBOX_BYTES,
+                 on_drop: Callable[[Any], None] | None = None) -> None:
+        self.max_items, self.max_bytes = max_items, max_bytes
+        self.on_drop = on_drop
+        self._q: collections.deque[tuple[Any, int]] = collections.deque()
+        # Reentrant: a signal handler (`request_stop`) may put while this thread holds it.
+        self._cv = threading.Condition(threading.RLock())
+        self.bytes = 0
+        """Payload bytes held now."""
+        self.dropped = 0
+        self.peak_bytes = 0
+
+    def put(self, item: Any, size: int = 0) -> None:
+        gone = []
+        with self._cv:
+            q = self._q
+            while q and (len(q) >= self.max_items or self.bytes + size > self.max_bytes):
+                old, n = q.popleft()
+                self.bytes -= n
+                gone.append(old)
+            q.append((item, size))
+            self.bytes += size
+            self.peak_bytes = max(self.peak_bytes, self.bytes)
+            self.dropped += len(gone)
+            self._cv.notify()
+        if self.on_drop is not None:
+            for old in gone:
+                self.on_drop(old)
+
+    def get(self, timeout: float | None = None) -> Any:
+        """The oldest item; `queue.Empty` after `timeout` seconds (None: no limit)."""
+        with self._cv:
+            if not self._q and not self._cv.wait_for(lambda: bool(self._q), timeout):
+                raise queue.Empty
+            item, n = self._q.popleft()
+            self.bytes -= n
+            return item
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+
+def _payload_size(item: Any) -> int:
+    """Payload bytes of a sample or a reply (0 for a query, a token, a wake-up)."""
+    if isinstance(item, zenoh.Sample):
+        return len(item.payload)
+    if isinstance(item, zenoh.Reply):
+        return len(item.ok.payload) if item.ok is not None else 0
+    return 0
+
+
+def _kind_of(key: str) -> str:
+    try:
+        return keys.parse_key(key).kind
+    except ValueError:
+        return "unknown"
+
+
+class _SignedPublisher:
+    """A Zenoh publisher whose `put` signs the payload for its key."""
+
+    __slots__ = ("_pub", "_key", "_seal")
+
+    def __init__(self, pub: Any, key: str, seal: Callable[[str, bytes], bytes]) -> None:
+        self._pub, self._key, self._seal = pub, key, seal
+
+    def put(self, payload: bytes, **kw: Any) -> None:
+        self._pub.put(self._seal(self._key, payload), **kw)
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+    def __getattr__(self, name: str) -> Any:  # matching_status, key_expr...
+        return getattr(self._pub, name)
+
+
+class _SignedQuery:
+    """A Zenoh query whose `reply` signs the payload for the reply's key."""
+
+    __slots__ = ("_q", "_seal")
+
+    def __init__(self, q: Any, seal: Callable[[str, bytes], bytes]) -> None:
+        self._q, self._seal = q, seal
+
+    def reply(self, key_expr: Any, payload: bytes, **kw: Any) -> None:
+        self._q.reply(key_expr, self._seal(str(key_expr), payload), **kw)
+
+    def __getattr__(self, name: str) -> Any:  # key_expr, selector, parameters...
+        return getattr(self._q, name)
+
+
 class Node:
     """A mesh process. Subclasses implement `on_start`, `main`, and the handlers."""
 
     role = "node"
+    needs_identity = True
+    """False only for the router, which runs no zuav logic and signs nothing."""
+    max_message = MAX_MESSAGE
+    """The largest publication this node takes, bytes."""
 
     def __init__(self, run: str, conf: zenoh.Config) -> None:
         self.run = run
         self.conf = conf
         self.session: zenoh.Session | None = None
-        self.inbox: queue.SimpleQueue[tuple[Handler, Any]] = queue.SimpleQueue()
+        self.identity: Identity | None = None
+        """This node's credentials; `zuav.cli` sets them before `serve`."""
         self.drops = codec.DropCounter()
+        self.inbox = Inbox(on_drop=self._inbox_dropped)
         self.stop_requested = threading.Event()
         self._handles: list[Any] = []
+
+    @property
+    def principal(self) -> str:
+        """Whose credentials this node must hold (``env``, ``supervisor``, ``uav/<j>``)."""
+        uav = getattr(self, "uav", None)
+        return self.role if uav is None else f"uav/{uav}"
+
+    def _inbox_dropped(self, item: Any) -> None:
+        self.drops.drop("inbox", "overflow")
+
+    def _check_identity(self) -> None:
+        ident = self.identity
+        if ident is None:
+            raise ZuavError(f"the {self.role} has no credentials: give --key FILE (the "
+                            "run directory's keys/, or `zuav keys`)")
+        if ident.run != self.run or ident.principal != self.principal:
+            raise ZuavError(f"the credentials given are {ident.principal}'s of run "
+                            f"{ident.run!r}, not {self.principal}'s of run {self.run!r}")
+
+    def seal(self, key: str, body: bytes) -> bytes:
+        """`body` signed by this node for `key`."""
+        assert self.identity is not None
+        return self.identity.seal(key, body)
 
     # -- lifecycle ---------------------------------------------------------------------
     def serve(self) -> int:
         """Run the node to completion; returns the process exit code."""
+        if self.needs_identity:
+            self._check_identity()
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             self.session = zenoh.open(self.conf)
@@ -120,16 +268,27 @@ class Node:
         self._handles.append(handle)
         return handle
 
-    def later(self, handler: Handler) -> Handler:
+    def later(self, handler: Handler, limit: int = MAX_REPLY) -> Handler:
         """A callback for Zenoh's thread that only queues its argument for `handler`,
-        which `pump` then calls on the node's thread (a `get`'s replies, for instance)."""
-        put = self.inbox.put
-        return lambda item: put((handler, item))
+        which `pump` then calls on the node's thread (a `get`'s replies, for instance).
+        A sample or reply over `limit` bytes is refused there, never queued."""
+        put, drop = self.inbox.put, self.drops.drop
+
+        def queue_it(item: Any) -> None:
+            size = _payload_size(item)
+            if size > limit:
+                key = str(item.key_expr if isinstance(item, zenoh.Sample) else
+                          item.ok.key_expr)
+                drop(_kind_of(key), "too_large", key)
+                return
+            put((handler, item), size)
+        return queue_it
 
     def subscribe(self, key: str, handler: Handler) -> Any:
         """Samples on `key` go to the inbox and are handled by `handler`."""
         assert self.session is not None
-        return self._keep(self.session.declare_subscriber(key, self.later(handler)))
+        return self._keep(self.session.declare_subscriber(
+            key, self.later(handler, self.max_message)))
 
     def subscribe_direct(self, key: str, callback: Callable[[Any], None]) -> Any:
         """Samples on `key` go straight to `callback`, on Zenoh's thread, not through the
@@ -139,29 +298,78 @@ class Node:
         assert self.session is not None
         return self._keep(self.session.declare_subscriber(key, callback))
 
+    def get(self, key: str, handler: Handler | None = None, *, timeout: float) -> Any:
+        """``session.get`` on one concrete key, every reply kept (no consolidation: a
+        refused reply must not hide a good one); with `handler`, the replies go through
+        the inbox."""
+        assert self.session is not None
+        cons = zenoh.ConsolidationMode.NONE
+        if handler is None:
+            return self.session.get(key, timeout=timeout, consolidation=cons)
+        return self.session.get(key, self.later(handler), timeout=timeout, consolidation=cons)
+
+    def reply_body(self, reply: Any, key: str, kind: str) -> bytes | None:
+        """The checked body of a reply to a query on `key` (None for an error reply;
+        one on another key, unsigned, or not its sender's to give is dropped and
+        counted as `kind`)."""
+        if reply.ok is None:
+            return None
+        got = str(reply.ok.key_expr)
+        if got != key:
+            self.drops.drop(kind, "wrong_key", got)
+            return None
+        payload = reply.ok.payload
+        if len(payload) > MAX_REPLY:
+            self.drops.drop(kind, "too_large", key)
+            return None
+        try:
+            assert self.identity is not None
+            return self.identity.open(key, payload.to_bytes())
+        except Refused as e:
+            self.drops.drop(kind, e.reason, key, sender=e.signer)
+            return None
+
     def unsubscribe(self, sub: Any) -> None:
         self._handles.remove(sub)
         sub.undeclare()
 
     def watch_liveliness(self, key: str, handler: Handler) -> Any:
-        """Liveliness PUT/DELETE samples on `key` (with history) go to `handler`."""
-        assert self.session is not None
+        """Liveliness PUT/DELETE samples on `key` (with history) go to `handler`, those
+        of tokens whose proof is their node's only (checked on Zenoh's thread: tokens
+        are few); the others are dropped and counted."""
+        assert self.session is not None and self.identity is not None
+        check, put, drop = self.identity.check_token, self.inbox.put, self.drops.drop
+
+        def on_token(sample: Any) -> None:
+            k = str(sample.key_expr)
+            try:
+                check(k)
+            except Refused as e:
+                drop("alive", e.reason, k, sender=e.signer)
+                return
+            put((handler, sample))
         return self._keep(self.session.liveliness().declare_subscriber(
-            key, self.later(handler), history=True))
+            key, on_token, history=True))
 
     def queryable(self, key: str, handler: Handler) -> Any:
-        """Queries on `key` go to the inbox; `handler` replies on our thread."""
+        """Queries on `key` go to the inbox; `handler` replies on our thread (each reply
+        signed)."""
         assert self.session is not None
-        return self._keep(self.session.declare_queryable(key, self.later(handler)))
+        put, seal = self.inbox.put, self.seal
+        return self._keep(self.session.declare_queryable(
+            key, lambda q: put((handler, _SignedQuery(q, seal)))))
 
     def token(self, key: str) -> Any:
-        assert self.session is not None
-        return self._keep(self.session.liveliness().declare_token(key))
+        """Declare this node's liveliness token: `key` with its proof chunk."""
+        assert self.session is not None and self.identity is not None
+        return self._keep(self.session.liveliness().declare_token(
+            self.identity.token_key(key)))
 
     def publisher(self, key: str) -> Any:
+        """A DROP publisher on `key` whose payloads are signed."""
         assert self.session is not None
-        return self._keep(self.session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.DROP))
+        return self._keep(_SignedPublisher(self.session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.DROP), key, self.seal))
 
     # -- the loop ----------------------------------------------------------------------
     def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None) -> bool:
@@ -190,11 +398,12 @@ class Node:
         key = keys.config(self.run)
         end = time.monotonic() + timeout_s
         while not self.stop_requested.is_set() and time.monotonic() < end:
-            for reply in self.session.get(key, timeout=SETTINGS_GET_S):
-                if reply.ok is None:
+            for reply in self.get(key, timeout=SETTINGS_GET_S):
+                body = self.reply_body(reply, key, "config")
+                if body is None:
                     continue
                 try:
-                    text = reply.ok.payload.to_bytes().decode("utf-8")
+                    text = body.decode("utf-8")
                     return Settings.from_dict(tomllib.loads(text), source=key).validate()
                 except (UnicodeDecodeError, tomllib.TOMLDecodeError, ZuavError) as e:
                     self.drops.drop("config", "bad_settings", key)
@@ -204,10 +413,38 @@ class Node:
                         f"within {timeout_s:.0f} s")
 
     def decode(self, sample: Any, expect: type, **checks: Any) -> Any | None:
-        """Decode and validate a sample; a bad one is dropped, counted and logged."""
+        """Check and decode a sample: its size, its signature and signer, the message,
+        and that it fits the run (`absurd`); a bad one is dropped, counted and logged."""
         key = str(sample.key_expr)
+        payload = sample.payload
+        if len(payload) > self.max_message:
+            self.drops.drop(expect.KIND, "too_large", key)
+            return None
         try:
-            return codec.decode(sample.payload.to_bytes(), expect, key, run=self.run, **checks)
+            assert self.identity is not None
+            body = self.identity.open(key, payload.to_bytes())
+            msg = codec.decode(body, expect, key, run=self.run, **checks)
+        except Refused as e:
+            self.drops.drop(expect.KIND, e.reason, key, sender=e.signer)
+            return None
         except codec.BadMessage as e:
             self.drops.drop(expect.KIND, e.reason, key)
             return None
+        why = self.absurd(msg)
+        if why is not None:
+            self.drops.drop(expect.KIND, why, key)
+            return None
+        return msg
+
+    def absurd(self, msg: Any) -> str | None:
+        """Why a valid message cannot belong to this run (an episode past the run's
+        last, a tick past an episode's last), or None. Checked once the node knows the
+        run's settings."""
+        s: Settings | None = getattr(self, "settings", None)
+        if s is None:
+            return None
+        if getattr(msg, "episode", -1) >= s.run.episodes:
+            return "absurd_episode"
+        if getattr(msg, "tick", 0) > s.run.steps:
+            return "absurd_tick"
+        return None

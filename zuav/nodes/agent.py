@@ -90,6 +90,8 @@ class AgentNode(Node):
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
         self.pending: list[Obs] = []
+        self.heard = (-1, 0.0)
+        """The latest episode an Obs was accepted of, and when the last Obs came."""
         # Filled on Zenoh's thread (see `subscribe_direct`); every access holds the lock:
         # the peers' messages by tick, the traffic counters, the dead peers, and what the
         # node's thread is waiting for (store name and tick, and the senders missing).
@@ -155,6 +157,15 @@ class AgentNode(Node):
             if self.uav in ids or len(set(ids)) != len(ids):
                 self.drops.drop(Obs.KIND, f"bad_field:{name}", str(sample.key_expr))
                 return
+        # An Obs episodes ahead of the last one is absurd (the env goes one episode at a
+        # time, and the Obs come in order), unless none came for a lease: then this agent
+        # was frozen or cut off, and the env went on without it.
+        now = time.monotonic()
+        if self.heard[0] >= 0 and obs.episode > self.heard[0] + 1 \
+                and now - self.heard[1] < self.settings.mesh.lease_ms / 1000.0:
+            self.drops.drop(Obs.KIND, "absurd_episode", str(sample.key_expr))
+            return
+        self.heard = (max(self.heard[0], obs.episode), now)
         self.count(bytes_received=len(sample.payload))
         self.pending.append(obs)
 
@@ -191,7 +202,17 @@ class AgentNode(Node):
         """File a share (the lock is held)."""
         if sh.uav == self.uav or (sh.episode, sh.tick) <= self.processed[:2]:
             return
+        if self.ahead(sh):
+            return
         self._file("shares", sh)
+
+    def ahead(self, msg: Beacon | Share) -> bool:
+        """A peer's message more than an episode ahead of ours: dropped and counted, so
+        that what is held for later ticks stays bounded (the lock is held)."""
+        if self.episode >= 0 and msg.episode > self.episode + 1:
+            self.drops.drop(msg.KIND, "absurd_episode")
+            return True
+        return False
 
     def _file(self, store: str, msg: Beacon | Share) -> None:
         """Store a peer's message of its tick; wake the node's thread if it was the last
@@ -216,10 +237,10 @@ class AgentNode(Node):
         assert self.session is not None
         key = keys.checkpoint(self.run, self.uav)
         for _ in range(3):
-            for reply in self.session.get(key, timeout=CHECKPOINT_GET_S):
-                if reply.ok is None:
+            for reply in self.get(key, timeout=CHECKPOINT_GET_S):
+                data = self.reply_body(reply, key, "checkpoint")  # the supervisor's, signed
+                if data is None:
                     continue
-                data = reply.ok.payload.to_bytes()
                 if not data:
                     log.info("uav %d: no checkpoint yet, starting afresh", self.uav)
                     return
@@ -240,6 +261,8 @@ class AgentNode(Node):
             return
         if (b.episode, b.tick) <= self.processed[:2]:
             return  # a tick already handled
+        if self.ahead(b):
+            return
         self._file("beacons", b)
 
     def link_drops(self, sender: int, episode: int, tick: int) -> bool:
@@ -253,19 +276,19 @@ class AgentNode(Node):
         if payload:
             query.reply(query.key_expr, payload)
 
-    def on_latest_reply(self, reply: Any) -> None:
-        if reply.ok is None:
-            return
-        key = str(reply.ok.key_expr)
+    def on_latest_reply(self, key: str, reply: Any) -> None:
         kind = Share if self.agent.shares else Beacon  # what `latest` serves (see there)
+        body = self.reply_body(reply, key, kind.KIND)  # UAV `sender`'s own, signed
+        if body is None:
+            return
         try:
             sender = keys.parse_key(key).uav
-            b = codec.decode(reply.ok.payload.to_bytes(), kind, run=self.run)
+            b = codec.decode(body, kind, run=self.run)
         except (ValueError, codec.BadMessage) as e:
             self.drops.drop(kind.KIND, getattr(e, "reason", "wrong_key"), key)
             return
-        if b.uav != sender:
-            self.drops.drop(kind.KIND, "id_mismatch", key)
+        if b.uav != sender or self.absurd(b) is not None:
+            self.drops.drop(kind.KIND, "id_mismatch" if b.uav != sender else "absurd", key)
             return
         with self.lock:
             self.traffic["beacons_fetched"] += 1
@@ -275,10 +298,10 @@ class AgentNode(Node):
                 self._keep_beacon(b)
 
     def fetch_missing(self, missing: set[int]) -> None:
-        assert self.session is not None
-        on_reply = self.later(self.on_latest_reply)
         for uav in sorted(missing):
-            self.session.get(keys.latest_beacon(self.run, uav), on_reply, timeout=LATEST_GET_S)
+            key = keys.latest_beacon(self.run, uav)
+            self.get(key, lambda r, key=key: self.on_latest_reply(key, r),
+                     timeout=LATEST_GET_S)
 
     def on_alive(self, sample: Any) -> None:
         try:

@@ -115,16 +115,13 @@ class CheckpointStore:
                 self.collecting[j] = (episode, now + ASK_AGAIN_S, give_up)
                 self._ask(j)
 
-    def on_state_reply(self, reply: Any) -> None:
-        """An agent's snapshot: checked, stored, `latest` moved, old ones pruned."""
+    def on_state_reply(self, key: str, data: bytes) -> None:
+        """An agent's snapshot (`data`, its signature checked, from `key`): checked,
+        stored, `latest` moved, old ones pruned."""
         from zuav import checkpoint  # torch: see the module docstring
 
-        if reply.ok is None:
-            return
-        key = str(reply.ok.key_expr)
         try:
             j = keys.parse_key(key).uav
-            data = reply.ok.payload.to_bytes()
             header, _ = checkpoint.decode(data, source=key, run=self.run, uav=j)
         except (ValueError, ZuavError) as e:
             self.drops.drop("state", "bad_checkpoint", key)

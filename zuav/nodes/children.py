@@ -96,9 +96,16 @@ class Children:
         assert self.connect, "spawning needs the endpoint children connect to"
         listen = ["--listen", self.env_listen] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
-                                        *listen, "--first-episode", str(first_episode)))
+                                        *listen, "--first-episode", str(first_episode),
+                                        *self.key_option("env")))
         for j in self.local_agents:
             self.start_agent(j, restore=first_episode > 0)
+
+    def key_option(self, principal: str) -> list[str]:
+        """``--key FILE``: the node's credentials in the run directory (made with it)."""
+        from zuav.mesh.identity import credential_path
+
+        return ["--key", str(credential_path(self.rundir.path, principal))]
 
     def _popen(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
         p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
@@ -108,7 +115,7 @@ class Children:
         assert self.connect is not None
         connect = [self.connect, *([self.env_listen] if self.env_listen else [])]
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
-                           *(["--restore"] if restore else []))
+                           *(["--restore"] if restore else []), *self.key_option(f"uav/{j}"))
         self.agents[j] = self._popen(f"agent-{j}", cmd)
 
     def adopt(self, env_needed: bool) -> str | None:

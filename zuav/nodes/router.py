@@ -15,6 +15,7 @@ from zuav.nodes.actor import Node
 
 class RouterNode(Node):
     role = "router"
+    needs_identity = False  # it decodes nothing and signs nothing
 
     def __init__(self, conf: zenoh.Config) -> None:
         super().__init__("", conf)

@@ -96,6 +96,8 @@ class SupervisorNode(Node):
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
+        self.last_world = (-1, -1)
+        """(episode, tick) of the last world state written."""
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
         self.faults = FaultLog(lambda kind, msg: self.recorder.write(kind, msg), first_episode)
@@ -271,23 +273,33 @@ class SupervisorNode(Node):
         self.store.collect(episode, alive if only is None else alive & only)
 
     def ask_state(self, j: int) -> None:
-        assert self.session is not None
-        self.session.get(keys.agent_state(self.run, j), self.later(self.store.on_state_reply),
-                         timeout=STATE_QUERY_S)
+        key = keys.agent_state(self.run, j)
+
+        def on_reply(reply: Any) -> None:
+            data = self.reply_body(reply, key, "state")  # UAV j's own, signed
+            if data is not None:
+                self.store.on_state_reply(key, data)
+        self.get(key, on_reply, timeout=STATE_QUERY_S)
 
     def query_episodes(self) -> list[Episode]:
         """Every episode line the env published (one reply per line, all on one key: no
         consolidation, which would keep the last)."""
-        assert self.session is not None
+        key = keys.episodes(self.run)
         got = []
-        for reply in self.session.get(keys.episodes(self.run), timeout=EPISODES_QUERY_S,
-                                      consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None:
+        for reply in self.get(key, timeout=EPISODES_QUERY_S):
+            body = self.reply_body(reply, key, Episode.KIND)  # the env's, signed
+            if body is None:
                 continue
             try:
-                got.append(codec.decode(reply.ok.payload.to_bytes(), Episode, run=self.run))
-            except codec.BadMessage as e:
-                self.drops.drop(Episode.KIND, e.reason, str(reply.ok.key_expr))
+                e = codec.decode(body, Episode, run=self.run)
+            except codec.BadMessage as err:
+                self.drops.drop(Episode.KIND, err.reason, key)
+                continue
+            why = self.absurd(e)
+            if why is not None:
+                self.drops.drop(Episode.KIND, why, key)
+            else:
+                got.append(e)
         return got
 
     # -- handlers ----------------------------------------------------------------------
@@ -315,6 +327,10 @@ class SupervisorNode(Node):
         w = self.decode(sample, WorldState)
         if w is None:
             return
+        if (w.episode, w.tick) <= self.last_world:  # a repeat (a replay): never rewritten
+            self.drops.drop(WorldState.KIND, "out_of_order", str(sample.key_expr))
+            return
+        self.last_world = (w.episode, w.tick)
         self.recorder.write("world", w)
         self.scene.world(w)
         if self.first_tick is None:

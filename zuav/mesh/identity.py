@@ -1,0 +1,364 @@
+"""Who sent a message: per-node Ed25519 keys, signed payloads, and who may send what.
+
+Every process of a run holds its own credential file: its private key and the run's
+roster (every node's public key). Every payload a node puts on the mesh (a publication,
+a query reply) is signed, and every receiver checks, before it decodes anything, that
+the signature is good and that its signer may send on that key. So the rules hold on
+every link, peer to peer included, whatever Zenoh's access control says.
+
+Principals
+----------
+``env``, ``supervisor`` and ``uav/<j>`` (the agent of UAV j, j in 0..n-1). The router
+runs no zuav logic and has none.
+
+Signed payload
+--------------
+``body || signer (4 bytes, big endian) || signature (64 bytes) || b"z1"`` where `body`
+is the payload as before (a msgpack message, TOML text, a checkpoint), signer is the
+UAV id, or `ENV` / `SUPERVISOR`, and the Ed25519 signature covers
+``key || 0x00 || signer || body``, `key` being the concrete key the payload travels on
+(a reply's: the query's key). The key holds the run id, so a payload signed for one key
+or run is refused on any other; the message inside holds its episode and tick, and the
+nodes refuse what is stale or out of order, which makes a replayed payload harmless.
+Keys are made per run, so a credential of one run is worth nothing in another.
+
+Who may send what
+-----------------
+A message kind declares its sender where it is registered
+(``@message(scope, sender=...)`` in `zuav.mesh.messages`): ``"uav"`` (the UAV whose id
+is in the key), ``"env"``, ``"supervisor"``, or a tuple of those. Keys that carry no
+message kind (queryables and liveliness tokens) have their rule in `KEY_SENDERS`.
+
+Liveliness tokens carry no payload: a node's token key ends with a proof chunk, the
+base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``).
+A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
+deterministic, so a restarted agent declares the same key as before.
+
+A refusal raises `Refused` (a `BadMessage`) with reason ``unsigned``, ``bad_signature``,
+``wrong_sender`` or ``unknown_signer``.
+
+Files
+-----
+`make_run_credentials` writes ``<run dir>/keys/{env,supervisor,uav-<j>}.key`` (the
+folder 0700, the files 0600), one JSON object each (`Identity.to_json`). `load` reads
+one. The crypto is `cryptography`'s Ed25519 (OpenSSL): no hand-made primitive here.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.ed25519 import (
+    Ed25519PrivateKey,
+    Ed25519PublicKey,
+)
+from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+
+from zuav.errors import InputError
+from zuav.mesh import keys
+
+__all__ = [
+    "ENV",
+    "SUPERVISOR",
+    "KEY_SENDERS",
+    "Identity",
+    "Refused",
+    "Roster",
+    "credential_path",
+    "load",
+    "make_run_credentials",
+]
+
+ENV = 0xFFFFFFFF
+"""Signer code of the env."""
+SUPERVISOR = 0xFFFFFFFE
+"""Signer code of the supervisor."""
+MAGIC = b"z1"
+"""Last two bytes of a signed payload (version 1 of this envelope)."""
+SIG_LEN = 64
+TRAILER = 4 + SIG_LEN + len(MAGIC)
+"""Bytes a signature adds to a payload."""
+FORMAT = 1
+"""Version of the credential file."""
+
+KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
+    "latest": "uav",        # an agent's latest beacon or share (queryable)
+    "state": "uav",         # an agent's snapshot (queryable)
+    "checkpoint": "supervisor",  # a stored checkpoint, for a restarted agent
+    "config": "supervisor",  # the run's settings
+    "episodes": "env",      # every Episode the env published
+}
+"""Who may answer on the keys that carry no message kind (queryables)."""
+
+ALIVE_SENDERS = {"env": "env", "supervisor": "supervisor", "agent": "uav"}
+"""Who may declare each liveliness token (``agent``: the UAV of the key)."""
+
+
+class Refused(Exception):
+    """A payload whose signature is missing, bad, or not its sender's to make."""
+
+    def __init__(self, reason: str, signer: str = "?") -> None:
+        super().__init__(reason, signer)
+        self.reason = reason
+        self.signer = signer
+
+
+def principal_name(code: int) -> str:
+    return "env" if code == ENV else "supervisor" if code == SUPERVISOR else f"uav/{code}"
+
+
+def principal_code(name: str) -> int:
+    if name == "env":
+        return ENV
+    if name == "supervisor":
+        return SUPERVISOR
+    role, _, j = name.partition("/")
+    if role != "uav" or not j.isdigit() or str(int(j)) != j:
+        raise ValueError(f"not a principal: {name!r} (env, supervisor or uav/<j>)")
+    return int(j)
+
+
+def _pub_raw(k: Ed25519PublicKey) -> bytes:
+    return k.public_bytes(Encoding.Raw, PublicFormat.Raw)
+
+
+def _b64(b: bytes) -> str:
+    return base64.b64encode(b).decode("ascii")
+
+
+def _unb64(s: Any, what: str, size: int) -> bytes:
+    try:
+        b = base64.b64decode(s, validate=True)
+    except (ValueError, TypeError):
+        raise InputError(f"{what} is not base64") from None
+    if len(b) != size:
+        raise InputError(f"{what} is {len(b)} bytes, expected {size}")
+    return b
+
+
+@dataclass(frozen=True)
+class Roster:
+    """The public keys of one run's nodes."""
+
+    run: str
+    env: bytes
+    supervisor: bytes
+    uavs: tuple[bytes, ...]
+
+    def __post_init__(self) -> None:
+        keys_ = {ENV: self.env, SUPERVISOR: self.supervisor,
+                 **dict(enumerate(self.uavs))}
+        object.__setattr__(self, "_keys", {c: Ed25519PublicKey.from_public_bytes(k)
+                                           for c, k in keys_.items()})
+
+    def key(self, code: int) -> Ed25519PublicKey | None:
+        return self._keys.get(code)  # type: ignore[attr-defined]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"env": _b64(self.env), "supervisor": _b64(self.supervisor),
+                "uavs": [_b64(k) for k in self.uavs]}
+
+    @classmethod
+    def from_dict(cls, run: str, d: Any, what: str) -> Roster:
+        if not isinstance(d, dict) or not isinstance(d.get("uavs"), list):
+            raise InputError(f"{what}: the roster is not a map with a uavs list")
+        return cls(run, _unb64(d.get("env"), f"{what}: roster env", 32),
+                   _unb64(d.get("supervisor"), f"{what}: roster supervisor", 32),
+                   tuple(_unb64(k, f"{what}: roster uav {j}", 32)
+                         for j, k in enumerate(d["uavs"])))
+
+
+def _allowed(rule: str | tuple[str, ...], signer: int, uav: int | None) -> bool:
+    for r in (rule,) if isinstance(rule, str) else rule:
+        if (r == "uav" and uav is not None and signer == uav) or (
+                r == "env" and signer == ENV) or (r == "supervisor" and signer == SUPERVISOR):
+            return True
+    return False
+
+
+def sender_rule(kind: str) -> str | tuple[str, ...] | None:
+    """Who may send on keys of this kind (a message kind or a queryable's)."""
+    from zuav.mesh.messages import KINDS
+
+    cls = KINDS.get(kind)
+    if cls is not None:
+        return cls.SENDER  # type: ignore[attr-defined,no-any-return]
+    return KEY_SENDERS.get(kind)
+
+
+class Identity:
+    """One node's credentials: it signs what it sends and checks what it receives."""
+
+    def __init__(self, run: str, principal: str, private: Ed25519PrivateKey,
+                 roster: Roster) -> None:
+        self.run = keys.check_run(run)
+        self.principal = principal
+        self.code = principal_code(principal)
+        self._sk = private
+        self.roster = roster
+        own = roster.key(self.code)
+        if own is None or _pub_raw(own) != _pub_raw(private.public_key()):
+            raise InputError(f"credentials of {principal}: the private key is not the "
+                             "roster's key of that node")
+        self._signer = struct.pack(">I", self.code)
+        self._rules: dict[str, tuple[str | tuple[str, ...] | None, int | None]] = {}
+
+    # -- sending ----------------------------------------------------------------------
+    def seal(self, key: str, body: bytes) -> bytes:
+        """`body` signed for `key`: what goes on the wire."""
+        sig = self._sk.sign(b"".join((key.encode(), b"\0", self._signer, body)))
+        return b"".join((body, self._signer, sig, MAGIC))
+
+    def token_key(self, key: str) -> str:
+        """A liveliness token key with its proof chunk."""
+        sig = self._sk.sign(key.encode())
+        return f"{key}/{base64.urlsafe_b64encode(sig).rstrip(b'=').decode('ascii')}"
+
+    # -- receiving --------------------------------------------------------------------
+    def _rule(self, key: str) -> tuple[str | tuple[str, ...] | None, int | None]:
+        got = self._rules.get(key)
+        if got is None:
+            try:
+                pk = keys.parse_key(key)
+            except ValueError:
+                raise Refused("wrong_key") from None
+            got = (sender_rule(pk.kind), pk.uav)
+            if len(self._rules) >= 4096:
+                self._rules.clear()
+            self._rules[key] = got
+        return got
+
+    def open(self, key: str, payload: bytes) -> bytes:
+        """The body of a payload received on `key`, once its signature is checked and
+        its signer may send there; `Refused` otherwise."""
+        n = len(payload)
+        if n < TRAILER or payload[-2:] != MAGIC:
+            raise Refused("unsigned")
+        signer = int.from_bytes(payload[n - TRAILER:n - TRAILER + 4], "big")
+        rule, uav = self._rule(key)
+        if rule is None or not _allowed(rule, signer, uav):
+            raise Refused("wrong_sender", principal_name(signer))
+        pub = self.roster.key(signer)
+        if pub is None:
+            raise Refused("unknown_signer", principal_name(signer))
+        body = payload[:n - TRAILER]
+        try:
+            pub.verify(payload[n - SIG_LEN - 2:n - 2],
+                       b"".join((key.encode(), b"\0", payload[n - TRAILER:n - TRAILER + 4],
+                                 body)))
+        except InvalidSignature:
+            raise Refused("bad_signature", principal_name(signer)) from None
+        return body
+
+    def check_token(self, key: str) -> None:
+        """A liveliness token key's proof is its node's; `Refused` otherwise."""
+        try:
+            p = keys.parse_key(key)
+        except ValueError:
+            raise Refused("wrong_key") from None
+        if p.proof is None:
+            raise Refused("unsigned")
+        code = {"env": ENV, "supervisor": SUPERVISOR}.get(p.role or "", p.uav)
+        pub = None if code is None else self.roster.key(code)
+        if pub is None:
+            raise Refused("unknown_signer")
+        try:
+            sig = base64.urlsafe_b64decode(p.proof + "=" * (-len(p.proof) % 4))
+            pub.verify(sig, key[:-len(p.proof) - 1].encode())
+        except (InvalidSignature, ValueError):
+            raise Refused("bad_signature", principal_name(code)) from None
+
+    # -- files ------------------------------------------------------------------------
+    def to_json(self) -> str:
+        from cryptography.hazmat.primitives.serialization import NoEncryption, PrivateFormat
+
+        raw = self._sk.private_bytes(Encoding.Raw, PrivateFormat.Raw, NoEncryption())
+        return json.dumps({"zuav_credentials": FORMAT, "run": self.run,
+                           "principal": self.principal, "private_key": _b64(raw),
+                           "roster": self.roster.to_dict()}, indent=1) + "\n"
+
+    def write(self, path: str | Path) -> Path:
+        """Write the credential file, readable by its owner only (0600)."""
+        p = Path(path)
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            os.fchmod(f.fileno(), 0o600)
+            f.write(self.to_json())
+        return p
+
+    def __repr__(self) -> str:
+        return f"Identity({self.run!r}, {self.principal!r})"
+
+
+def generate(run: str, uavs: int) -> dict[str, Identity]:
+    """Fresh credentials of every node of a run of `uavs` UAVs, by principal."""
+    names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]
+    sks = {n: Ed25519PrivateKey.generate() for n in names}
+    pub = {n: _pub_raw(k.public_key()) for n, k in sks.items()}
+    roster = Roster(run, pub["env"], pub["supervisor"],
+                    tuple(pub[f"uav/{j}"] for j in range(uavs)))
+    return {n: Identity(run, n, k, roster) for n, k in sks.items()}
+
+
+def credential_path(run_dir: str | Path, principal: str) -> Path:
+    """``<run dir>/keys/<env|supervisor|uav-j>.key``."""
+    return Path(run_dir) / "keys" / (principal.replace("/", "-") + ".key")
+
+
+def make_run_credentials(run_dir: str | Path, run: str, uavs: int) -> list[Path]:
+    """Write the credentials of every node of the run into ``<run dir>/keys/`` unless
+    they are there already (a resumed run keeps its own). Returns the files."""
+    folder = Path(run_dir) / "keys"
+    names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]
+    paths = [credential_path(run_dir, n) for n in names]
+    if all(p.exists() for p in paths):
+        return paths
+    folder.mkdir(mode=0o700, exist_ok=True)
+    os.chmod(folder, 0o700)
+    for n, ident in generate(run, uavs).items():
+        ident.write(credential_path(run_dir, n))
+    return paths
+
+
+def load(path: str | Path, *, run: str | None = None,
+         principal: str | None = None) -> Identity:
+    """Read a credential file; `InputError` (one line) if it is unusable, of another
+    run or of another node than `principal`."""
+    p = Path(path)
+    what = f"credential file {p}"
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{what} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{what} cannot be read: {e}") from None
+    if not isinstance(d, dict) or d.get("zuav_credentials") != FORMAT:
+        raise InputError(f"{what} is not a zuav credential file (format {FORMAT})")
+    r, who = d.get("run"), d.get("principal")
+    if not keys.is_valid_run(r) or not isinstance(who, str):
+        raise InputError(f"{what}: no valid run id and principal")
+    if run is not None and r != run:
+        raise InputError(f"{what} belongs to run {r!r}, not {run!r}")
+    if principal is not None and who != principal:
+        raise InputError(f"{what} is {who}'s, not {principal}'s")
+    try:
+        principal_code(who)
+    except ValueError as e:
+        raise InputError(f"{what}: {e}") from None
+    sk = Ed25519PrivateKey.from_private_bytes(_unb64(d.get("private_key"),
+                                                     f"{what}: private_key", 32))
+    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what))
+
+
+def principals(uavs: int) -> Iterable[str]:
+    yield "env"
+    yield "supervisor"
+    yield from (f"uav/{j}" for j in range(uavs))
