@@ -10,21 +10,25 @@ from typing import Any
 
 import pytest
 
-from zuav.mesh import keys
+from zuav.errors import ZuavError
+from zuav.mesh import identity, keys
 from zuav.mesh.codec import encode
 from zuav.mesh.messages import Control
 from zuav.mesh.session import make_config
 from zuav.nodes.actor import Node
 
 WAIT_S = 30.0
+CREDENTIALS = identity.generate("lifecycle", 2)
 
 
 class Probe(Node):
     role = "probe"
+    principal = "supervisor"  # whose credentials it holds: it may publish Control
 
     def __init__(self, fail: bool = False) -> None:
         super().__init__("lifecycle", make_config(
             "peer", listen=["tcp/127.0.0.1:0"], connect=[], scouting_delay_ms=0))
+        self.identity = CREDENTIALS["supervisor"]
         self.fail = fail
         self.calls: list[str] = []
         self.received: list[Control] = []
@@ -104,3 +108,14 @@ def test_an_inbox_item_goes_to_the_handler_named_with_it_in_arrival_order() -> N
     node.request_stop("test")
     node.later(lambda x: got.append(("late", x)))(3)
     assert node.pump(timeout=WAIT_S) is False and got == [("a", 1), ("b", 2)]
+
+
+def test_a_node_without_its_own_credentials_does_not_start() -> None:
+    node = Probe()
+    node.identity = None
+    with pytest.raises(ZuavError, match="no credentials"):
+        node.serve()
+    node.identity = CREDENTIALS["uav/1"]
+    with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not supervisor's"):
+        node.serve()
+    assert node.session is None and node.calls == []

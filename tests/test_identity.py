@@ -1,0 +1,390 @@
+"""Only UAV N can speak for UAV N (issue #18): signed payloads, who may send what,
+credential files, the bounded inbox, and a real run with rogues on its mesh.
+
+Loopback only, multicast scouting off, a free port each, bounded waits on events."""
+
+from __future__ import annotations
+
+import json
+import queue
+import stat
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import psutil
+import pytest
+import zenoh
+from click.testing import CliRunner
+
+from zuav.cli import cli
+from zuav.config import Settings
+from zuav.errors import InputError, ZuavError
+from zuav.mesh import identity, keys
+from zuav.mesh.codec import encode
+from zuav.mesh.identity import Refused
+from zuav.mesh.messages import (
+    KINDS,
+    Action,
+    AgentStats,
+    Beacon,
+    Control,
+    Episode,
+    Obs,
+    message,
+)
+from zuav.mesh.session import make_config
+from zuav.nodes.actor import Inbox, Node
+from zuav.nodes.launcher import free_port
+
+RUN = "idtest"
+CREDS = identity.generate(RUN, 4)
+WAIT_S = 30.0
+
+
+def _action(uav: int, tick: int = 1) -> bytes:
+    return encode(Action(RUN, 0, tick, uav, 1.0, 0.0, 1))
+
+
+def _reason(ident: identity.Identity, key: str, payload: bytes) -> str:
+    with pytest.raises(Refused) as e:
+        ident.open(key, payload)
+    return e.value.reason
+
+
+# -- signatures and rules ----------------------------------------------------------------
+
+def test_a_payload_opens_only_on_its_key_signed_by_its_sender() -> None:
+    env, two = CREDS["env"], CREDS["uav/2"]
+    a2, a3 = keys.action(RUN, 2), keys.action(RUN, 3)
+    p = two.seal(a2, _action(2))
+    assert env.open(a2, p) == _action(2)
+    assert len(p) == len(_action(2)) + identity.TRAILER
+    assert _reason(env, a3, two.seal(a3, _action(3))) == "wrong_sender"  # acts for UAV 3
+    assert _reason(env, a3, p) == "wrong_sender"  # UAV 2's own payload, replayed on 3's key
+    assert _reason(env, keys.agent_stats(RUN, 2), p) == "bad_signature"  # signed for a2 only
+    assert _reason(env, a2, _action(2)) == "unsigned"
+    tampered = bytearray(p)
+    tampered[10] ^= 1
+    assert _reason(env, a2, bytes(tampered)) == "bad_signature"
+    other_run = identity.generate(RUN, 4)["uav/2"]  # same run id, another run's keys
+    assert _reason(env, a2, other_run.seal(a2, _action(2))) == "bad_signature"
+    ghost = identity.generate(RUN, 9)["uav/7"]  # no UAV 7 in this run
+    a7 = keys.action(RUN, 7)
+    assert _reason(env, a7, ghost.seal(a7, _action(7))) == "unknown_signer"
+
+
+@pytest.mark.parametrize("key, allowed", [
+    (keys.world(RUN), {"env"}),
+    (keys.episode(RUN), {"env"}),
+    (keys.episodes(RUN), {"env"}),
+    (keys.obs(RUN, 3), {"env"}),
+    (keys.control(RUN), {"env", "supervisor"}),
+    (keys.config(RUN), {"supervisor"}),
+    (keys.checkpoint(RUN, 3), {"supervisor"}),
+    (keys.action(RUN, 3), {"uav/3"}),
+    (keys.agent_stats(RUN, 3), {"uav/3"}),
+    (keys.share(RUN, 3), {"uav/3"}),
+    (keys.latest_beacon(RUN, 3), {"uav/3"}),
+    (keys.agent_state(RUN, 3), {"uav/3"}),
+    (keys.beacon(RUN, 0, 1, 3), {"uav/3"}),
+])
+def test_who_may_send_on_each_key(key: str, allowed: set[str]) -> None:
+    checker = CREDS["uav/0"]
+    for who, ident in CREDS.items():
+        payload = ident.seal(key, b"x")
+        if who in allowed:
+            assert checker.open(key, payload) == b"x"
+        else:
+            assert _reason(checker, key, payload) == "wrong_sender", who
+
+
+def test_every_kind_states_its_sender_where_it_is_registered() -> None:
+    assert {k: c.SENDER for k, c in KINDS.items() if k in (  # type: ignore[attr-defined]
+        "obs", "action", "beacon", "share", "world", "episode", "stats", "control")} == {
+        "obs": "env", "action": "uav", "beacon": "uav", "share": "uav", "world": "env",
+        "episode": "env", "stats": "uav", "control": ("env", "supervisor")}
+    with pytest.raises(TypeError):
+        message("run")  # type: ignore[call-arg]  # no sender: refused
+    with pytest.raises(ValueError, match="invalid sender"):
+        message("run", sender="uav")  # a run-wide key has no UAV to be
+    with pytest.raises(ValueError, match="invalid sender"):
+        message("uav", sender="router")
+
+
+def test_a_token_counts_only_with_its_nodes_proof() -> None:
+    env, two = CREDS["env"], CREDS["uav/2"]
+    k3 = keys.alive(RUN, "agent", 3)
+    good = CREDS["uav/3"].token_key(k3)
+    env.check_token(good)
+    assert keys.parse_alive(good) == ("agent", 3)
+    assert good == CREDS["uav/3"].token_key(k3)  # deterministic: a restart declares the same
+    for bad, reason in [(k3, "unsigned"), (two.token_key(k3).replace("/agent/2", "/agent/3"),
+                                               "bad_signature"),
+                        (f"{k3}/{two.token_key(k3).rsplit('/', 1)[1]}", "bad_signature"),
+                        (two.token_key(keys.alive(RUN, "env")), "bad_signature")]:
+        with pytest.raises(Refused) as e:
+            env.check_token(bad)
+        assert e.value.reason == reason, bad
+    CREDS["supervisor"].check_token(env.token_key(keys.alive(RUN, "env")))
+
+
+# -- credential files --------------------------------------------------------------------
+
+def test_run_credentials_are_private_files_and_load_one_line_errors(tmp_path: Path) -> None:
+    paths = identity.make_run_credentials(tmp_path, RUN, 3)
+    assert [p.name for p in paths] == ["env.key", "supervisor.key", "uav-0.key", "uav-1.key",
+                                       "uav-2.key"]
+    assert stat.S_IMODE((tmp_path / "keys").stat().st_mode) == 0o700
+    assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o600}
+    before = [p.read_bytes() for p in paths]
+    identity.make_run_credentials(tmp_path, RUN, 3)  # a resumed run keeps its own
+    assert [p.read_bytes() for p in paths] == before
+    one = identity.load(paths[3], run=RUN, principal="uav/1")
+    env = identity.load(paths[0])
+    k = keys.action(RUN, 1)
+    assert env.open(k, one.seal(k, b"m")) == b"m"
+    for kw, match in [({"run": "other"}, "belongs to run 'idtest'"),
+                      ({"principal": "uav/2"}, "is uav/1's, not uav/2's")]:
+        with pytest.raises(InputError, match=match):
+            identity.load(paths[3], **kw)
+    (tmp_path / "junk.key").write_text("{not json")
+    for p, match in [(tmp_path / "junk.key", "cannot be read"),
+                     (tmp_path / "none.key", "does not exist")]:
+        with pytest.raises(InputError, match=match) as e:
+            identity.load(p)
+        assert "\n" not in str(e.value)
+
+
+def test_zuav_keys_writes_one_nodes_credentials_for_another_machine(tmp_path: Path) -> None:
+    from zuav.runlog import prepare
+
+    s = Settings().validate()
+    prepare(tmp_path / "run", s, RUN)
+    identity.make_run_credentials(tmp_path / "run", RUN, s.world.uavs)
+    out = tmp_path / "uav-3.key"
+    r = CliRunner().invoke(cli, ["keys", "--run-dir", str(tmp_path / "run"), "--uav", "3",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert stat.S_IMODE(out.stat().st_mode) == 0o600
+    assert identity.load(out, run=RUN, principal="uav/3").principal == "uav/3"
+    again = CliRunner().invoke(cli, ["keys", "--run-dir", str(tmp_path / "run"), "--uav", "3",
+                                     "--out", str(out)])
+    assert again.exit_code == 2 and "not overwritten" in again.output
+    r = subprocess.run([sys.executable, "-m", "zuav", "agent", "--run", RUN, "--uav", "2",
+                        "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "needs --key" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "zuav", "agent", "--run", RUN, "--uav", "2",
+                        "--key", str(out), "--connect", "tcp/127.0.0.1:1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "is uav/3's, not uav/2's" in r.stderr
+
+
+# -- the bounded inbox -------------------------------------------------------------------
+
+def test_the_inbox_drops_its_oldest_beyond_its_bounds_and_counts_them() -> None:
+    gone: list[Any] = []
+    box = Inbox(max_items=3, max_bytes=100, on_drop=gone.append)
+    for i in range(5):
+        box.put(i, 10)
+    assert len(box) == 3 and gone == [0, 1] and box.dropped == 2
+    box.put("big", 90)  # makes room by bytes: 2 and 3 go
+    assert gone == [0, 1, 2, 3] and box.bytes == 100 and box.peak_bytes <= 100
+    assert box.get(timeout=0) == 4 and box.get(timeout=0) == "big" and box.bytes == 0
+    with pytest.raises(queue.Empty):
+        box.get(timeout=0.01)
+
+
+class Probe(Node):
+    """A node of the test process, on a session of its own (no serve: the test drives)."""
+
+    role = "probe"
+
+    def __init__(self, principal: str, endpoint: str, settings: Settings | None = None) -> None:
+        super().__init__(RUN, make_config("peer", listen=["tcp/127.0.0.1:0"],
+                                          connect=[endpoint], scouting_delay_ms=0))
+        self._principal = principal
+        self.identity = CREDS[principal]
+        self.settings = settings  # type: ignore[assignment]
+
+    @property
+    def principal(self) -> str:
+        return self._principal
+
+    def __enter__(self) -> Probe:
+        self.session = zenoh.open(self.conf)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+@pytest.fixture
+def router() -> Any:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with zenoh.open(make_config("router", listen=[endpoint], scouting_delay_ms=0)):
+        yield endpoint
+
+
+def _bare(endpoint: str) -> zenoh.Session:
+    return zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint],
+                                  scouting_delay_ms=0))
+
+
+def test_only_the_supervisors_signed_settings_are_taken(router: str) -> None:
+    key = keys.config(RUN)
+    good = Settings().validate().resolved().to_toml()
+    forged = Settings.from_dict({"run": {"learn": False}}).validate().resolved().to_toml()
+    asked = threading.Event()
+
+    def rogue(q: Any) -> None:  # UAV 2's key, and no key at all: both refused
+        asked.set()
+        q.reply(q.key_expr, CREDS["uav/2"].seal(key, forged.encode()))
+        q.reply(q.key_expr, forged.encode())
+
+    with _bare(router) as s, Probe("env", router) as node:
+        with s.declare_queryable(key, rogue):
+            with pytest.raises(ZuavError, match="no supervisor"):
+                node.fetch_settings(timeout_s=3.0)
+            assert asked.is_set()
+            assert node.drops.count("config", "wrong_sender") >= 1
+            assert node.drops.count("config", "unsigned") >= 1
+            with s.declare_queryable(key, lambda q: q.reply(
+                    q.key_expr, CREDS["supervisor"].seal(key, good.encode()))):
+                got = node.fetch_settings(timeout_s=WAIT_S)
+    assert got.run.learn is True
+
+
+def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> None:
+    key = keys.world(RUN)
+    mib = 1024 * 1024
+    handled: list[Any] = []
+    with _bare(router) as s, Probe("supervisor", router) as node:
+        node.inbox = Inbox(max_bytes=8 * mib, on_drop=node._inbox_dropped)
+        node.subscribe(key, handled.append)
+        pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        from meshrun import wait_for, wait_matched
+
+        assert wait_matched(pub, WAIT_S)
+        rss = psutil.Process().memory_info().rss
+        for _ in range(10):
+            pub.put(b"\0" * (6 * mib))  # over the 4 MiB limit: refused on arrival
+        for _ in range(120):
+            pub.put(b"\0" * mib)  # the node reads nothing meanwhile: its inbox fills
+
+        def arrived() -> bool:
+            return node.drops.count("world", "too_large") + node.inbox.dropped \
+                + len(node.inbox) == 130
+        wait_for(arrived, WAIT_S, "every payload to arrive")
+        grown = psutil.Process().memory_info().rss - rss
+        assert node.drops.count("world", "too_large") == 10
+        assert node.inbox.peak_bytes <= 8 * mib and len(node.inbox) <= 8
+        assert node.drops.count("inbox", "overflow") == node.inbox.dropped >= 112
+        assert grown < 60 * mib, f"the node grew by {grown / mib:.0f} MiB"
+        node.pump(timeout=0.5)
+        assert 1 <= len(handled) <= 8
+        pub.undeclare()
+
+
+def test_a_message_absurd_for_the_run_is_dropped_and_counted(router: str) -> None:
+    s = Settings.from_dict({"run": {"episodes": 3, "steps": 10}}).validate()
+    with Probe("uav/0", router, settings=s) as node:
+        key = keys.obs(RUN, 0)
+
+        class Sample:  # what the node reads of a zenoh sample
+            def __init__(self, m: Any) -> None:
+                self.key_expr, self.payload = key, zenoh.ZBytes(CREDS["env"].seal(key, encode(m)))
+
+        def obs(episode: int, tick: int) -> Obs:
+            return Obs(RUN, episode, tick, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False,
+                       100.0)
+        assert node.decode(Sample(obs(2, 10)), Obs) == obs(2, 10)
+        assert node.decode(Sample(obs(999, 0)), Obs) is None
+        assert node.decode(Sample(obs(0, 11)), Obs) is None
+        assert node.drops.as_dict() == {"obs:absurd_episode": 1, "obs:absurd_tick": 1}
+
+
+# -- a real run with rogues on its mesh ------------------------------------------------
+
+TINY = ["--uavs", "4", "--episodes", "2", "--steps", "10", "--scenario", "clusters",
+        "--set", "world.width=1500.0", "--set", "world.height=1500.0",
+        "--set", "scenario.users=100", "--set", "agent.batch_size=8",
+        "--set", "agent.hidden=[16, 8]"]
+
+
+def _without_counts(lines: list[dict]) -> list[dict]:
+    return [{k: v for k, v in x.items() if k != "bad_messages"} for x in lines]
+
+
+@pytest.mark.slow
+def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
+                                                                  up_runs) -> None:
+    from meshrun import records, sim, wait_for, wait_matched
+
+    run = up_runs(tmp_path / "up", *TINY)
+    run_id = run.run_id()
+    keydir = tmp_path / "up" / "keys"
+    wait_for(lambda: (keydir / "uav-3.key").exists(), WAIT_S, "the run's credentials")
+    two = identity.load(keydir / "uav-2.key", principal="uav/2")  # a stolen agent's key
+    env = identity.load(keydir / "env.key", principal="env")  # only to forge an absurd Obs
+    forged = Settings.from_dict({"run": {"learn": False}}).validate().resolved().to_toml()
+    cfg = keys.config(run_id)
+    first_world = threading.Event()
+    with _bare(run.endpoint) as bare, _bare(run.endpoint) as rogue:
+        # Answers to the config query, a phantom agent, a forged token of UAV 3.
+        q1 = rogue.declare_queryable(cfg, lambda q: q.reply(
+            q.key_expr, two.seal(cfg, forged.encode())))
+        q2 = bare.declare_queryable(cfg, lambda q: q.reply(q.key_expr, forged.encode()))
+        t1 = bare.liveliness().declare_token(keys.alive(run_id, "agent", 5))
+        t2 = rogue.liveliness().declare_token(two.token_key(
+            keys.alive(run_id, "agent", 2)).replace("/agent/2/", "/agent/3/"))
+        sub = bare.declare_subscriber(keys.world(run_id), lambda s: first_world.set())
+        assert first_world.wait(240), "the run never started"
+        a3, ep, ctl, world = (keys.action(run_id, 3), keys.episode(run_id),
+                              keys.control(run_id), keys.world(run_id))
+        obs0 = keys.obs(run_id, 0)
+        forged_line = Episode(run_id, 0, {"cdr": 0.999})
+        attacks = [
+            (rogue, a3, two.seal(a3, encode(Action(run_id, 0, 1, 3, 20.0, 0.0, 1)))),
+            (bare, a3, encode(Action(run_id, 0, 1, 3, 20.0, 0.0, 1))),
+            (rogue, ep, two.seal(ep, encode(forged_line))),
+            (bare, ep, encode(forged_line)),
+            (rogue, ctl, two.seal(ctl, encode(Control(run_id, "stop", reason="forged")))),
+            (bare, ctl, encode(Control(run_id, "stop", reason="forged"))),
+            (rogue, world, two.seal(world, b"\x80")),
+            (rogue, keys.agent_stats(run_id, 3), two.seal(
+                keys.agent_stats(run_id, 3), encode(AgentStats(run_id, 3, 0, {"x": 1}))),),
+            (rogue, keys.beacon(run_id, 0, 0, 3), two.seal(
+                keys.beacon(run_id, 0, 0, 3), encode(Beacon(run_id, 0, 1, 3, 1.0, 1.0, 5, 1.0,
+                                                            5)))),
+            (rogue, obs0, env.seal(obs0, encode(Obs(  # signed by the env, but absurd
+                run_id, 999, 0, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0)))),
+        ]
+        for session, key, payload in attacks:
+            pub = session.declare_publisher(key)
+            if wait_matched(pub, 10.0):
+                pub.put(payload)
+            pub.undeclare()
+        rc, _, err = run.wait(timeout=300)
+        for h in (q1, q2, t1, t2, sub):
+            h.undeclare()
+    assert rc == 0, err[-3000:]
+    meta = json.loads((tmp_path / "up" / "run.json").read_text())
+    assert meta["status"] == "complete"
+    bad = meta["bad_messages"]
+    for what in ("action:wrong_sender", "action:unsigned", "episode:wrong_sender",
+                 "episode:unsigned", "control:wrong_sender", "control:unsigned",
+                 "world:wrong_sender", "stats:wrong_sender", "alive:unsigned",
+                 "alive:bad_signature"):
+        assert bad.get(what, 0) >= 1, (what, bad)
+    lines = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
+    assert sum(x["bad_messages"] for x in lines) >= 2  # the env's refusals, counted too
+    agent0 = [r["stats"]["bad_messages"] for r in records(tmp_path / "up" / "recording.mcap",
+                                                          "/stats") if r["uav"] == 0]
+    assert sum(agent0) >= 1  # the absurd Obs: dropped, and the agent went on
+    assert _without_counts(lines) == _without_counts(sim(tmp_path / "sim", *TINY))
+    assert all(x["missed_actions"] == 0 for x in lines)
