@@ -19,7 +19,7 @@ from meshrun import records, wait_for, wait_matched
 
 from zuav import registry
 from zuav.cli import cli
-from zuav.mesh import keys
+from zuav.mesh import identity, keys
 from zuav.mesh.codec import BadMessage, decode, encode
 from zuav.mesh.session import make_config
 
@@ -84,15 +84,20 @@ def test_a_plugin_approach_and_message_kind_run_in_up(tmp_path: Path, up_runs,
     run_id = run.run_id()
     conf = make_config("peer", connect=[run.endpoint], listen=["tcp/127.0.0.1:0"],
                        scouting_delay_ms=0)
+    key_file = tmp_path / "up" / "keys" / "uav-1.key"
+    one = identity.load(key_file, principal="uav/1")  # the kind's sender: UAV 1 on its key
+    key = keys.message_key("ping", run_id, 1)
     with zenoh.open(conf) as session:
-        pub = session.declare_publisher(keys.message_key("ping", run_id, 1))
+        pub = session.declare_publisher(key)
         assert wait_matched(pub, 120.0), "the supervisor does not record ping messages"
-        pub.put(encode(Ping(run_id, 1, 3.0, "hello")))
-        pub.put(encode(Ping(run_id, 1, 99.0, "too loud")))  # dropped and counted
-        pub.put(encode(Ping(run_id, 0, 1.0)))  # not the key's UAV: dropped and counted
+        pub.put(one.seal(key, encode(Ping(run_id, 1, 3.0, "hello"))))
+        pub.put(one.seal(key, encode(Ping(run_id, 1, 99.0, "too loud"))))  # dropped, counted
+        pub.put(one.seal(key, encode(Ping(run_id, 0, 1.0))))  # not the key's UAV: dropped
+        pub.put(encode(Ping(run_id, 1, 2.0, "unsigned")))  # refused, counted
         pub.undeclare()
     hand = subprocess.Popen(
         [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "1",
+         "--key", str(key_file),
          "--connect", run.endpoint], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, start_new_session=True)
     try:
@@ -111,5 +116,6 @@ def test_a_plugin_approach_and_message_kind_run_in_up(tmp_path: Path, up_runs,
     assert pings == [{"run": run_id, "uav": 1, "loudness": 3.0, "note": "hello"}]
     meta = json.loads((tmp_path / "up" / "run.json").read_text())
     assert meta["status"] == "complete"
-    assert meta["bad_messages"] == {"ping:bad_field:loudness": 1, "ping:id_mismatch": 1}
+    assert meta["bad_messages"] == {"ping:bad_field:loudness": 1, "ping:id_mismatch": 1,
+                                    "ping:unsigned": 1}
     wait_for(lambda: run.members() == [], 10, "every process of the run to end")

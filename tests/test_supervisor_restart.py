@@ -19,6 +19,7 @@ from meshrun import SMALL, ZuavUp, records, sim, wait_for
 from zuav import checkpoint
 from zuav.cli import cli
 from zuav.mesh import codec, keys
+from zuav.mesh.identity import unverified_body
 from zuav.mesh.messages import Episode, WorldState
 from zuav.mesh.session import make_config
 from zuav.nodes.procgroup import in_group, node_pids
@@ -46,12 +47,12 @@ class Watch:
         self.run_id = run_id
 
         def on_world(s: zenoh.Sample) -> None:
-            w = codec.decode(s.payload.to_bytes(), WorldState)
+            w = codec.decode(unverified_body(s.payload.to_bytes()), WorldState)
             with self.lock:
                 self.ticks.append((w.episode, w.tick))
 
         def on_episode(s: zenoh.Sample) -> None:
-            e = codec.decode(s.payload.to_bytes(), Episode)
+            e = codec.decode(unverified_body(s.payload.to_bytes()), Episode)
             with self.lock:
                 self.lines.append(e.episode)
 

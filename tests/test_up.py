@@ -148,7 +148,7 @@ def test_malformed_messages_are_dropped_counted_and_the_run_completes(
         # Wait until the env runs (its token is up), then send garbage on every key.
         seen = []
         sub = session.liveliness().declare_subscriber(
-            keys.alive(run_id, "env"), lambda s: seen.append(s), history=True)
+            keys.alive(run_id, "env") + "/**", lambda s: seen.append(s), history=True)
         try:
             wait_for(lambda: seen, 120, "the env process")
             bad = [kb for u in range(4) for kb in _bad_payloads(run_id, u)]
@@ -210,6 +210,7 @@ def test_agents_started_by_hand_join_the_run(tmp_path: Path, up_runs) -> None:
     run_id = run.run_id()
     hand = [subprocess.Popen(
         [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", str(u),
+         "--key", str(tmp_path / "up" / "keys" / f"uav-{u}.key"),
          "--connect", run.endpoint], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, start_new_session=True) for u in (2, 3)]
     try:

@@ -298,6 +298,14 @@ class Identity:
         return f"Identity({self.run!r}, {self.principal!r})"
 
 
+def unverified_body(payload: bytes) -> bytes:
+    """A signed payload's body, its signature NOT checked: for an observer that holds
+    no credentials (a test watching a run). Nodes use `Identity.open`."""
+    if len(payload) < TRAILER or payload[-2:] != MAGIC:
+        raise Refused("unsigned")
+    return payload[:-TRAILER]
+
+
 def generate(run: str, uavs: int) -> dict[str, Identity]:
     """Fresh credentials of every node of a run of `uavs` UAVs, by principal."""
     names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]

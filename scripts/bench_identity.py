@@ -1,0 +1,82 @@
+"""CPU cost of signing and checking zuav's mesh messages (zuav.mesh.identity, issue #18).
+
+    nice -n 10 python scripts/bench_identity.py [--n 2000]
+
+For each message, CPU time (time.process_time) per `Identity.seal` (sender) and per
+`Identity.open` (receiver: the rule lookup, the Ed25519 check), the median of 5 rounds
+of `--n` calls; and what that adds per tick for a 10-UAV fleet in which each agent hears
+3 neighbours' beacons. Prints a Markdown table (docs/performance.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from zuav.mesh import identity, keys
+from zuav.mesh.codec import decode, encode
+from zuav.mesh.messages import Action, Beacon, Obs, WorldState
+
+RUN = "20261216-091539-2d4823"
+
+
+def per_call(fn, n: int) -> float:
+    rounds = []
+    for _ in range(5):
+        t = time.process_time()
+        for _ in range(n):
+            fn()
+        rounds.append((time.process_time() - t) / n)
+    return statistics.median(rounds) * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=2000)
+    n = ap.parse_args().n
+    creds = identity.generate(RUN, 10)
+    env, uav = creds["env"], creds["uav/3"]
+    rng = np.random.default_rng(0)
+    world = lambda m: WorldState(  # noqa: E731
+        RUN, 0, 5, rng.random((10, 2)) * 1000, np.arange(10), rng.random(10),
+        rng.random(10), rng.random(10), m, 50, [],
+        np.arange(m) if m else None, (rng.random((m, 2)) * 1000).astype(np.float32) if m else None)
+    cases = [
+        ("Obs", keys.obs(RUN, 3), encode(Obs(RUN, 0, 5, 3, 100.0, 200.0, 100.0, 12, 3.5, 300,
+                                             1e5, False, False, 2000.0, [1, 2, 4], 20, 0.5,
+                                             [0, 1, 2, 4, 5, 6, 7, 8, 9])), env, uav, Obs),
+        ("Action", keys.action(RUN, 3), encode(Action(RUN, 0, 5, 3, 20.0, 0.0, 1)), uav, env,
+         Action),
+        ("Beacon", keys.beacon(RUN, 0, 0, 3), encode(Beacon(RUN, 0, 5, 3, 10.0, 10.0, 12, 3.5,
+                                                            40)), uav, creds["uav/4"], Beacon),
+        ("WorldState, static users", keys.world(RUN), encode(world(0)), env, creds["supervisor"],
+         WorldState),
+        ("WorldState, 1000 moving users", keys.world(RUN), encode(world(1000)), env,
+         creds["supervisor"], WorldState),
+    ]
+    print("| message | bytes | sign (us) | check (us) | decode alone (us) |")
+    print("|---|---:|---:|---:|---:|")
+    cost = {}
+    for name, key, body, sender, receiver, cls in cases:
+        payload = sender.seal(key, body)
+        assert receiver.open(key, payload) == body
+        s = per_call(lambda: sender.seal(key, body), n)
+        c = per_call(lambda: receiver.open(key, payload), n)
+        d = per_call(lambda: decode(body, cls, key, run=RUN), n)
+        cost[name] = (s, c)
+        print(f"| {name} | {len(payload)} | {s:.0f} | {c:.0f} | {d:.0f} |")
+    obs, act, bcn, wld = (cost["Obs"], cost["Action"], cost["Beacon"],
+                          cost["WorldState, static users"])
+    env_tick = 10 * obs[0] + wld[0] + 10 * act[1]
+    agent_tick = obs[1] + bcn[0] + 3 * bcn[1] + act[0]
+    sup_tick = wld[1] + 10 * act[1]
+    print(f"\nPer tick, 10 UAVs, 3 beacons heard each: env {env_tick / 1000:.2f} ms, "
+          f"each agent {agent_tick / 1000:.2f} ms, supervisor {sup_tick / 1000:.2f} ms, "
+          f"all {(env_tick + 10 * agent_tick + sup_tick) / 1000:.2f} ms of CPU")
+
+
+if __name__ == "__main__":
+    main()
