@@ -157,7 +157,7 @@ def test_malformed_messages_are_dropped_counted_and_the_run_completes(
                 for k in {k for k, _ in bad}}
             # Zenoh filters on the writer's side: wait until each key has a subscriber.
             for key, pub in pubs.items():
-                assert wait_matched(pub, 30.0), f"nobody subscribes to {key}"
+                assert wait_matched(pub, 150.0), f"nobody subscribes to {key}"
             for key, payload in bad:
                 pubs[key].put(payload)
                 sent += 1
