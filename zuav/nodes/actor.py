@@ -57,8 +57,9 @@ SETTINGS_RETRY_S = 0.2
 MAX_MESSAGE = 4 * 1024 * 1024
 """The largest publication a node takes, bytes (4 MiB: a world state of some 170 000
 users); a larger one is refused on arrival, before it is queued or decoded."""
-MAX_REPLY = codec.MAX_PAYLOAD
-"""The largest query reply a node takes (a checkpoint with its replay buffer)."""
+MAX_REPLY = 256 * 1024 * 1024
+"""The largest query reply a node takes, bytes (a checkpoint with its replay buffer:
+2.3 MiB with the paper's settings)."""
 INBOX_ITEMS = 100_000
 """The most items an inbox holds; beyond it the oldest is dropped (and counted)."""
 INBOX_BYTES = 256 * 1024 * 1024
