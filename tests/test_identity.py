@@ -140,8 +140,11 @@ def test_run_credentials_are_private_files_and_load_one_line_errors(tmp_path: Pa
     assert stat.S_IMODE((tmp_path / "keys").stat().st_mode) == 0o700
     assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o600}
     before = [p.read_bytes() for p in paths]
-    identity.make_run_credentials(tmp_path, RUN, 3)  # a resumed run keeps its own
+    identity.make_run_credentials(tmp_path, RUN, 3)  # there already: kept
     assert [p.read_bytes() for p in paths] == before
+    identity.make_run_credentials(tmp_path, RUN, 3, fresh=True)  # a resumed run: anew
+    assert all(p.read_bytes() != b for p, b in zip(paths, before, strict=True))
+    assert {stat.S_IMODE(p.stat().st_mode) for p in paths} == {0o600}
     one = identity.load(paths[3], run=RUN, principal="uav/1")
     env = identity.load(paths[0])
     k = keys.action(RUN, 1)
@@ -306,6 +309,50 @@ def test_a_message_absurd_for_the_run_is_dropped_and_counted(router: str) -> Non
         assert node.decode(Sample(obs(999, 0)), Obs) is None
         assert node.decode(Sample(obs(0, 11)), Obs) is None
         assert node.drops.as_dict() == {"obs:absurd_episode": 1, "obs:absurd_tick": 1}
+
+
+def test_an_obs_episodes_ahead_is_dropped_unless_the_agent_was_away(router: str) -> None:
+    import time
+
+    from zuav.nodes.agent import AgentNode
+
+    s = Settings.from_dict({"run": {"episodes": 5, "steps": 10}}).validate()
+    node = AgentNode(RUN, 0, make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[router],
+                                         scouting_delay_ms=0), settings=s)
+    node.identity = CREDS["uav/0"]
+    key = keys.obs(RUN, 0)
+
+    class Sample:
+        def __init__(self, episode: int) -> None:
+            self.key_expr = key
+            self.payload = zenoh.ZBytes(CREDS["env"].seal(key, encode(Obs(
+                RUN, episode, 0, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0))))
+    try:
+        for episode in (0, 3, 1, 999):
+            node.on_obs(Sample(episode))
+        assert [o.episode for o in node.pending] == [0, 1]
+        assert node.drops.as_dict() == {"obs:absurd_episode": 2}
+        node.heard = (1, time.monotonic() - 2 * s.mesh.lease_ms / 1000)  # away a while
+        node.on_obs(Sample(3))
+        assert [o.episode for o in node.pending] == [0, 1, 3]
+    finally:
+        node.learner_thread.shutdown()
+
+
+def test_a_refusal_is_logged_once_per_kind_reason_and_sender(caplog: Any) -> None:
+    from zuav.mesh.codec import DropCounter
+
+    dc = DropCounter("env")
+    with caplog.at_level("WARNING", logger="zuav.mesh"):
+        for _ in range(50):
+            dc.drop("action", "wrong_sender", "k", sender="uav/2")
+        dc.drop("action", "wrong_sender", "k", sender="uav/1")
+        dc.drop("world", "wrong_sender", "k", sender="uav/2")
+    assert dc.count("action", "wrong_sender") == 51 and dc.total == 52
+    assert len(caplog.records) == 3
+    for j in range(2000):  # made-up reasons cannot grow the counter without bound
+        dc.drop("action", f"extra_field:f{j}")
+    assert len(dc.as_dict()) <= DropCounter.MAX_REASONS + 1 and dc.count("action", "other") > 0
 
 
 # -- a real run with rogues on its mesh ------------------------------------------------

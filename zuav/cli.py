@@ -467,7 +467,7 @@ def up(out: str | None, port: int | None, listen_host: str, local_agents: list[i
             click.echo(f"run {run_id}: {n} agents, writing {path}", err=True)
         else:  # written only now that the input is checked
             resume.apply()
-            make_run_credentials(path, run_id, n)  # kept if the run has them
+            make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
             click.echo(f"run {run_id}: resuming at episode {first_episode + 1} "
                        "(counted from 1)", err=True)
     except OSError as e:  # a full disk: one line, exit code 1

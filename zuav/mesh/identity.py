@@ -321,13 +321,16 @@ def credential_path(run_dir: str | Path, principal: str) -> Path:
     return Path(run_dir) / "keys" / (principal.replace("/", "-") + ".key")
 
 
-def make_run_credentials(run_dir: str | Path, run: str, uavs: int) -> list[Path]:
+def make_run_credentials(run_dir: str | Path, run: str, uavs: int,
+                         fresh: bool = False) -> list[Path]:
     """Write the credentials of every node of the run into ``<run dir>/keys/`` unless
-    they are there already (a resumed run keeps its own). Returns the files."""
+    they are there already, or with `fresh`, anew (a resumed run: what the earlier
+    processes signed is then refused, so nothing of theirs can be replayed into it).
+    Returns the files."""
     folder = Path(run_dir) / "keys"
     names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]
     paths = [credential_path(run_dir, n) for n in names]
-    if all(p.exists() for p in paths):
+    if not fresh and all(p.exists() for p in paths):
         return paths
     folder.mkdir(mode=0o700, exist_ok=True)
     os.chmod(folder, 0o700)
