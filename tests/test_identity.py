@@ -36,7 +36,8 @@ from zuav.mesh.messages import (
     message,
 )
 from zuav.mesh.session import make_config
-from zuav.nodes.actor import Inbox, Node
+from zuav.nodes.actor import Node
+from zuav.nodes.inbox import Inbox
 from zuav.nodes.launcher import free_port
 
 RUN = "idtest"

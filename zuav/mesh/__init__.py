@@ -9,6 +9,8 @@ One module each, with no model logic (nothing here imports `zuav.model` or
   `Beacon`, `Share`, `WorldState`, `Episode`, `AgentStats`, `Control`), `SCHEMA_VERSION`.
 - `zuav.mesh.codec`: msgpack `encode` / validating `decode` (any fault is a
   `BadMessage` with a stable reason slug) and the `DropCounter` of rejected messages.
+- `zuav.mesh.identity`: per-node Ed25519 credentials, the signed payload, who may send
+  on each key (`Identity.seal` / `Identity.open`), liveliness token proofs.
 - `zuav.mesh.session`: the one `zenoh.Config` builder (`make_config`), a close bounded
   by a timeout (`close_session`) and endpoint validation (`check_endpoint`,
   `parse_endpoint`).

@@ -50,7 +50,7 @@ import base64
 import json
 import os
 import struct
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,6 +72,8 @@ __all__ = [
     "Identity",
     "Refused",
     "Roster",
+    "SignedPublisher",
+    "SignedQuery",
     "credential_path",
     "load",
     "make_run_credentials",
@@ -296,6 +298,41 @@ class Identity:
 
     def __repr__(self) -> str:
         return f"Identity({self.run!r}, {self.principal!r})"
+
+
+# -- senders' handles: what a node puts is signed on the way out -------------------
+
+class SignedPublisher:
+    """A Zenoh publisher whose `put` signs the payload for its key."""
+
+    __slots__ = ("_pub", "_key", "_seal")
+
+    def __init__(self, pub: Any, key: str, seal: Callable[[str, bytes], bytes]) -> None:
+        self._pub, self._key, self._seal = pub, key, seal
+
+    def put(self, payload: bytes, **kw: Any) -> None:
+        self._pub.put(self._seal(self._key, payload), **kw)
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+    def __getattr__(self, name: str) -> Any:  # matching_status, key_expr...
+        return getattr(self._pub, name)
+
+
+class SignedQuery:
+    """A Zenoh query whose `reply` signs the payload for the reply's key."""
+
+    __slots__ = ("_q", "_seal")
+
+    def __init__(self, q: Any, seal: Callable[[str, bytes], bytes]) -> None:
+        self._q, self._seal = q, seal
+
+    def reply(self, key_expr: Any, payload: bytes, **kw: Any) -> None:
+        self._q.reply(key_expr, self._seal(str(key_expr), payload), **kw)
+
+    def __getattr__(self, name: str) -> Any:  # key_expr, selector, parameters...
+        return getattr(self._q, name)
 
 
 def unverified_body(payload: bytes) -> bytes:

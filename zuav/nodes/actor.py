@@ -19,13 +19,12 @@ checked in that order, each failure dropped, counted and logged (once per kind, 
 and sender): the size (`max_message`, on Zenoh's thread, before the payload is queued),
 the signature and its signer's right to send on the key (`decode`, `reply_body`; tokens
 on Zenoh's thread), the message itself (`zuav.mesh.codec`), and whether its episode and
-tick fit the run (`absurd`). The inbox is bounded (`Inbox`): when it is full the oldest
-item goes, and is counted.
+tick fit the run (`absurd`). The inbox is bounded (`zuav.nodes.inbox.Inbox`): when it is
+full the oldest item goes, and is counted.
 """
 
 from __future__ import annotations
 
-import collections
 import logging
 import queue
 import signal
@@ -40,8 +39,9 @@ import zenoh
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
-from zuav.mesh.identity import Identity, Refused
+from zuav.mesh.identity import Identity, Refused, SignedPublisher, SignedQuery
 from zuav.mesh.session import close_session
+from zuav.nodes.inbox import Inbox, payload_size
 
 log = logging.getLogger("zuav.node")
 
@@ -60,10 +60,6 @@ users); a larger one is refused on arrival, before it is queued or decoded."""
 MAX_REPLY = 256 * 1024 * 1024
 """The largest query reply a node takes, bytes (a checkpoint with its replay buffer:
 2.3 MiB with the paper's settings)."""
-INBOX_ITEMS = 100_000
-"""The most items an inbox holds; beyond it the oldest is dropped (and counted)."""
-INBOX_BYTES = 256 * 1024 * 1024
-"""The most payload bytes an inbox holds (the oldest items go first beyond it)."""
 
 Handler = Callable[[Any], None]
 """What handles one inbox item (a sample, a query, a reply) on the node's thread."""
@@ -74,99 +70,11 @@ def STOP(reason: Any) -> None:  # noqa: N802 - a sentinel, named as one
     never calls it."""
 
 
-class Inbox:
-    """A FIFO bounded in items and in payload bytes: a put beyond either bound drops the
-    oldest items first (`dropped` counts them, `on_drop` hears of each)."""
-
-    def __init__(self, max_items: int = INBOX_ITEMS, max_bytes: int = INBOX_BYTES,
-                 on_drop: Callable[[Any], None] | None = None) -> None:
-        self.max_items, self.max_bytes = max_items, max_bytes
-        self.on_drop = on_drop
-        self._q: collections.deque[tuple[Any, int]] = collections.deque()
-        # Reentrant: a signal handler (`request_stop`) may put while this thread holds it.
-        self._cv = threading.Condition(threading.RLock())
-        self.bytes = 0
-        """Payload bytes held now."""
-        self.dropped = 0
-        self.peak_bytes = 0
-
-    def put(self, item: Any, size: int = 0) -> None:
-        gone = []
-        with self._cv:
-            q = self._q
-            while q and (len(q) >= self.max_items or self.bytes + size > self.max_bytes):
-                old, n = q.popleft()
-                self.bytes -= n
-                gone.append(old)
-            q.append((item, size))
-            self.bytes += size
-            self.peak_bytes = max(self.peak_bytes, self.bytes)
-            self.dropped += len(gone)
-            self._cv.notify()
-        if self.on_drop is not None:
-            for old in gone:
-                self.on_drop(old)
-
-    def get(self, timeout: float | None = None) -> Any:
-        """The oldest item; `queue.Empty` after `timeout` seconds (None: no limit)."""
-        with self._cv:
-            if not self._q and not self._cv.wait_for(lambda: bool(self._q), timeout):
-                raise queue.Empty
-            item, n = self._q.popleft()
-            self.bytes -= n
-            return item
-
-    def __len__(self) -> int:
-        return len(self._q)
-
-
-def _payload_size(item: Any) -> int:
-    """Payload bytes of a sample or a reply (0 for a query, a token, a wake-up)."""
-    if isinstance(item, zenoh.Sample):
-        return len(item.payload)
-    if isinstance(item, zenoh.Reply):
-        return len(item.ok.payload) if item.ok is not None else 0
-    return 0
-
-
 def _kind_of(key: str) -> str:
     try:
         return keys.parse_key(key).kind
     except ValueError:
         return "unknown"
-
-
-class _SignedPublisher:
-    """A Zenoh publisher whose `put` signs the payload for its key."""
-
-    __slots__ = ("_pub", "_key", "_seal")
-
-    def __init__(self, pub: Any, key: str, seal: Callable[[str, bytes], bytes]) -> None:
-        self._pub, self._key, self._seal = pub, key, seal
-
-    def put(self, payload: bytes, **kw: Any) -> None:
-        self._pub.put(self._seal(self._key, payload), **kw)
-
-    def undeclare(self) -> None:
-        self._pub.undeclare()
-
-    def __getattr__(self, name: str) -> Any:  # matching_status, key_expr...
-        return getattr(self._pub, name)
-
-
-class _SignedQuery:
-    """A Zenoh query whose `reply` signs the payload for the reply's key."""
-
-    __slots__ = ("_q", "_seal")
-
-    def __init__(self, q: Any, seal: Callable[[str, bytes], bytes]) -> None:
-        self._q, self._seal = q, seal
-
-    def reply(self, key_expr: Any, payload: bytes, **kw: Any) -> None:
-        self._q.reply(key_expr, self._seal(str(key_expr), payload), **kw)
-
-    def __getattr__(self, name: str) -> Any:  # key_expr, selector, parameters...
-        return getattr(self._q, name)
 
 
 class Node:
@@ -276,7 +184,7 @@ class Node:
         put, drop = self.inbox.put, self.drops.drop
 
         def queue_it(item: Any) -> None:
-            size = _payload_size(item)
+            size = payload_size(item)
             if size > limit:
                 key = str(item.key_expr if isinstance(item, zenoh.Sample) else
                           item.ok.key_expr)
@@ -358,7 +266,7 @@ class Node:
         assert self.session is not None
         put, seal = self.inbox.put, self.seal
         return self._keep(self.session.declare_queryable(
-            key, lambda q: put((handler, _SignedQuery(q, seal)))))
+            key, lambda q: put((handler, SignedQuery(q, seal)))))
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""
@@ -369,7 +277,7 @@ class Node:
     def publisher(self, key: str) -> Any:
         """A DROP publisher on `key` whose payloads are signed."""
         assert self.session is not None
-        return self._keep(_SignedPublisher(self.session.declare_publisher(
+        return self._keep(SignedPublisher(self.session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.DROP), key, self.seal))
 
     # -- the loop ----------------------------------------------------------------------
