@@ -287,8 +287,9 @@ class AgentNode(Node):
         except (ValueError, codec.BadMessage) as e:
             self.drops.drop(kind.KIND, getattr(e, "reason", "wrong_key"), key)
             return
-        if b.uav != sender or self.absurd(b) is not None:
-            self.drops.drop(kind.KIND, "id_mismatch" if b.uav != sender else "absurd", key)
+        why = "id_mismatch" if b.uav != sender else self.absurd(b)
+        if why is not None:
+            self.drops.drop(kind.KIND, why, key)
             return
         with self.lock:
             self.traffic["beacons_fetched"] += 1
