@@ -27,15 +27,17 @@ Who may send what
 A message kind declares its sender where it is registered
 (``@message(scope, sender=...)`` in `zuav.mesh.messages`): ``"uav"`` (the UAV whose id
 is in the key), ``"env"``, ``"supervisor"``, or a tuple of those. Keys that carry no
-message kind (queryables and liveliness tokens) have their rule in `KEY_SENDERS`.
+message kind (the queryables') have their rule in `KEY_SENDERS`. A liveliness token
+is its node's own: ``alive/env``, ``alive/supervisor``, ``alive/agent/<j>`` (UAV j).
 
 Liveliness tokens carry no payload: a node's token key ends with a proof chunk, the
 base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``).
 A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
 deterministic, so a restarted agent declares the same key as before.
 
-A refusal raises `Refused` (a `BadMessage`) with reason ``unsigned``, ``bad_signature``,
-``wrong_sender`` or ``unknown_signer``.
+A refusal raises `Refused` with a reason (``unsigned``, ``bad_signature``,
+``wrong_sender``, ``unknown_signer``) and the signer it names, which the nodes count
+and log like a `zuav.mesh.codec.BadMessage`.
 
 Files
 -----
@@ -99,9 +101,6 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "episodes": "env",      # every Episode the env published
 }
 """Who may answer on the keys that carry no message kind (queryables)."""
-
-ALIVE_SENDERS = {"env": "env", "supervisor": "supervisor", "agent": "uav"}
-"""Who may declare each liveliness token (``agent``: the UAV of the key)."""
 
 
 class Refused(Exception):
