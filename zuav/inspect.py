@@ -4,7 +4,8 @@ Episodes done (of those asked for), ticks recorded per episode (from the MCAP
 recording's world states, all segments, or from steps.csv.gz for `zuav sim` runs) and
 which ticks of the finished episodes the recording lacks (those of a window with no
 supervisor) or a resumed run recorded again (replaced), the agents, restarts over
-every part of the run (and the checkpoints restarted agents loaded) (of agents and of the supervisor) and other faults,
+every part of the run (of agents and of the supervisor; and the checkpoints restarted
+agents loaded) and other faults,
 missed and late actions, dropped bad messages, the latest checkpoint of every UAV and
 whether the trained policies are there.
 """

@@ -181,11 +181,6 @@ PROTOCOLS = ("tcp", "tls")
 """The link protocols `zuav up` can listen on."""
 NODE_ENV = ("ZUAV_LISTEN", "ZUAV_ZENOH_CONFIG")
 """The environment variables node commands read their default mesh options from."""
-CREDENTIALS_HOOK: list[Callable[[int], list[str]]] = []
-"""Functions of a UAV id that return the options a remote agent needs for its own
-credentials (part of #18: per-node identity adds one); `remote_command` appends them."""
-
-
 HOST_PLACEHOLDER = "<address-of-this-host>"
 """Stands for this host's address in `remote_command` when it listens on a wildcard."""
 CONFIG_PLACEHOLDER = "HOST.json5"
@@ -202,8 +197,6 @@ def remote_command(run_id: str, uav: int, layout: Layout, host: str = HOST_PLACE
     parts += ["--listen", f"{layout.protocol}/0.0.0.0:0"]
     if layout.zenoh_config is not None or layout.protocol == "tls":
         parts += ["--zenoh-config", zenoh_config or CONFIG_PLACEHOLDER]
-    for hook in CREDENTIALS_HOOK:
-        parts += hook(uav)
     return " ".join(parts)
 
 
