@@ -71,12 +71,18 @@ def printed_command(up: subprocess.Popen, out: Path) -> list[str]:
     return line.replace(HOST_PLACEHOLDER, A_ADDR).split()
 
 
-def agent_command(words: list[str], uav: int, zenoh_config: str | None = None) -> list[str]:
+def agent_command(words: list[str], uav: int, run_dir: Path,
+                  zenoh_config: str | None = None) -> list[str]:
     """The printed command for UAV `uav` (it names the first missing one), run with this
-    interpreter, with host B's Zenoh config for the placeholder."""
+    interpreter, with host B's Zenoh config for the placeholder and UAV `uav`'s key
+    exported by `zuav keys` (deploy/README.md) for its `--key`."""
     assert words[:2] == ["zuav", "agent"], words
     cmd = [*ZUAV, *words[1:]]
     cmd[cmd.index("--uav") + 1] = str(uav)
+    key = run_dir.parent / f"uav-{uav}.key"
+    subprocess.run([*ZUAV, "keys", "--run-dir", str(run_dir), "--uav", str(uav),
+                    "--out", str(key)], check=True, capture_output=True, timeout=120)
+    cmd[cmd.index("--key") + 1] = str(key)
     assert (CONFIG_PLACEHOLDER in cmd) == (zenoh_config is not None), cmd
     return [zenoh_config if w == CONFIG_PLACEHOLDER else w for w in cmd]
 
@@ -100,7 +106,7 @@ def test_two_hosts_plain_with_a_late_agent_equal_sim(tmp_path: Path, reference: 
         assert "--listen" in words and f"tcp/{A_ADDR}:{PORT}" in words
         # B's agent starts late: well after A's agents joined and the env is waiting.
         time.sleep(5.0)
-        b = hosts.start("b", agent_command(words, 2), stdout=subprocess.PIPE,
+        b = hosts.start("b", agent_command(words, 2, tmp_path / "up"), stdout=subprocess.PIPE,
                         stderr=subprocess.PIPE, text=True)
         finish(up, [b])
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
@@ -121,7 +127,7 @@ def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
                       str(certs / "hosta.json5"))
         words = printed_command(up, tmp_path / "up")
         assert f"tls/{A_ADDR}:{PORT}" in words and "tls/0.0.0.0:0" in words
-        bs = [hosts.start("b", agent_command(words, u, str(certs / "hostb.json5")),
+        bs = [hosts.start("b", agent_command(words, u, tmp_path / "up", str(certs / "hostb.json5")),
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
               for u in (1, 2)]
         finish(up, bs)
@@ -148,7 +154,7 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
     with two_hosts() as hosts:
         up = start_up(hosts, out, "0-1", run_args=CUT)
         words = printed_command(up, out)
-        b = hosts.start("b", agent_command(words, 2), stdout=subprocess.PIPE,
+        b = hosts.start("b", agent_command(words, 2, out), stdout=subprocess.PIPE,
                         stderr=subprocess.PIPE, text=True)
         wait_for(lambda: episode_lines(out), RUN_S, "the first episode")
         cut_after = len(episode_lines(out))
