@@ -2,74 +2,42 @@
 (and of `zuav up`, from the agents' last checkpoints).
 
     RUN_DIR/policies/manifest.json    schema, run id, approach, UAVs, one file per UAV
-    RUN_DIR/policies/uav-<j>.pt       UAV j's `Agent.get_state()`
+    RUN_DIR/policies/uav-<j>.state    UAV j's `Agent.get_state()`
 
 A DQN agent's state is its learner (online and target networks, optimizer, replay buffer,
 generator state, counters) and its bests (C_j*, x*, y*, C_o*); an agent that keeps
-nothing (hover) saves an empty dict. The files are `torch.save` archives of plain data
-only: tensors, numbers, strings, lists, tuples and dicts (a numpy array is stored as
-``{"__ndarray__": tensor}``), so that `load_policies` reads them with
-``torch.load(weights_only=True)``, which refuses anything else: loading a policy never
-runs code from the file.
+nothing (hover) saves an empty dict. A policy file is a `zuav.statefile` (a msgpack
+header and the state, arrays as raw little-endian bytes): it is read without torch (a
+greedy agent flies it with numpy, `zuav.agents.greedy`) and reading it never runs code
+from the file.
+
+Policies of schema 1 (``uav-<j>.pt``, ``torch.save`` archives of plain data, zuav before
+schema 2) still load where torch is installed, through ``torch.load(weights_only=True)``;
+without torch they are refused in one line that says so.
 """
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-
+from zuav import statefile
 from zuav.agents import Agent, make_agent
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.files import write_atomic
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READS = (1, 2)
+"""Manifest schemas `read_manifest` reads: 1 (torch.save files, need torch) and 2."""
 DIRNAME = "policies"
 MANIFEST = "manifest.json"
-_NDARRAY = "__ndarray__"
+WHAT = "zuav policy file"
 
 
 def policy_file(j: int) -> str:
-    return f"uav-{j}.pt"
-
-
-def to_plain(value: Any) -> Any:
-    """A copy of `value` in types `torch.load(weights_only=True)` accepts."""
-    if isinstance(value, torch.Tensor):
-        return value.detach().clone()
-    if isinstance(value, np.ndarray):
-        return {_NDARRAY: torch.from_numpy(np.array(value, copy=True))}
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, dict):
-        if _NDARRAY in value:
-            raise ValueError(f"a state dict may not use the key {_NDARRAY!r}")
-        return {k: to_plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [to_plain(v) for v in value]
-    if isinstance(value, tuple):
-        return tuple(to_plain(v) for v in value)
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    raise TypeError(f"cannot save a {type(value).__name__} in a policy file")
-
-
-def from_plain(value: Any) -> Any:
-    """Undo `to_plain`: numpy arrays come back as numpy arrays."""
-    if isinstance(value, dict):
-        if set(value) == {_NDARRAY}:
-            return value[_NDARRAY].numpy()
-        return {k: from_plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [from_plain(v) for v in value]
-    if isinstance(value, tuple):
-        return tuple(from_plain(v) for v in value)
-    return value
+    return f"uav-{j}.state"
 
 
 def save_policies(run_dir: str | Path, agents: list[Agent], run_id: str = "") -> Path:
@@ -99,9 +67,8 @@ def save_states(run_dir: str | Path, approach: str, states: list[dict[str, Any]]
     files = []
     for j, state in enumerate(states):
         name = policy_file(j)
-        buf = io.BytesIO()
-        torch.save(to_plain(state), buf)
-        write_atomic(out / name, buf.getvalue())
+        header = {"schema": SCHEMA_VERSION, "run": run_id, "uav": j, "approach": approach}
+        write_atomic(out / name, statefile.pack(header, state))
         files.append(name)
     manifest = {"schema": SCHEMA_VERSION, "run": run_id, "approach": approach,
                 "uavs": len(states), "files": files}
@@ -121,9 +88,9 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
         raise InputError(f"{p} cannot be read: {e}") from None
     if not isinstance(m, dict):
         raise InputError(f"{p}: malformed manifest (not a JSON object)")
-    if m.get("schema") != SCHEMA_VERSION:
+    if m.get("schema") not in READS:
         raise InputError(f"{p}: unknown policy schema {m.get('schema')!r} "
-                         f"(this zuav reads schema {SCHEMA_VERSION})")
+                         f"(this zuav reads schemas {', '.join(map(str, READS))})")
     files = m.get("files")
     if (not isinstance(m.get("uavs"), int) or not isinstance(files, list)
             or len(files) != m["uavs"] or not isinstance(m.get("approach"), str)):
@@ -146,21 +113,36 @@ def load_policies(run_dir: str | Path, settings: Settings) -> list[Agent]:
     agents = []
     for j, name in enumerate(m["files"]):
         p = Path(run_dir) / DIRNAME / str(name)
-        try:
-            state = torch.load(p, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise InputError(f"{p} is missing") from None
-        except Exception as e:  # noqa: BLE001 - a corrupt or unsafe file, whatever torch says
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise InputError(f"{p} is not a zuav policy file: {first}") from None
-        if not isinstance(state, dict):
-            raise InputError(f"{p} is not a zuav policy file (not a dict)")
+        state = read_policy(p, m["schema"])
         agent = make_agent(settings, j)
         if state:
             try:
-                agent.set_state(from_plain(state))
+                agent.set_state(state)
             except (KeyError, ValueError, RuntimeError, TypeError) as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise InputError(f"{p} does not fit the run's settings: {first}") from None
         agents.append(agent)
     return agents
+
+
+def read_policy(p: Path, schema: int = SCHEMA_VERSION) -> dict[str, Any]:
+    """One UAV's saved state; InputError if the file is missing or not a policy file
+    (of schema 1, a torch.save archive, only where torch is installed)."""
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p} is missing") from None
+    except OSError as e:
+        raise InputError(f"{p} cannot be read: {e.strerror}") from None
+    if schema == 1 or statefile.is_torch_archive(data):
+        if schema != 1 or not statefile.is_torch_archive(data):
+            raise InputError(f"{p} is not a zuav policy file of the manifest's schema {schema}")
+        state = statefile.from_torch_plain(statefile.load_torch_archive(data, str(p), WHAT))
+    else:
+        header, state = statefile.unpack(data, str(p), WHAT)
+        if header.get("schema") != SCHEMA_VERSION:
+            raise InputError(f"{p} has policy schema {header.get('schema')!r}; this zuav "
+                             f"reads schemas {', '.join(map(str, READS))}")
+    if not isinstance(state, dict):
+        raise InputError(f"{p} is not a zuav policy file (not a dict)")
+    return state

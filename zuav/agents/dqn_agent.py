@@ -27,7 +27,7 @@ import numpy as np
 
 from zuav.agents.base import Agent, LocalObs
 from zuav.agents.goal import Goal
-from zuav.agents.learner import DoubleDQN, epsilon
+from zuav.agents.greedy import GreedyQ, epsilon
 from zuav.agents.rewards import Readings, ratio  # noqa: F401 - ratio: re-exported
 from zuav.config import Settings
 from zuav.model.energy import Energy
@@ -98,8 +98,16 @@ class DQNAgent(Agent):
         self.goal = Goal(settings.goal) if has_goal and settings.goal.enabled else None
         self.moves = ACTIONS * w.step_size
         self.learning = settings.run.learn
-        self.learner = DoubleDQN(self.obs_dim, len(ACTIONS), settings.agent,
-                                 seed=[settings.run.seed, uav, 0xD0])
+        # Learning off: the numpy network (`zuav.agents.greedy`), the same actions
+        # without torch in the process.
+        if self.learning:
+            from zuav.agents.learner import DoubleDQN
+
+            learner_class: type = DoubleDQN
+        else:
+            learner_class = GreedyQ
+        self.learner = learner_class(self.obs_dim, len(ACTIONS), settings.agent,
+                                     seed=[settings.run.seed, uav, 0xD0])
         self.takeoff = tuple(float(v) for v in settings.takeoff_positions()[uav])
         self.bests = Bests(x=self.takeoff[0], y=self.takeoff[1])
         self.eps = 0.0

@@ -22,6 +22,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from zuav.agents.greedy import (  # noqa: F401 - epsilon, linear_schedule: re-exported
+    epsilon,
+    forward_argmax,
+    learner_torch_seed,
+    linear_schedule,
+)
 from zuav.agents.replay import Ring
 from zuav.config import AgentSettings
 
@@ -69,18 +75,17 @@ def double_dqn_targets(rewards: torch.Tensor, next_obs: torch.Tensor, terminals:
         return rewards + gamma * (1.0 - terminals) * value
 
 
-def epsilon(episode: int, settings: AgentSettings, episodes: int) -> float:
-    """Linear from eps_start at episode 0 to eps_end at the last decay episode (a decay
-    over a single episode stays at eps_start: that episode explores)."""
-    return linear_schedule(episode, settings.eps_start, settings.eps_end,
-                           settings.eps_episodes or episodes)
-
-
-def linear_schedule(episode: int, start: float, end: float, span: int) -> float:
-    """`start` at episode 0, linearly to `end` at episode span - 1, then `end`."""
-    last = span - 1
-    frac = 0.0 if last <= 0 else min(1.0, episode / last)
-    return start + frac * (end - start)
+def as_tensors(value: Any) -> Any:
+    """`value` with every numpy array a tensor (a copy), for `load_state_dict`: a state
+    read from a checkpoint or policy file holds arrays (`zuav.statefile`), one made by
+    `get_state` in this process tensors, which pass unchanged."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.array(value, copy=True))
+    if isinstance(value, dict):
+        return {k: as_tensors(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(as_tensors(v) for v in value)
+    return value
 
 
 class DoubleDQN:
@@ -91,7 +96,7 @@ class DoubleDQN:
         self.settings = settings
         self.n_actions = n_actions
         self.rng = np.random.default_rng(seed)
-        torch_seed = int(np.random.default_rng(seed).integers(0, 2**62))
+        torch_seed = learner_torch_seed(seed)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(torch_seed)
             self.online = q_network(obs_dim, list(settings.hidden), n_actions)
@@ -133,12 +138,7 @@ class DoubleDQN:
         if layers is None or x.ndim != 1:
             with torch.no_grad():
                 return int(net(torch.from_numpy(x)).argmax())
-        for w, b in layers[:-1]:
-            x = w @ x
-            x += b
-            np.maximum(x, 0.0, out=x)
-        w, b = layers[-1]
-        return int((w @ x + b).argmax())
+        return forward_argmax(layers, x)
 
     def _layers(self, net: nn.Module) -> list[tuple[np.ndarray, np.ndarray]] | None:
         """(weight, bias) numpy views of `net`'s Linear layers, if it is Linear layers
@@ -187,9 +187,9 @@ class DoubleDQN:
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
-        self.online.load_state_dict(state["online"])
-        self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        self.online.load_state_dict(as_tensors(state["online"]))
+        self.target.load_state_dict(as_tensors(state["target"]))
+        self.optimizer.load_state_dict(as_tensors(state["optimizer"]))
         self.buffer.set_state(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.steps, self.updates = int(state["steps"]), int(state["updates"])

@@ -50,7 +50,7 @@ import torch
 from torch import nn
 
 from zuav.agents.base import Agent, LocalObs, Shared
-from zuav.agents.learner import linear_schedule, mlp
+from zuav.agents.learner import as_tensors, linear_schedule, mlp
 from zuav.agents.replay import Ring
 from zuav.config import Settings
 from zuav.model.energy import Energy
@@ -288,7 +288,7 @@ class MaddpgAgent(Agent):
         state = copy.deepcopy(state)  # see DQNAgent.set_state
         for name in ("actor", "critic", "target_actor", "target_critic", "actor_opt",
                      "critic_opt"):
-            getattr(self, name).load_state_dict(state[name])
+            getattr(self, name).load_state_dict(as_tensors(state[name]))
         self.buffer.set_state(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.steps, self.updates = int(state["steps"]), int(state["updates"])
