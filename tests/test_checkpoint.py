@@ -170,3 +170,37 @@ def test_a_crash_during_a_write_leaves_the_previous_file(tmp_path: Path, monkeyp
     with pytest.raises(KeyboardInterrupt):
         checkpoint.write_atomic(path, b"new")
     assert path.read_bytes() == b"old"
+
+
+def test_schema_1_policies_still_load(tmp_path: Path) -> None:
+    """A run directory saved before schema 2 (uav-<j>.pt, torch.save) evaluates alike."""
+    import json
+
+    from zuav import policies
+    from zuav.evaluate import eval_settings
+    from zuav.runlog import RunDir
+
+    s, a = trained_agent(uav=0)
+    s.world.uavs = 1
+    s.world.takeoff = []
+    s = s.validate()
+    run = RunDir.create(tmp_path / "run", s, "r1")
+    run.close("complete")
+    states = [a.get_state()]
+    new = policies.save_states(tmp_path / "run", s.run.approach, states, "r1")
+    old = tmp_path / "old"
+    (old / "policies").mkdir(parents=True)
+    (old / "run.json").write_bytes((tmp_path / "run" / "run.json").read_bytes())
+    buf = io.BytesIO()
+    torch.save(legacy_plain(states[0]), buf)
+    (old / "policies" / "uav-0.pt").write_bytes(buf.getvalue())
+    manifest = json.loads((new / "manifest.json").read_text())
+    (old / "policies" / "manifest.json").write_text(json.dumps(
+        {**manifest, "schema": 1, "files": ["uav-0.pt"]}))
+    greedy = eval_settings(s, 1)
+    x = np.random.default_rng(2).uniform(0, 1, (50, a.obs_dim)).astype(np.float32)
+    [b] = policies.load_policies(old, greedy)
+    [c] = policies.load_policies(tmp_path / "run", greedy)
+    assert [b.learner.greedy(v) for v in x] == [c.learner.greedy(v) for v in x] \
+        == [a.learner.greedy(v) for v in x]
+    assert checkpoint.digest(b.get_state()) == checkpoint.digest(a.get_state())

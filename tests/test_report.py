@@ -20,7 +20,8 @@ from zuav.cli import cli
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.evaluate import eval_settings, evaluate
-from zuav.policies import from_plain, load_policies, save_policies, to_plain
+from zuav import statefile
+from zuav.policies import load_policies, save_policies
 from zuav.runlog import RunDir, read_episodes
 
 EPISODES, STEPS = 12, 6
@@ -84,11 +85,12 @@ def test_sim_saves_the_policies(runs: dict[str, Path]) -> None:
     p = runs["dacemad-s0"] / "policies"
     manifest = json.loads((p / "manifest.json").read_text())
     meta = json.loads((runs["dacemad-s0"] / "run.json").read_text())
-    assert manifest == {"schema": 1, "run": meta["run"], "approach": "dacemad", "uavs": 3,
-                        "files": ["uav-0.pt", "uav-1.pt", "uav-2.pt"]}
-    state = torch.load(p / "uav-1.pt", weights_only=True)  # plain data only
+    assert manifest == {"schema": 2, "run": meta["run"], "approach": "dacemad", "uavs": 3,
+                        "files": ["uav-0.state", "uav-1.state", "uav-2.state"]}
+    header, state = statefile.unpack((p / "uav-1.state").read_bytes(), "f", "policy")
+    assert header == {"schema": 2, "run": meta["run"], "uav": 1, "approach": "dacemad"}
     assert set(state) == {"learner", "bests"}
-    assert isinstance(state["learner"]["online"]["0.weight"], torch.Tensor)
+    assert isinstance(state["learner"]["online"]["0.weight"], np.ndarray)  # no torch needed
 
 
 def test_eval_writes_a_greedy_run_directory(runs: dict[str, Path]) -> None:
@@ -133,24 +135,27 @@ def test_loaded_policies_equal_the_saved_ones(tmp_path: Path) -> None:
     for a, b in zip(agents, loaded, strict=True):
         assert (a.bests.connected, a.bests.x, a.bests.y, a.bests.neighbourhood) == \
             (b.bests.connected, b.bests.x, b.bests.y, b.bests.neighbourhood)
-        for k, v in a.learner.online.state_dict().items():
-            assert torch.equal(v, b.learner.online.state_dict()[k])
+        # Learning off: the numpy network, with the trained weights to the bit.
+        for (w, bias), m in zip(b.learner.online, a.learner.online[0::2], strict=True):
+            assert np.array_equal(w, m.weight.detach().numpy())
+            assert np.array_equal(bias, m.bias.detach().numpy())
         assert [a.learner.greedy(x) for x in states] == [b.learner.greedy(x) for x in states]
-        assert len(b.learner.buffer) == len(a.learner.buffer)
+        # The learner's replay travels with it (a greedy state saved again loses nothing).
+        assert len(b.learner.get_state()["buffer"]["obs"]) == len(a.learner.buffer)
         # A copy: training the original further does not move the loaded one.
-        w = b.learner.online[0].weight.clone()
+        w = b.learner.online[0][0].copy()
         with torch.no_grad():
             a.learner.online[0].weight.add_(1.0)
-        assert torch.equal(b.learner.online[0].weight, w)
+        assert np.array_equal(b.learner.online[0][0], w)
 
 
 def test_plain_round_trip() -> None:
     state = {"a": np.arange(4, dtype=np.int64), "b": [np.float32(1.5), (2, "x")],
              "t": torch.ones(2), "big": 2**100}
-    back = from_plain(to_plain(state))
+    _, back = statefile.unpack(statefile.pack({}, state), "f", "policy")
     assert isinstance(back["a"], np.ndarray) and back["a"].tolist() == [0, 1, 2, 3]
     assert back["b"] == [1.5, (2, "x")] and back["big"] == 2**100
-    assert torch.equal(back["t"], torch.ones(2))
+    assert back["t"].tolist() == [1.0, 1.0]  # a tensor comes back as its array
 
 
 class Evil:
@@ -164,11 +169,11 @@ def test_unsafe_or_broken_policy_files_are_refused(runs: dict[str, Path], tmp_pa
 
     run = tmp_path / "copy"
     shutil.copytree(runs["mad-s0"], run, ignore=shutil.ignore_patterns("eval"))
-    torch.save({"learner": Evil()}, run / "policies" / "uav-0.pt")
+    torch.save({"learner": Evil()}, run / "policies" / "uav-0.state")
     with pytest.raises(InputError, match="not a zuav policy file"):
         evaluate(run, 1)
     assert "never run" not in capsys.readouterr().out
-    (run / "policies" / "uav-0.pt").write_bytes(b"garbage")
+    (run / "policies" / "uav-0.state").write_bytes(b"garbage")
     with pytest.raises(InputError, match="not a zuav policy file"):
         evaluate(run, 1)
     (run / "policies" / "manifest.json").unlink()

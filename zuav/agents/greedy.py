@@ -86,8 +86,7 @@ def layers_from_state_dict(sd: dict[str, Any], sizes: list[int]) -> Layers:
     ``"2.weight"``, ...; arrays or CPU tensors), checked against `sizes`."""
     layers = []
     for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        w = np.array(sd[f"{2 * i}.weight"], dtype=np.float32)
-        b = np.array(sd[f"{2 * i}.bias"], dtype=np.float32)
+        w, b = _array(sd[f"{2 * i}.weight"]), _array(sd[f"{2 * i}.bias"])
         if w.shape != (fan_out, fan_in) or b.shape != (fan_out,):
             raise ValueError(f"layer {i} is {w.shape} + {b.shape}, the settings make "
                              f"({fan_out}, {fan_in}) + ({fan_out},)")
@@ -95,6 +94,13 @@ def layers_from_state_dict(sd: dict[str, Any], sizes: list[int]) -> Layers:
     if len(sd) != 2 * len(layers):
         raise ValueError(f"a network of {len(sd) // 2} layers, the settings make {len(layers)}")
     return layers
+
+
+def _array(value: Any) -> np.ndarray:
+    """A float32 copy of an array or a CPU tensor (torch not imported for an array)."""
+    if hasattr(value, "detach"):
+        value = value.detach().numpy()
+    return np.array(value, dtype=np.float32)
 
 
 def state_dict_of(layers: Layers) -> dict[str, np.ndarray]:
