@@ -418,6 +418,7 @@ class AgentNode(Node):
             stats.update(self.traffic)
             self.reset_traffic()  # the next episode's beacons may already be coming in
         stats["bad_messages"] = self.drops.total - self.drops_before
+        stats["torch_loaded"] = int("torch" in sys.modules)  # a greedy DQN agent: 0 (#15)
         stats["stale_obs"] = self.stale
         if self.restored is not None:  # the first episode since a restart
             stats["restored_episode"], stats["restored_digest"] = self.restored
