@@ -24,12 +24,26 @@ loop in-process.
     python scripts/bench_mesh.py --quick    # a short smoke run
     python scripts/bench_mesh.py --uavs 2   # another fleet size
     python scripts/bench_mesh.py --ping-only  # only the two-process round trip
+    python scripts/bench_mesh.py --scale    # fleets of 10 to 100 UAVs at constant density
+
+`--scale` (issue #15) runs `zuav up` alone at constant density: the area grows with the
+fleet (side 3000 m x sqrt(n / 10)) and so do the users (100 per UAV), so that a UAV has
+the same neighbours in range whatever the fleet. 10, 25, 50 and 100 UAVs greedy, 10 and
+25 learning (batch 64, learning from tick 65). Each row: ticks per second and the tick
+period p50 / p99 (the recording's world states, from tick 1 on; learning rows from the
+first tick with updates), messages and bytes each agent sends and receives per tick (its
+own counters: beacons and an action out, beacons and an Obs in), CPU per tick per UAV
+(every process of the run, /proc, over the same ticks), PSS per process kind
+(/proc/PID/smaps_rollup, each process's peak; agents: mean and max), and the fleet's
+start-up time (launch to the first world state). The load average is printed with
+each row: on a busy machine compare CPU times, which load disturbs less than rates.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -199,10 +213,27 @@ def cmdline(pid: int) -> str:
     return " ".join(args[:2])
 
 
-def run_up(out: Path, args: list[str]) -> dict:
+def pss_kib(pid: int) -> int:
+    """Proportional set size (shared pages divided among their users), KiB."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
+    """One `zuav up`, sampled from /proc every half second (PSS every `pss_every_s`
+    seconds if given: reading smaps_rollup of a hundred processes is not free)."""
     port = free_port()
     cmd = [sys.executable, "-m", "zuav", "up", "--out", str(out), "--port", str(port),
            "--quiet", *args]
+    launched_ns = time.time_ns()
+    next_pss = 0.0
+    pss: dict[str, int] = {}
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             start_new_session=True)
@@ -219,6 +250,10 @@ def run_up(out: Path, args: list[str]) -> dict:
             c = cpu_s(pid)
             if c is not None:
                 sample[pid] = (name, c)
+        if pss_every_s and time.monotonic() >= next_pss:
+            next_pss = time.monotonic() + pss_every_s
+            for pid, (name, _) in sample.items():
+                pss[name] = max(pss.get(name, 0), pss_kib(pid))
         cpu.append((now, sample))
         time.sleep(0.5)
     wall = time.monotonic() - t0
@@ -233,7 +268,8 @@ def run_up(out: Path, args: list[str]) -> dict:
                 worlds.setdefault(d["episode"], []).append(msg.log_time)
             else:
                 stats.append(d)
-    return {"wall_s": wall, "worlds": worlds, "stats": stats, "rss_kib": peak, "cpu": cpu}
+    return {"wall_s": wall, "worlds": worlds, "stats": stats, "rss_kib": peak, "cpu": cpu,
+            "pss_kib": pss, "launched_ns": launched_ns}
 
 
 def role(name: str) -> str:
@@ -330,13 +366,107 @@ def print_ping(quick: bool) -> None:
           f"| {r['cpu_per_message_us']:.0f} us |")
 
 
+SCALE_ROWS = ((10, "greedy"), (25, "greedy"), (50, "greedy"), (100, "greedy"),
+              (10, "learning"), (25, "learning"))
+BASE_UAVS, BASE_SIDE_M, USERS_PER_UAV, SCALE_BATCH = 10, 3000.0, 100, 64
+
+
+def scale_args(n: int, mode: str, steps: int, batch: int = SCALE_BATCH) -> list[str]:
+    """`zuav up` options of an n-UAV fleet at the density of 10 UAVs over 3 km x 3 km."""
+    side = BASE_SIDE_M * math.sqrt(n / BASE_UAVS)
+    args = ["--uavs", str(n), "--episodes", "1", "--steps", str(steps),
+            "--scenario", "clusters", "--set", f"world.width={side:.1f}",
+            "--set", f"world.height={side:.1f}", "--set", f"scenario.users={USERS_PER_UAV * n}"]
+    if mode == "greedy":
+        return [*args, "--greedy"]
+    return [*args, "--set", f"agent.batch_size={batch}"]
+
+
+def traffic_per_tick(stats: list[dict], ticks: int, steps: int) -> dict[str, float]:
+    """Mean over the agents of messages and bytes sent and received per tick: beacons
+    (or shares) and one action per step out; beacons (heard, fetched) and one Obs per
+    tick in."""
+    def mean(f) -> float:
+        return statistics.mean(f(x) for x in stats) / ticks
+
+    return {"msgs_sent": mean(lambda x: x["beacons_sent"] + x["shares_sent"] + steps),
+            "msgs_received": mean(lambda x: x["beacons_received"] + x["beacons_fetched"]
+                                  + x["shares_received"] + ticks),
+            "bytes_sent": mean(lambda x: x["bytes_sent"]),
+            "bytes_received": mean(lambda x: x["bytes_received"])}
+
+
+def scale_row(tmp: Path, n: int, mode: str, steps: int, batch: int) -> dict:
+    load0 = os.getloadavg()[0]
+    up = run_up(tmp / f"{mode}-{n}", scale_args(n, mode, steps, batch), pss_every_s=2.0)
+    times = up["worlds"][0]
+    first = 1 if mode == "greedy" else batch + 1  # learning rows: the ticks with updates
+    window = times[first:]
+    periods = tick_periods(window)
+    stats = [x["stats"] for x in up["stats"]]
+    cpu = cpu_per_tick(up["cpu"], window[0], window[-1], len(window) - 1)
+    total = sum(v for k, v in cpu.items() if k != "zenoh threads")
+    agents = [v for k, v in up["pss_kib"].items() if k.startswith("agent")]
+    pss = {k: v / 1024 for k, v in up["pss_kib"].items() if not k.startswith("agent")}
+    return {"uavs": n, "mode": mode, "steps": steps,
+            "ticks_per_s": 1000.0 / statistics.mean(periods),
+            "tick_p50_ms": pct(periods, 0.5), "tick_p99_ms": pct(periods, 0.99),
+            **traffic_per_tick(stats, steps + 1, steps),
+            "cpu_ms_per_tick_per_uav": total / n, "cpu_ms_per_tick": total,
+            "agent_pss_mib_mean": statistics.mean(agents) / 1024 if agents else 0.0,
+            "agent_pss_mib_max": max(agents) / 1024 if agents else 0.0,
+            "pss_mib": pss, "startup_s": (times[0] - up["launched_ns"]) / 1e9,
+            "wall_s": up["wall_s"], "load_before": load0, "load_after": os.getloadavg()[0],
+            "torch_loaded": sum(x.get("torch_loaded", 0) for x in stats)}
+
+
+def print_scale(quick: bool, only: list[int] | None, json_out: str | None) -> None:
+    steps = {"greedy": 20 if quick else 150, "learning": 60 if quick else 130}
+    batch = 16 if quick else SCALE_BATCH
+    print(f"# zuav up at constant density ({platform.python_version()}, {os.cpu_count()} "
+          f"cores, {platform.machine()}; greedy {steps['greedy']} steps, learning "
+          f"{steps['learning']} steps with batch {batch})\n")
+    print("| UAVs | mode | ticks/s | tick p50 ms | tick p99 ms | msgs sent / agent / tick "
+          "| msgs received | bytes sent | bytes received | CPU ms / tick / UAV "
+          "| PSS agent MiB (mean / max) | PSS env / supervisor / router / launcher MiB "
+          "| start-up s | load avg | agents with torch |")
+    print("|---" * 15 + "|")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n, mode in SCALE_ROWS:
+            if only and n not in only:
+                continue
+            r = scale_row(Path(tmp), n, mode, steps[mode], batch)
+            rows.append(r)
+            p = r["pss_mib"]
+            others = " / ".join(f"{p.get(k, 0.0):.0f}"
+                                for k in ("env", "supervisor", "router", "up (launcher)"))
+            print(f"| {n} | {mode} | {r['ticks_per_s']:.1f} | {r['tick_p50_ms']:.0f} "
+                  f"| {r['tick_p99_ms']:.0f} | {r['msgs_sent']:.2f} | {r['msgs_received']:.2f} "
+                  f"| {r['bytes_sent']:.0f} | {r['bytes_received']:.0f} "
+                  f"| {r['cpu_ms_per_tick_per_uav']:.2f} "
+                  f"| {r['agent_pss_mib_mean']:.0f} / {r['agent_pss_mib_max']:.0f} | {others} "
+                  f"| {r['startup_s']:.1f} | {r['load_before']:.1f}-{r['load_after']:.1f} "
+                  f"| {r['torch_loaded']} |", flush=True)
+    if json_out:
+        Path(json_out).write_text(json.dumps(rows, indent=1) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--scale", action="store_true",
+                    help="fleets of 10 to 100 UAVs at constant density (zuav up only)")
+    ap.add_argument("--only", type=int, action="append", metavar="UAVS",
+                    help="with --scale: only the rows of this fleet size (repeatable)")
+    ap.add_argument("--json", metavar="FILE", help="with --scale: the rows as JSON too")
     ap.add_argument("--uavs", type=int, default=10)
     ap.add_argument("--ping-only", action="store_true",
                     help="only the two-process Zenoh round trip (a few seconds)")
     a = ap.parse_args()
+    if a.scale:
+        print_scale(a.quick, a.only, a.json)
+        return
     if a.ping_only:
         print_ping(a.quick)
         return
