@@ -258,7 +258,7 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
         time.sleep(0.5)
     wall = time.monotonic() - t0
     if proc.returncode != 0:
-        raise SystemExit(f"zuav up failed with {proc.returncode}")
+        raise SystemExit(f"zuav up failed with {proc.returncode} after {wall:.0f} s")
     worlds: dict[int, list[int]] = {}
     stats = []
     with open(out / "recording.mcap", "rb") as f:
@@ -369,6 +369,11 @@ def print_ping(quick: bool) -> None:
 SCALE_ROWS = ((10, "greedy"), (25, "greedy"), (50, "greedy"), (100, "greedy"),
               (10, "learning"), (25, "learning"))
 BASE_UAVS, BASE_SIDE_M, USERS_PER_UAV, SCALE_BATCH = 10, 3000.0, 100, 64
+LOADED = ["--set", "mesh.lease_ms=5000", "--set", "mesh.deadline_ms=10000",
+          "--set", "mesh.beacon_wait_ms=5000", "--set", "mesh.start_timeout_s=900"]
+"""Failure detection and deadlines for a fleet far larger than the cores: with the default
+1 s lease, a hundred processes starting on two busy cores starve one another's lease
+keep-alives, are judged frozen and killed, and restart into the same crush."""
 
 
 def scale_args(n: int, mode: str, steps: int, batch: int = SCALE_BATCH) -> list[str]:
@@ -376,7 +381,8 @@ def scale_args(n: int, mode: str, steps: int, batch: int = SCALE_BATCH) -> list[
     side = BASE_SIDE_M * math.sqrt(n / BASE_UAVS)
     args = ["--uavs", str(n), "--episodes", "1", "--steps", str(steps),
             "--scenario", "clusters", "--set", f"world.width={side:.1f}",
-            "--set", f"world.height={side:.1f}", "--set", f"scenario.users={USERS_PER_UAV * n}"]
+            "--set", f"world.height={side:.1f}", "--set", f"scenario.users={USERS_PER_UAV * n}",
+            *LOADED]
     if mode == "greedy":
         return [*args, "--greedy"]
     return [*args, "--set", f"agent.batch_size={batch}"]
@@ -420,8 +426,10 @@ def scale_row(tmp: Path, n: int, mode: str, steps: int, batch: int) -> dict:
             "torch_loaded": sum(x.get("torch_loaded", 0) for x in stats)}
 
 
-def print_scale(quick: bool, only: list[int] | None, json_out: str | None) -> None:
-    steps = {"greedy": 20 if quick else 150, "learning": 60 if quick else 130}
+def print_scale(quick: bool, only: list[int] | None, json_out: str | None,
+                modes: list[str] | None = None, greedy_steps: int | None = None) -> None:
+    steps = {"greedy": greedy_steps or (20 if quick else 150),
+             "learning": 60 if quick else 130}
     batch = 16 if quick else SCALE_BATCH
     print(f"# zuav up at constant density ({platform.python_version()}, {os.cpu_count()} "
           f"cores, {platform.machine()}; greedy {steps['greedy']} steps, learning "
@@ -434,9 +442,14 @@ def print_scale(quick: bool, only: list[int] | None, json_out: str | None) -> No
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n, mode in SCALE_ROWS:
-            if only and n not in only:
+            if (only and n not in only) or (modes and mode not in modes):
                 continue
-            r = scale_row(Path(tmp), n, mode, steps[mode], batch)
+            try:
+                r = scale_row(Path(tmp), n, mode, steps[mode], batch)
+            except SystemExit as e:  # one fleet failing does not lose the other rows
+                print(f"| {n} | {mode} | failed: {e} |", flush=True)
+                rows.append({"uavs": n, "mode": mode, "failed": str(e)})
+                continue
             rows.append(r)
             p = r["pss_mib"]
             others = " / ".join(f"{p.get(k, 0.0):.0f}"
@@ -459,13 +472,17 @@ def main() -> None:
                     help="fleets of 10 to 100 UAVs at constant density (zuav up only)")
     ap.add_argument("--only", type=int, action="append", metavar="UAVS",
                     help="with --scale: only the rows of this fleet size (repeatable)")
+    ap.add_argument("--mode", choices=("greedy", "learning"), action="append",
+                    help="with --scale: only the rows of this mode (repeatable)")
+    ap.add_argument("--greedy-steps", type=int, metavar="N",
+                    help="with --scale: steps of the greedy rows (default 150)")
     ap.add_argument("--json", metavar="FILE", help="with --scale: the rows as JSON too")
     ap.add_argument("--uavs", type=int, default=10)
     ap.add_argument("--ping-only", action="store_true",
                     help="only the two-process Zenoh round trip (a few seconds)")
     a = ap.parse_args()
     if a.scale:
-        print_scale(a.quick, a.only, a.json)
+        print_scale(a.quick, a.only, a.json, a.mode, a.greedy_steps)
         return
     if a.ping_only:
         print_ping(a.quick)

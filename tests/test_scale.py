@@ -26,6 +26,13 @@ differ only as msgpack numbers vary in size. A subscription to every beacon woul
 an agent 29 beacons a tick instead of at most 9, +200 %."""
 
 
+LOADED = ["--set", "mesh.lease_ms=5000", "--set", "mesh.deadline_ms=20000",
+          "--set", "mesh.beacon_wait_ms=10000", "--set", "mesh.start_timeout_s=600"]
+"""Thirty processes starting on two busy cores can starve one another's 1 s lease
+keep-alives (judged frozen, killed, restarted): a longer lease and deadlines keep the
+run what it is meant to be. Traffic counts do not depend on them."""
+
+
 def layout() -> list[list[float]]:
     """The seeded take-off layout of 10 UAVs over one tile."""
     from zuav.config import Settings
@@ -46,7 +53,7 @@ def fleet(tiles: int) -> list[str]:
             "--scenario", "clusters", "--set", f"world.width={width}",
             "--set", f"world.height={TILE_M}", "--set", f"scenario.users={1000 * tiles}",
             "--set", "world.step_size=0.0", "--set", f"world.takeoff={json.dumps(takeoff)}",
-            "--set", "agent.hidden=[16]"]
+            "--set", "agent.hidden=[16]", *LOADED]
 
 
 def per_agent_per_tick(stats: list[dict]) -> dict[str, float]:
