@@ -31,7 +31,8 @@ fleet (side 3000 m x sqrt(n / 10)) and so do the users (100 per UAV), so that a 
 the same neighbours in range whatever the fleet. 10, 25, 50 and 100 UAVs greedy, 10 and
 25 learning (batch 64, learning from tick 65). Each row: ticks per second and the tick
 period p50 / p99 (the recording's world states, from tick 1 on; learning rows from the
-first tick with updates), messages and bytes each agent sends and receives per tick (its
+first tick with updates; a 5 s lease and long deadlines, `LOADED`), messages and bytes
+each agent sends and receives per tick (its
 own counters: beacons and an action out, beacons and an Obs in), CPU per tick per UAV
 (every process of the run, /proc, over the same ticks), PSS per process kind
 (/proc/PID/smaps_rollup, each process's peak; agents: mean and max), and the fleet's
