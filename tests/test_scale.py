@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from meshrun import records
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]  # 40 processes start on 2 cores
 
 STEPS = 5
 TILE_M, GAP_M = 3000.0, 3000.0
@@ -44,14 +44,15 @@ def layout() -> list[list[float]]:
 
 def fleet(tiles: int) -> list[str]:
     """10 greedy UAVs per tile, tiles side by side along x with gaps, not moving (step
-    0: the neighbourhoods stay as laid out), 100 users per UAV."""
+    0: the neighbourhoods stay as laid out), 20 users per UAV (users change no message
+    count)."""
     import json
 
     width = tiles * TILE_M + (tiles - 1) * GAP_M
     takeoff = [[x + t * (TILE_M + GAP_M), y] for t in range(tiles) for x, y in layout()]
     return ["--uavs", str(10 * tiles), "--episodes", "1", "--steps", str(STEPS), "--greedy",
             "--scenario", "clusters", "--set", f"world.width={width}",
-            "--set", f"world.height={TILE_M}", "--set", f"scenario.users={1000 * tiles}",
+            "--set", f"world.height={TILE_M}", "--set", f"scenario.users={200 * tiles}",
             "--set", "world.step_size=0.0", "--set", f"world.takeoff={json.dumps(takeoff)}",
             "--set", "agent.hidden=[16]", *LOADED]
 
@@ -72,13 +73,18 @@ def test_a_30_uav_fleet_completes_with_the_traffic_per_agent_of_10(tmp_path: Pat
                                                                    up_runs) -> None:
     traffic = {}
     for n in (10, 30):
-        run = up_runs(tmp_path / f"fleet{n}", *fleet(n // 10))
-        rc, _, err = run.wait(timeout=400)  # start-up of 30 processes on a loaded machine
+        for attempt in range(3):
+            out = tmp_path / f"fleet{n}-{attempt}"
+            run = up_runs(out, *fleet(n // 10))
+            rc, _, err = run.wait(timeout=400)  # start-up of 30 processes on a loaded machine
+            # The launcher gives its router 20 s to listen: on a crushed machine, try again
+            # (the run under test never started).
+            if not (rc == 2 and "router did not listen" in err):
+                break
         assert rc == 0, err[-3000:]
         assert run.members() == [], "processes left behind"
         assert run.run_json()["status"] == "complete"
-        stats = [s["stats"] for s in records(tmp_path / f"fleet{n}" / "recording.mcap",
-                                             "/stats")]
+        stats = [s["stats"] for s in records(out / "recording.mcap", "/stats")]
         assert len(stats) == n
         assert all(s["torch_loaded"] == 0 for s in stats)
         traffic[n] = per_agent_per_tick(stats)
