@@ -14,13 +14,12 @@ import torch
 from click.testing import CliRunner
 from conftest import make_settings
 
-from zuav import report, sim
+from zuav import report, sim, statefile
 from zuav.agents import make_agent
 from zuav.cli import cli
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.evaluate import eval_settings, evaluate
-from zuav import statefile
 from zuav.policies import load_policies, save_policies
 from zuav.runlog import RunDir, read_episodes
 
