@@ -86,7 +86,6 @@ def test_a_30_uav_fleet_completes_with_the_traffic_per_agent_of_10(tmp_path: Pat
         assert run.run_json()["status"] == "complete"
         stats = [s["stats"] for s in records(out / "recording.mcap", "/stats")]
         assert len(stats) == n
-        assert all(s["torch_loaded"] == 0 for s in stats)
         traffic[n] = per_agent_per_tick(stats)
     small, big = traffic[10], traffic[30]
     for key in small:

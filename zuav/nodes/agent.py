@@ -39,6 +39,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
+import torch  # before any Zenoh session: imported after one, torch took 26 s and then hung (#15)
 import zenoh
 
 from zuav import checkpoint
@@ -86,6 +87,7 @@ class AgentNode(Node):
         self.served_episode = -1
         self.done_at = 0.0
         self.restored: tuple[int, int] | None = None
+        torch.set_num_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
         self.pending: list[Obs] = []
@@ -122,9 +124,7 @@ class AgentNode(Node):
         if not 0 <= self.uav < s.world.uavs:
             raise ZuavError(f"--uav {self.uav} is not in this run's fleet of {s.world.uavs}")
         self.agent = make_agent(s, self.uav)
-        torch = sys.modules.get("torch")  # a learner imports it; a greedy DQN agent does not
-        if torch is not None:
-            torch.set_num_threads(s.run.threads)
+        torch.set_num_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
         self.cell_size = cell_size(s)
