@@ -64,7 +64,6 @@ BLOCK_TORCH = textwrap.dedent("""
 """)
 NO_TORCH = textwrap.dedent("""
     import sys
-    import zuav.nodes.agent  # the agent process's module
     from zuav import checkpoint
     from zuav.evaluate import eval_settings
     from zuav.policies import load_policies
