@@ -39,7 +39,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
-import torch
+import torch  # before any Zenoh session: imported after one, torch took 26 s and then hung (#15)
 import zenoh
 
 from zuav import checkpoint
@@ -134,8 +134,8 @@ class AgentNode(Node):
         s = self.settings
         if not 0 <= self.uav < s.world.uavs:
             raise ZuavError(f"--uav {self.uav} is not in this run's fleet of {s.world.uavs}")
-        torch.set_num_threads(s.run.threads)
         self.agent = make_agent(s, self.uav)
+        torch.set_num_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
         self.cell_size = cell_size(s)
@@ -483,6 +483,7 @@ class AgentNode(Node):
             stats.update(self.traffic)
             self.reset_traffic()  # the next episode's beacons may already be coming in
         stats["bad_messages"] = self.drops.total - self.drops_before
+        stats["torch_loaded"] = int("torch" in sys.modules)  # a greedy DQN agent: 0 (#15)
         stats["stale_obs"] = self.stale
         if self.restored is not None:  # the first episode since a restart
             stats["restored_episode"], stats["restored_digest"] = self.restored
