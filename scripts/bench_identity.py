@@ -63,9 +63,9 @@ def main() -> None:
     for name, key, body, sender, receiver, cls in cases:
         payload = sender.seal(key, body)
         assert receiver.open(key, payload) == body
-        s = per_call(lambda: sender.seal(key, body), n)
-        c = per_call(lambda: receiver.open(key, payload), n)
-        d = per_call(lambda: decode(body, cls, key, run=RUN), n)
+        s = per_call(lambda: sender.seal(key, body), n)  # noqa: B023 - called at once, in this iteration
+        c = per_call(lambda: receiver.open(key, payload), n)  # noqa: B023 - called at once, in this iteration
+        d = per_call(lambda: decode(body, cls, key, run=RUN), n)  # noqa: B023 - called at once, in this iteration
         cost[name] = (s, c)
         print(f"| {name} | {len(payload)} | {s:.0f} | {c:.0f} | {d:.0f} |")
     obs, act, bcn, wld = (cost["Obs"], cost["Action"], cost["Beacon"],
