@@ -3,6 +3,7 @@
     python scripts/ablation.py --out results/ablation --jobs 2          # the study
     python scripts/ablation.py --scale smoke --out /tmp/abl --jobs 2    # every code path
     python scripts/ablation.py --time --out results/ablation-time       # measure the scale
+    python scripts/ablation.py --out results/ablation --report-only     # report what is done
 
 Variants, each a list of settings over a preset (`zuav --preset`):
 
@@ -307,8 +308,10 @@ def after_range(episodes: int) -> tuple[int, int]:
     return (episodes - max(1, math.ceil(0.2 * episodes)) + 1, episodes)
 
 
-def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale) -> Path:
-    """OUT/report/<scenario>/<variant>/ and OUT/ablation.md."""
+def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale,
+              every_report: bool = True) -> Path:
+    """OUT/report/<scenario>/<variant>/ (only the two presets' without `every_report`)
+    and OUT/ablation.md."""
     from zuav.report import approach_name, load_run, make_report
 
     rng = after_range(scale.episodes)
@@ -319,36 +322,46 @@ def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale) -> Path:
             if not group:
                 continue
             dirs = [runs / j.run_name() for j in group]
-            make_report(dirs, out / "report" / sc / var, after=rng)
+            if every_report or var in ("paper", "authors"):
+                make_report(dirs, out / "report" / sc / var, after=rng)
             for ap in dict.fromkeys(j.approach for j in group):
-                vals = [load_run(runs / j.run_name(), rng) for j in group if j.approach == ap]
+                mine = [runs / j.run_name() for j in group if j.approach == ap]
+                vals = [load_run(d, rng) for d in mine]
+                first = [load_run(d, (1, min(10, scale.episodes))) for d in mine]
                 stats = {}
-                for m in ("cdr", "cdr_last", "ee_bits_per_joule", "energy_j"):
+                for m in ("cdr", "cdr_last", "ee_bits_per_joule", "energy_j", "steps"):
                     v = [r.value(m) for r in vals]
-                    sd = float(_std(v))
-                    stats[m] = (sum(v) / len(v), sd, len(v))
+                    stats[m] = (sum(v) / len(v), float(_std(v)), len(v))
+                v = [r.value("cdr") for r in first]
+                stats["cdr_first"] = (sum(v) / len(v), float(_std(v)), len(v))
                 cell[(sc, var, ap)] = stats
     lines = ["# Ablation: which mechanism carries DACEMAD-DDQN's lead", "",
              f"Scale: {scale}. After training: training episodes {rng[0]}-{rng[1]} "
              "(the last 20 %). Mean ± std over seeds. \"lead\" is DACEMAD-DDQN's CDR minus "
              "the best other approach's, in points (the authors' way of computing 21/33/18 "
-             "%), for the mean-over-steps CDR and the last-step CDR.", ""]
+             "%), for the mean-over-steps CDR and the last-step CDR. \"steps\" is the mean "
+             "episode length (the dense goal can end an episode early); \"CDR, episodes "
+             "1-10\" is the first ten training episodes (epsilon near 1: before learning). "
+             "\"seeds\" is how many seeds the cell has.", ""]
     for m, mech in MECHANISMS.items():
         lines.append(f"- `{m}`: {mech.what}")
     lines.append("")
     for sc in dict.fromkeys(j.scenario for j in jobs):
         lines += [f"## {sc}", "", "| variant | approach | CDR | CDR last step | EE (bits/J) "
-                  "| energy (kJ) | run |", "|---|---|---|---|---|---|---|"]
+                  "| energy (kJ) | steps | CDR, episodes 1-10 | seeds | run |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         leads = []
         for var in dict.fromkeys(j.variant for j in jobs):
             aps = [j for j in jobs if j.scenario == sc and j.variant == var and j.seed ==
                    min(x.seed for x in jobs)]
+            aps = [j for j in aps if (sc, var, j.approach) in cell]
             for j in aps:
                 st = cell[(sc, var, j.approach)]
                 lines.append(
                     f"| {var} | {approach_name(j.approach)} | {_pm(st['cdr'])} | "
                     f"{_pm(st['cdr_last'])} | {_pm(st['ee_bits_per_joule'], '.4g')} | "
-                    f"{_pm(st['energy_j'], '.4g', 1e-3)} | "
+                    f"{_pm(st['energy_j'], '.4g', 1e-3)} | {st['steps'][0]:.1f} | "
+                    f"{_pm(st['cdr_first'], '.3f')} | {st['cdr'][2]} | "
                     f"{'= ' + j.alias if j.alias else 'trained'} |")
             own = cell.get((sc, var, "dacemad"))
             others = [cell[(sc, var, j.approach)] for j in aps if j.approach != "dacemad"]
@@ -447,6 +460,10 @@ def main() -> int:
     p.add_argument("--time", type=int, nargs="?", const=5, default=None, metavar="EPISODES",
                    help="only measure: one run of EPISODES (default 5) episodes per scenario "
                         "and approach, and the whole ablation's time extrapolated from them")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: report the runs already complete (an ablation "
+                        "stopped part-way; each cell says how many seeds it has), "
+                        "with the figures of the two presets only")
     study.add_arguments(p)
     a = p.parse_args()
     executor = study.executor_from_args(p, a)
@@ -469,6 +486,13 @@ def main() -> int:
     out = a.out or Path("results") / f"ablation-{a.scale}"
     runs = out / "runs"
     jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds)
+    if a.report_only:
+        done = [j for j in jobs if study.complete(runs / j.run_name())]
+        if not done:
+            p.error(f"--report-only: no complete run under {runs}")
+        md = summarise(done, runs, out, scale, every_report=False)
+        print(f"{len(done)} of {len(jobs)} runs complete: {md}")
+        return 0
     try:
         if a.time is not None:
             res = measure(scale, chosen["scenario"], chosen["approach"], out, a.time, jobs,
