@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from meshrun import SMALL, ZuavUp, wait_for
 
-from zuav.inspect import run_alive
+from zuav.inspect import run_alive, run_pids
 from zuav.nodes.launcher import free_port
 from zuav.nodes.procgroup import group_members
 
@@ -26,19 +26,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 # Long enough that it is still going when the test stops it.
 ARGS = [*SMALL, "--uavs", "2", "--episodes", "200", "--steps", "100"]
-
-
-def run_pids(out: Path, run_id: str | None) -> list[int]:
-    want = {str(out), str(run_id)}
-    found = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            args = [a.decode(errors="replace") for a in cmdline.read_bytes().split(b"\0")]
-        except OSError:
-            continue
-        if "zuav" in args and any(a in want for a in args):
-            found.append(int(cmdline.parent.name))
-    return found
 
 
 def status(out: Path) -> str | None:
@@ -71,11 +58,11 @@ def stopped_cleanly(out: Path, wrapper: subprocess.Popen[bytes]) -> None:
     run_id = run_id_of(out)
     try:
         wait_for(lambda: wrapper.poll() is not None, 90, "the wrapper to end")
-        wait_for(lambda: not run_pids(out, run_id), 60, "every process of the run to end")
+        wait_for(lambda: not run_pids(run_id, out), 60, "every process of the run to end")
         assert not run_alive(run_id, out)
         assert status(out) == "interrupted", status(out)
     finally:
-        for pid in run_pids(out, run_id):
+        for pid in run_pids(run_id, out):
             os.kill(pid, signal.SIGKILL)
         if wrapper.poll() is None:
             os.killpg(wrapper.pid, signal.SIGKILL)

@@ -62,18 +62,24 @@ def _ticks_from_steps(path: Path) -> Counter[int]:
     return ticks
 
 
-def run_alive(run_id: str | None, path: Path) -> bool:
-    """Whether a zuav process of this run runs on this machine (a `--run ID` or
-    `--run-dir PATH` among its arguments), from /proc."""
+def run_pids(run_id: str | None, path: Path) -> list[int]:
+    """The zuav processes of this run on this machine (a `--run ID` or `--run-dir PATH`
+    among their arguments), from /proc."""
     want = {str(run_id), str(path), str(path.resolve())}
+    found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
             args = [a.decode(errors="replace") for a in cmdline.read_bytes().split(b"\0")]
         except OSError:
             continue
         if "zuav" in args and any(a in want for a in args):
-            return True
-    return False
+            found.append(int(cmdline.parent.name))
+    return found
+
+
+def run_alive(run_id: str | None, path: Path) -> bool:
+    """Whether a zuav process of this run runs on this machine (`run_pids`)."""
+    return bool(run_pids(run_id, path))
 
 
 def summarize(run_dir: str | Path) -> dict[str, Any]:
