@@ -132,6 +132,19 @@ def test_a_token_counts_only_with_its_nodes_proof() -> None:
     CREDS["supervisor"].check_token(env.token_key(keys.alive(RUN, "env")))
 
 
+def test_a_watch_of_one_node_matches_its_token_with_the_proof_and_no_other() -> None:
+    """An agent that watched the bare key never saw the env's token (its key ends in the
+    proof), so it left every run longer than the start timeout as if the env never came."""
+    for role, uav, creds in [("env", None, "env"), ("supervisor", None, "supervisor"),
+                             ("agent", 3, "uav/3")]:
+        token = zenoh.KeyExpr(CREDS[creds].token_key(keys.alive(RUN, role, uav)))
+        assert zenoh.KeyExpr(keys.alive_signed(RUN, role, uav)).intersects(token), role
+        assert not zenoh.KeyExpr(keys.alive(RUN, role, uav)).intersects(token), role
+    other = zenoh.KeyExpr(CREDS["uav/2"].token_key(keys.alive(RUN, "agent", 2)))
+    assert not zenoh.KeyExpr(keys.alive_signed(RUN, "env")).intersects(other)
+    assert not zenoh.KeyExpr(keys.alive_signed(RUN, "agent", 3)).intersects(other)
+
+
 # -- credential files --------------------------------------------------------------------
 
 def test_run_credentials_are_private_files_and_load_one_line_errors(tmp_path: Path) -> None:

@@ -230,6 +230,13 @@ def alive(run: str, role: Role, uav: int | None = None) -> str:
     return f"{_base(run)}/alive/{role}"
 
 
+def alive_signed(run: str, role: Role, uav: int | None = None) -> str:
+    """What to watch for one process's token: ``alive(run, role, uav)/*``. A token's key
+    ends in its proof chunk (`zuav.mesh.identity`), so the bare `alive` key matches no
+    token at all."""
+    return f"{alive(run, role, uav)}/*"
+
+
 def alive_all(run: str) -> str:
     """``zuav/<run>/alive/**``: every liveliness token of the run."""
     return f"{_base(run)}/alive/**"

@@ -145,7 +145,7 @@ class AgentNode(Node):
         self.stats_pub = self.publisher(keys.agent_stats(run, self.uav))
         self.subscribe(keys.obs(run, self.uav), self.on_obs)
         self.subscribe(keys.control(run), self.on_control)
-        self.watch_liveliness(keys.alive(run, "env"), self.on_env_alive)
+        self.watch_liveliness(keys.alive_signed(run, "env"), self.on_env_alive)
         self.queryable(keys.agent_state(run, self.uav), self.on_state_query)
         if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), self.on_alive)
