@@ -36,6 +36,7 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
@@ -73,6 +74,17 @@ run ended or failed, or this host is cut off) leaves with a one-line message: lo
 than a link cut the run rides out (a few seconds), bounded for a run that is over."""
 ENV_POLL_S = 0.5
 """How often an agent waiting for its next Obs looks whether its env is still there."""
+
+
+def learner_pool(threads: Callable[[], int]) -> ThreadPoolExecutor:
+    """The one thread updates run on, with torch's thread count `threads()` (read when
+    the thread starts: after the settings came).
+
+    OpenMP keeps its thread count per thread: in a thread torch.set_num_threads was
+    never called on, torch's ops use every core, and OpenMP's workers spin between
+    them. Left so, a 4-UAV tick took 137 ms instead of 12 ms, with 10 times the CPU."""
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn",
+                              initializer=lambda: torch.set_num_threads(threads()))
 
 
 def cell_size(settings: Settings) -> float:
@@ -121,7 +133,7 @@ class AgentNode(Node):
         # One update at a time runs on this thread while the node handles the next tick's
         # messages (torch releases the GIL); `act` waits for it, so the order of
         # updates and actions is exactly zuav sim's.
-        self.learner_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn")
+        self.learner_thread = learner_pool(lambda: self.settings.run.threads)
         self.learning: Future[float | None] | None = None
         self.stale = 0
         self.drops_before = 0
