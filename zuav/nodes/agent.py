@@ -516,16 +516,19 @@ class AgentNode(Node):
 
         A message still missing after a tenth of the wait is asked for from its sender's
         latest queryable (a subscription declared an instant too late, a lost sample),
-        and again every tenth until the wait is over.
+        and again after twice as long each time (at 0.1, 0.3 and 0.7 of the wait): a
+        sender that is only slow (a loaded machine) answers with its previous tick's, so
+        asking it every tenth would only add to the load that makes it late (with ten
+        agents, 810 queries a tick instead of 270).
         """
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
-        end = time.monotonic() + wait_s
+        end, pause = time.monotonic() + wait_s, wait_s / 10
         held = getattr(self, store)
         with self.lock:
             self.missing = expect - self.dead_peers - held.get(tick, {}).keys()
             self.waiting = (store, tick)
         while not self.pump(lambda: not self.missing,
-                            timeout=min(wait_s / 10, end - time.monotonic())):
+                            timeout=max(0.0, min(pause, end - time.monotonic()))):
             if self.stop_requested.is_set():
                 break
             with self.lock:
@@ -536,6 +539,7 @@ class AgentNode(Node):
                             sorted(missing), wait_s * 1000)
                 break
             self.fetch_missing(missing)
+            pause *= 2
         with self.lock:
             self.waiting, self.missing = None, set()
             got = held.get(tick, {})
