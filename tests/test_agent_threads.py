@@ -15,12 +15,14 @@ from zuav.nodes.agent import learner_pool
 
 
 def openmp() -> ctypes.CDLL:
-    """The OpenMP runtime torch loaded into this process."""
+    """The OpenMP runtime torch loaded into this process (not another package's: libsumo
+    brings its own libgomp)."""
+    torch_lib = Path(torch.__file__).parent
     for line in Path("/proc/self/maps").read_text().splitlines():
-        path = line.split()[-1]
-        if "libgomp" in path or "libiomp" in path or "libomp" in path:
-            return ctypes.CDLL(path)
-    pytest.skip("torch loaded no OpenMP runtime")
+        path = Path(line.split()[-1])
+        if torch_lib in path.parents and path.name.startswith(("libgomp", "libiomp", "libomp")):
+            return ctypes.CDLL(str(path))
+    pytest.skip("torch loaded no OpenMP runtime of its own")
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: every thread has one")

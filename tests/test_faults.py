@@ -42,6 +42,72 @@ def wait_for_checkpoint(run: ZuavUp, out: Path, episode: int) -> None:
              f"the checkpoints of episode {episode}")
 
 
+# A run the test stops itself, once what it checks has happened: a restarted agent takes
+# seconds to start (torch) and join, longer on a loaded machine, while a 4-UAV episode
+# can take under a second, so a run of a fixed length could end before the agent is back.
+LONG = [*FAULTY, "--episodes", "1000", "--steps", "100"]
+
+
+def lines_of(out: Path) -> list[dict]:
+    try:
+        return [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    except (OSError, ValueError):
+        return []
+
+
+def restored_of(out: Path) -> dict[int, int]:
+    """Per UAV, the checkpoint episode the supervisor served its (re)started agent
+    (run.json `restored`, written when served)."""
+    try:
+        meta = json.loads((out / "run.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return {r["uav"]: r["episode"] for r in meta.get("restored") or []}
+
+
+def wait_flown(out: Path, uavs: set[int], timeout: float = 300) -> None:
+    """Until every agent of `uavs` was served its checkpoint, and two episodes ended after
+    that (the first one it flew whole, with its statistics)."""
+    wait_for(lambda: uavs <= restored_of(out).keys(), timeout,
+             f"the restarted agents {sorted(uavs)} to load their checkpoints")
+    after = len(lines_of(out))
+    wait_for(lambda: len(lines_of(out)) >= after + 2, timeout,
+             "an episode flown whole by the restarted agents")
+
+
+def faults_of(out: Path) -> list[dict]:
+    """The run's faults, less the checkpoints still being collected when the test
+    stopped it (those are missed "before the run ended", as they should be)."""
+    return [f for f in records(out / "recording.mcap", "/fault")
+            if not (f["kind"] == "checkpoint_missed" and "before the run ended" in f["detail"])]
+
+
+def stop(run: ZuavUp) -> dict:
+    """Ctrl-C the run; its run.json once every process has ended."""
+    os.kill(run.proc.pid, signal.SIGINT)
+    rc, _, err = run.wait(timeout=120)
+    wait_for(lambda: run.members() == [], 15, "every process of the run to end")
+    meta = json.loads((run.out / "run.json").read_text())
+    assert rc != 0 and meta["status"] == "interrupted", (meta, err[-3000:])
+    return meta
+
+
+def assert_restored_from_checkpoints(out: Path, uavs: set[int]) -> None:
+    """Each restarted agent's first statistics name the checkpoint it was served, and
+    its weights were that checkpoint's (digest)."""
+    served = restored_of(out)
+    stats = [s for s in records(out / "recording.mcap", "/stats")
+             if "restored_episode" in s["stats"]]
+    assert sorted(s["uav"] for s in stats) == sorted(uavs)
+    for s in stats:
+        episode = s["stats"]["restored_episode"]
+        assert episode == served[s["uav"]] >= 0
+        _, state = checkpoint.decode(checkpoint_of(out, s["uav"], episode).read_bytes(),
+                                     source="file")
+        assert s["stats"]["restored_digest"] == checkpoint.digest(state)
+        assert s["stats"]["transitions"] > 0  # it flew and learned
+
+
 def assert_complete_run(run: ZuavUp, out: Path, episodes: int, steps: int) -> list[dict]:
     rc, _, err = run.wait(timeout=300)
     assert rc == 0, err[-3000:]
@@ -56,59 +122,49 @@ def assert_complete_run(run: ZuavUp, out: Path, episodes: int, steps: int) -> li
 
 def test_a_killed_agent_is_restarted_from_its_last_checkpoint(tmp_path: Path, up_runs) -> None:
     out = tmp_path / "up"
-    run = up_runs(out, *FAULTY)
+    run = up_runs(out, *LONG)
     wait_for_checkpoint(run, out, 0)
     [victim] = node_pids(run.pgid, "agent", 1)
     os.kill(victim, signal.SIGKILL)
-    lines = assert_complete_run(run, out, 3, STEPS)
+    wait_flown(out, {1})
+    meta = stop(run)
+    lines = lines_of(out)
     assert sum(x["missed_actions"] for x in lines) > 0  # it hovered while it was down
-    faults = records(out / "recording.mcap", "/fault")
+    faults = faults_of(out)
     assert [(f["kind"], f["uav"]) for f in faults][:2] == [("died", 1), ("restarted", 1)]
-    assert json.loads((out / "run.json").read_text())["restarts"] == {"1": 1}
+    assert meta["restarts"] == {"1": 1}
     # The restarted agent's weights were those of its last checkpoint when it rejoined.
-    stats = [s for s in records(out / "recording.mcap", "/stats")
-             if s["uav"] == 1 and "restored_episode" in s["stats"]]
-    assert len(stats) == 1
-    restored = stats[0]["stats"]["restored_episode"]
-    assert restored == 0  # killed early in episode 1, after episode 0's checkpoint
-    _, state = checkpoint.decode(checkpoint_of(out, 1, restored).read_bytes(), source="file")
-    assert stats[0]["stats"]["restored_digest"] == checkpoint.digest(state)
-    # The last checkpoints became the run's policies, as after zuav sim.
-    assert json.loads((out / "policies" / "manifest.json").read_text())["uavs"] == 4
+    assert_restored_from_checkpoints(out, {1})
     # zuav inspect tells the story.
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert r.exit_code == 0, r.output
-    assert f"episodes: 3 of 3 done\nticks recorded: {3 * STEPS} in 3 episodes, every " \
-        f"episode all {STEPS}" in r.output
-    assert "restarts: UAV 1 x1" in r.output and "faults: died 1, restarted 1" in r.output
+    assert "restarts: UAV 1 x1" in r.output
+    [faults_line] = [x for x in r.output.splitlines() if x.startswith("faults: ")]
+    assert "died 1" in faults_line and "restarted 1" in faults_line, faults_line
     assert f"agent deaths: 1, missed actions: {sum(x['missed_actions'] for x in lines)}," \
         in r.output
-    # The death and the restart are counted in the line of the episode they happened in.
-    assert [(x["agent_deaths"], x["agent_restarts"]) for x in lines] == [(0, 0), (1, 1), (0, 0)]
-    assert "policies: saved" in r.output
+    # The death and the restart are counted in the lines of the episodes they happened in.
+    counted = [(x["episode"], x["agent_deaths"], x["agent_restarts"]) for x in lines
+               if x["agent_deaths"] or x["agent_restarts"]]
+    assert sum(d for _, d, _ in counted) == 1 and sum(r for _, _, r in counted) == 1
+    assert [e for e, d, _ in counted if d] <= [e for e, _, r in counted if r]
 
 
-def test_three_of_ten_killed_at_once(tmp_path: Path, up_runs) -> None:
+def test_three_of_six_killed_at_once(tmp_path: Path, up_runs) -> None:
     out = tmp_path / "up"
-    args = [*[a if a != "4" else "10" for a in FAULTY], "--episodes", "2"]  # --uavs 10
-    run = up_runs(out, *args)
+    run = up_runs(out, *[a if a != "4" else "6" for a in LONG])  # --uavs 6
     wait_for(lambda: all((out / "checkpoints" / f"uav-{j}" / "latest").exists()
-                         for j in range(10)), 240, "the checkpoints of episode 0")
-    victims = [p for j in (2, 5, 7) for p in node_pids(run.pgid, "agent", j)]
+                         for j in range(6)), 240, "the checkpoints of episode 0")
+    victims = [p for j in (1, 2, 4) for p in node_pids(run.pgid, "agent", j)]
     assert len(victims) == 3
     for pid in victims:
         os.kill(pid, signal.SIGKILL)
-    assert_complete_run(run, out, 2, STEPS)
-    faults = records(out / "recording.mcap", "/fault")
-    assert {f["uav"] for f in faults if f["kind"] == "restarted"} == {2, 5, 7}
-    for s in records(out / "recording.mcap", "/stats"):
-        if "restored_episode" in s["stats"]:
-            _, state = checkpoint.decode(
-                checkpoint_of(out, s["uav"], s["stats"]["restored_episode"]).read_bytes(),
-                source="file")
-            assert s["stats"]["restored_digest"] == checkpoint.digest(state)
-    assert sorted(s["uav"] for s in records(out / "recording.mcap", "/stats")
-                  if "restored_episode" in s["stats"]) == [2, 5, 7]
+    wait_flown(out, {1, 2, 4})
+    meta = stop(run)
+    faults = faults_of(out)
+    assert {f["uav"] for f in faults if f["kind"] == "restarted"} == {1, 2, 4}
+    assert meta["restarts"] == {"1": 1, "2": 1, "4": 1}
+    assert_restored_from_checkpoints(out, {1, 2, 4})
 
 
 def test_a_frozen_agent_holds_the_world_by_the_deadline_and_is_replaced(
@@ -158,21 +214,21 @@ def test_an_agent_restarted_after_the_router_died_rejoins_through_the_env(
     # zuav up's processes also connect to the env's own endpoint: a new process finds
     # the run there when the router is gone.
     out = tmp_path / "up"
-    run = up_runs(out, *FAULTY, "--episodes", "2")
+    run = up_runs(out, *LONG)
     wait_for_checkpoint(run, out, 0)
     [router] = node_pids(run.pgid, "router")
     os.kill(router, signal.SIGKILL)
     wait_for(lambda: not node_pids(run.pgid, "router"), 10, "the router to be gone")
     [victim] = node_pids(run.pgid, "agent", 1)
     os.kill(victim, signal.SIGKILL)
-    lines = assert_complete_run(run, out, 2, STEPS)
-    faults = records(out / "recording.mcap", "/fault")
+    wait_flown(out, {1})
+    stop(run)
+    faults = faults_of(out)
     assert [(f["kind"], f["uav"]) for f in faults] == [("died", 1), ("restarted", 1)]
-    # The new agent 1 joined and flew the rest of episode 1 from its checkpoint.
-    [st] = [s["stats"] for s in records(out / "recording.mcap", "/stats")
-            if s["uav"] == 1 and s["episode"] == 1]
-    assert st["restored_episode"] == 0 and st["transitions"] > 0
-    assert 0 < lines[1]["missed_actions"] < STEPS
+    # The new agent 1 joined and flew from its checkpoint.
+    assert_restored_from_checkpoints(out, {1})
+    flown = [x for x in lines_of(out) if x["agent_restarts"] == 0 and x["episode"] > 0]
+    assert flown and flown[-1]["missed_actions"] == 0  # every UAV acted in every tick
 
 
 def test_chaos_kills_and_freezes_agents_and_the_run_goes_on(tmp_path: Path, up_runs) -> None:

@@ -90,7 +90,7 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
     with open(out / "recording.mcap", "rb") as f:
         try:
             for _, _, m in NonSeekingReader(f, record_size_limit=1 << 30).iter_messages(
-                    topics=["/world"]):
+                    topics=["/world"], log_time_order=False):
                 d = json.loads(m.data)
                 if d["tick"] > 0:
                     plain.add((d["episode"], d["tick"]))
