@@ -12,6 +12,19 @@ from zuav.config import Settings
 from zuav.model.users import StaticUsers
 from zuav.model.world import World
 
+# The files of the longest process tests, longest first: with one file per xdist worker
+# at a time (`--dist loadfile`), the suite ends soonest when they start first rather
+# than last (measured with --durations on 2 cores: each takes minutes).
+FIRST = ("test_lose_nothing.py", "test_faults.py", "test_tell_the_truth.py",
+         "test_supervisor_restart.py", "test_ablation.py", "test_reproduce.py",
+         "test_study.py", "test_up.py", "test_presets.py", "test_two_hosts.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    order = {name: i for i, name in enumerate(FIRST)}
+    items.sort(key=lambda it: order.get(it.path.name, len(FIRST)))  # stable within a file
+
+
 # MODEL.md's reference propulsion powers (W) at 0, 5, 10, 15 and 20 m/s.
 P_REF = {0: 168.48, 5: 143.57, 10: 125.78, 15: 137.72, 20: 176.35}
 

@@ -85,8 +85,8 @@ TINY = ["--uavs", "4", "--steps", "30", "--scenario", "clusters",
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,approach", [
     ("authors", "dacemad"), ("authors", "cmad"), ("authors", "mad"), ("authors", "maddpg"),
-    ("paper", "cmad"), ("paper", "mad"), ("paper", "maddpg"),
-])  # paper x dacemad is test_up.py's first test
+])  # paper (the defaults): test_up.py's first test (dacemad) and test_maddpg.py's
+# test_up_equals_sim_for_every_baseline (the three others)
 def test_up_writes_the_same_episodes_as_sim_under_each_preset(
         tmp_path: Path, up_runs, preset: str, approach: str) -> None:
     args = ["--preset", preset, "--approach", approach, *TINY, "--episodes", "3"]

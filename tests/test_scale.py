@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 from meshrun import records
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]  # 40 processes start on 2 cores
+# 40 processes start on 2 cores: minutes of CPU. Not in the default run (`-m "not scale"`
+# in pyproject.toml); `pytest -m scale` runs it.
+pytestmark = [pytest.mark.slow, pytest.mark.scale, pytest.mark.timeout(900)]
 
 STEPS = 5
 TILE_M, GAP_M = 3000.0, 3000.0
