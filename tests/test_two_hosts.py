@@ -136,9 +136,14 @@ def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
 
 CUT = ["--uavs", "3", "--episodes", "100000", "--steps", "20", "--greedy", "--scenario",
        "clusters", "--set", "world.width=1500.0", "--set", "world.height=1500.0",
-       "--set", "scenario.users=100", "--set", "agent.hidden=[8]"]
+       "--set", "scenario.users=100", "--set", "agent.hidden=[8]",
+       "--set", "mesh.deadline_ms=4000"]
 """A run that outlasts both cuts however fast its ticks go: it is stopped (Ctrl-C) once
-they are over."""
+they are over. In the ticks before B's token lapses, A's agents wait up to
+`beacon_wait_ms` (1 s) for B's beacon, and a subscription they declare meanwhile (a new
+cell) waits up to a lease for room on B's cut link: 2 s in all, the default deadline,
+which a loaded machine (the suite on both cores) went over. The deadline here leaves
+room for both."""
 
 
 def episode_lines(out: Path) -> list[dict]:
