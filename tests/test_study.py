@@ -27,7 +27,8 @@ import pytest
 from zuav import study
 
 pytest.importorskip("ray")
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
+# One Ray cluster for the file (module fixture): its tests stay on one xdist worker.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200), pytest.mark.xdist_group("ray")]
 
 DRIVER = Path(__file__).resolve().parent / "studyrun.py"
 RAY = Path(sys.executable).with_name("ray")
