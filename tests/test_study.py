@@ -27,8 +27,7 @@ import pytest
 from zuav import study
 
 pytest.importorskip("ray")
-# One Ray cluster for the file (module fixture): its tests stay on one xdist worker.
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200), pytest.mark.xdist_group("ray")]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
 
 DRIVER = Path(__file__).resolve().parent / "studyrun.py"
 RAY = Path(sys.executable).with_name("ray")
