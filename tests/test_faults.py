@@ -55,20 +55,17 @@ def lines_of(out: Path) -> list[dict]:
         return []
 
 
-def restored_of(out: Path) -> dict[int, int]:
+def restored_of(run: ZuavUp) -> dict[int, int]:
     """Per UAV, the checkpoint episode the supervisor served its (re)started agent
     (run.json `restored`, written when served)."""
-    try:
-        meta = json.loads((out / "run.json").read_text())
-    except (OSError, ValueError):
-        return {}
-    return {r["uav"]: r["episode"] for r in meta.get("restored") or []}
+    return {r["uav"]: r["episode"] for r in run.run_json().get("restored") or []}
 
 
-def wait_flown(out: Path, uavs: set[int], timeout: float = 300) -> None:
+def wait_flown(run: ZuavUp, uavs: set[int], timeout: float = 300) -> None:
     """Until every agent of `uavs` was served its checkpoint, and two episodes ended after
     that (the first one it flew whole, with its statistics)."""
-    wait_for(lambda: uavs <= restored_of(out).keys(), timeout,
+    out = run.out
+    wait_for(lambda: uavs <= restored_of(run).keys(), timeout,
              f"the restarted agents {sorted(uavs)} to load their checkpoints")
     after = len(lines_of(out))
     wait_for(lambda: len(lines_of(out)) >= after + 2, timeout,
@@ -87,15 +84,15 @@ def stop(run: ZuavUp) -> dict:
     os.kill(run.proc.pid, signal.SIGINT)
     rc, _, err = run.wait(timeout=120)
     wait_for(lambda: run.members() == [], 15, "every process of the run to end")
-    meta = json.loads((run.out / "run.json").read_text())
-    assert rc != 0 and meta["status"] == "interrupted", (meta, err[-3000:])
+    meta = run.run_json()
+    assert rc != 0 and meta.get("status") == "interrupted", (meta, err[-3000:])
     return meta
 
 
-def assert_restored_from_checkpoints(out: Path, uavs: set[int]) -> None:
+def assert_restored_from_checkpoints(run: ZuavUp, uavs: set[int]) -> None:
     """Each restarted agent's first statistics name the checkpoint it was served, and
     its weights were that checkpoint's (digest)."""
-    served = restored_of(out)
+    out, served = run.out, restored_of(run)
     stats = [s for s in records(out / "recording.mcap", "/stats")
              if "restored_episode" in s["stats"]]
     assert sorted(s["uav"] for s in stats) == sorted(uavs)
@@ -126,7 +123,7 @@ def test_a_killed_agent_is_restarted_from_its_last_checkpoint(tmp_path: Path, up
     wait_for_checkpoint(run, out, 0)
     [victim] = node_pids(run.pgid, "agent", 1)
     os.kill(victim, signal.SIGKILL)
-    wait_flown(out, {1})
+    wait_flown(run, {1})
     meta = stop(run)
     lines = lines_of(out)
     assert sum(x["missed_actions"] for x in lines) > 0  # it hovered while it was down
@@ -134,7 +131,7 @@ def test_a_killed_agent_is_restarted_from_its_last_checkpoint(tmp_path: Path, up
     assert [(f["kind"], f["uav"]) for f in faults][:2] == [("died", 1), ("restarted", 1)]
     assert meta["restarts"] == {"1": 1}
     # The restarted agent's weights were those of its last checkpoint when it rejoined.
-    assert_restored_from_checkpoints(out, {1})
+    assert_restored_from_checkpoints(run, {1})
     # zuav inspect tells the story.
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert r.exit_code == 0, r.output
@@ -159,12 +156,12 @@ def test_three_of_six_killed_at_once(tmp_path: Path, up_runs) -> None:
     assert len(victims) == 3
     for pid in victims:
         os.kill(pid, signal.SIGKILL)
-    wait_flown(out, {1, 2, 4})
+    wait_flown(run, {1, 2, 4})
     meta = stop(run)
     faults = faults_of(out)
     assert {f["uav"] for f in faults if f["kind"] == "restarted"} == {1, 2, 4}
     assert meta["restarts"] == {"1": 1, "2": 1, "4": 1}
-    assert_restored_from_checkpoints(out, {1, 2, 4})
+    assert_restored_from_checkpoints(run, {1, 2, 4})
 
 
 def test_a_frozen_agent_holds_the_world_by_the_deadline_and_is_replaced(
@@ -221,12 +218,12 @@ def test_an_agent_restarted_after_the_router_died_rejoins_through_the_env(
     wait_for(lambda: not node_pids(run.pgid, "router"), 10, "the router to be gone")
     [victim] = node_pids(run.pgid, "agent", 1)
     os.kill(victim, signal.SIGKILL)
-    wait_flown(out, {1})
+    wait_flown(run, {1})
     stop(run)
     faults = faults_of(out)
     assert [(f["kind"], f["uav"]) for f in faults] == [("died", 1), ("restarted", 1)]
     # The new agent 1 joined and flew from its checkpoint.
-    assert_restored_from_checkpoints(out, {1})
+    assert_restored_from_checkpoints(run, {1})
     flown = [x for x in lines_of(out) if x["agent_restarts"] == 0 and x["episode"] > 0]
     assert flown and flown[-1]["missed_actions"] == 0  # every UAV acted in every tick
 
