@@ -157,6 +157,11 @@ def test_make_config_sets_the_keys() -> None:
                                              "peer": ["router", "peer"]}
     assert get("scouting/gossip/autoconnect") == {"router": [], "peer": ["router", "peer"]}
     assert get("transport/shared_memory/enabled") is False
+    # The env takes the links others open and dials only its connect endpoints.
+    hub = make_config("peer", connect=["tcp/127.0.0.1:7447"], dial_peers=False)
+    assert json.loads(hub.get_json("scouting/gossip/autoconnect")) == {"router": [],
+                                                                        "peer": ["router"]}
+    assert json.loads(hub.get_json("scouting/gossip/target")) == get("scouting/gossip/target")
     off = make_config("router", listen=["tcp/127.0.0.1:0"], gossip=False)
     assert json.loads(off.get_json("scouting/gossip/enabled")) is False
     assert json.loads(off.get_json("mode")) == "router"

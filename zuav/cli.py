@@ -395,7 +395,8 @@ def run_id_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int,
-                log_level: str, mode: str = "peer", zenoh_config: str | None = None) -> Any:
+                log_level: str, mode: str = "peer", zenoh_config: str | None = None,
+                dial_peers: bool = True) -> Any:
     import logging
 
     from zuav.mesh.session import make_config
@@ -406,7 +407,7 @@ def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int
         # No multicast scouting, so there is nothing to wait for at open (scouting delay 0).
         return make_config(mode, listen=list(listen) or ["tcp/127.0.0.1:0"],
                            connect=list(connect), lease_ms=lease_ms, scouting_delay_ms=0,
-                           base_file=zenoh_config)
+                           base_file=zenoh_config, dial_peers=dial_peers)
     except ValueError as e:
         raise UserError(str(e)) from None
 
@@ -570,7 +571,9 @@ def env(run_id: str, first_episode: int, key_file: str | None, connect: tuple[st
     from zuav.nodes.env import EnvNode
 
     ident = load_key(key_file, check_run_id(run_id), "env")
-    conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
+    # Every agent and the supervisor dial the env's own port: it dials no one (make_config).
+    conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config,
+                       dial_peers=False)
     node = EnvNode(run_id, conf, first_episode=first_episode)
     node.identity = ident
     raise SystemExit(served(node))

@@ -162,6 +162,11 @@ def local_endpoint(text: str) -> str:
 _GOSSIP_TARGET = {"router": ["router", "peer"], "peer": ["router", "peer"]}
 _GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router", "peer"]}
 _GOSSIP_STRATEGY = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
+_GOSSIP_NO_DIAL = {"router": [], "peer": ["router"]}
+"""A process everyone dials (the env: every agent and the supervisor connect to its own
+port) dials no peer: Zenoh 1.10 redialling a peer whose host was cut off held the
+process's routing for about 10 s (issue #13), and the env's routing is every agent's
+tick (tests/test_two_hosts.py)."""
 RECONNECT_MAX_MS = 1000
 """The longest pause between two attempts to dial a lost ``connect`` endpoint again."""
 
@@ -174,6 +179,7 @@ def make_config(
     multicast_scouting: bool = False,
     lease_ms: int = 1000,
     gossip: bool = True,
+    dial_peers: bool = True,
     timeout_ms: int | None = None,
     scouting_delay_ms: int | None = None,
     extra: Mapping[str, Any] | None = None,
@@ -197,6 +203,11 @@ def make_config(
                         rmw_zenoh, peers gossip to peers too, so that a process that
                         joins through any peer (zuav up's env) learns the whole mesh
                         when the router is gone.
+    dial_peers:         with gossip, dial the peers gossip names (the pair's
+                        greater id dials). False: this process takes the links others
+                        open to it, and dials only its ``connect`` endpoints, so it
+                        never waits on a peer that went away (the env: see
+                        `_GOSSIP_NO_DIAL`).
     timeout_ms:         ``connect/timeout_ms``: how long `zenoh.open` keeps trying the
                         connect endpoints; -1 waits forever, None keeps Zenoh's default
                         (a client fails at once when its router is down, a peer returns
@@ -251,7 +262,8 @@ def make_config(
         settings += [
             ("scouting/gossip/multihop", False),
             ("scouting/gossip/target", _GOSSIP_TARGET),
-            ("scouting/gossip/autoconnect", _GOSSIP_AUTOCONNECT),
+            ("scouting/gossip/autoconnect",
+             _GOSSIP_AUTOCONNECT if dial_peers else _GOSSIP_NO_DIAL),
             ("scouting/gossip/autoconnect_strategy", _GOSSIP_STRATEGY),
         ]
     if timeout_ms is not None:
