@@ -561,19 +561,21 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
 @run_id_option
 @click.option("--first-episode", type=click.IntRange(min=0), default=0, show_default=True,
               help="Episode to start from (a resumed run).")
+@click.option("--no-dial", is_flag=True,
+              help="Dial only the --connect endpoints, no peer that gossip names: for an "
+                   "env every other process connects to (`zuav up` starts it so).")
 @key_option
 @mesh_options
 @user_errors
-def env(run_id: str, first_episode: int, key_file: str | None, connect: tuple[str, ...],
-        listen: tuple[str, ...], lease_ms: int, log_level: str,
+def env(run_id: str, first_episode: int, no_dial: bool, key_file: str | None,
+        connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int, log_level: str,
         zenoh_config: str | None) -> None:
     """The environment process: owns the world and steps it tick by tick."""
     from zuav.nodes.env import EnvNode
 
     ident = load_key(key_file, check_run_id(run_id), "env")
-    # Every agent and the supervisor dial the env's own port: it dials no one (make_config).
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config,
-                       dial_peers=False)
+                       dial_peers=not no_dial)
     node = EnvNode(run_id, conf, first_episode=first_episode)
     node.identity = ident
     raise SystemExit(served(node))

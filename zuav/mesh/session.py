@@ -163,10 +163,10 @@ _GOSSIP_TARGET = {"router": ["router", "peer"], "peer": ["router", "peer"]}
 _GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router", "peer"]}
 _GOSSIP_STRATEGY = {"peer": {"to_router": "always", "to_peer": "greater-zid"}}
 _GOSSIP_NO_DIAL = {"router": [], "peer": ["router"]}
-"""A process everyone dials (the env: every agent and the supervisor connect to its own
-port) dials no peer: Zenoh 1.10 redialling a peer whose host was cut off held the
-process's routing for about 10 s (issue #13), and the env's routing is every agent's
-tick (tests/test_two_hosts.py)."""
+"""A process everyone dials (`zuav up`'s env: every agent and the supervisor connect to
+its own port) need dial no peer, and should not: Zenoh 1.10 redialling a peer whose host
+was cut off held the dialling process's routing for about 10 s (issue #13), and the
+env's routing carries every agent's tick (tests/test_two_hosts.py)."""
 RECONNECT_MAX_MS = 1000
 """The longest pause between two attempts to dial a lost ``connect`` endpoint again."""
 

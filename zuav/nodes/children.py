@@ -122,7 +122,9 @@ class Children:
     def start(self, first_episode: int) -> None:
         """The env, then every local agent (restoring checkpoints in a resumed run)."""
         assert self.connect, "spawning needs the endpoint children connect to"
-        listen = ["--listen", self.env_listen] if self.env_listen else []
+        # Every agent and the supervisor connect to the env's own port, so the env need
+        # dial no peer, and never redials one whose host was cut off (make_config).
+        listen = ["--listen", self.env_listen, "--no-dial"] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
                                         *listen, "--first-episode", str(first_episode),
                                         *self.key_option("env")))
