@@ -79,6 +79,16 @@ class ZuavUp:
         except (OSError, ValueError):
             return {}
 
+    def endpoints(self, timeout: float = 60.0) -> list[str]:
+        """What a process of this host connects to, to reach every node of the run: the
+        router and the env's own port (run.json `endpoints`; the env dials no peer)."""
+        e = wait_for(lambda: self.run_json().get("endpoints"), timeout, "run.json endpoints")
+        return [e["router"], e["env"]]
+
+    def connect_args(self) -> list[str]:
+        """`endpoints` as a node command's ``--connect`` options."""
+        return [a for e in self.endpoints() for a in ("--connect", e)]
+
     def run_id(self, timeout: float = 30.0) -> str:
         return wait_for(lambda: self.run_json().get("run"), timeout, "run.json")
 

@@ -247,8 +247,8 @@ def router() -> Any:
         yield endpoint
 
 
-def _bare(endpoint: str) -> zenoh.Session:
-    return zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint],
+def _bare(*endpoints: str) -> zenoh.Session:
+    return zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=list(endpoints),
                                   scouting_delay_ms=0))
 
 
@@ -395,7 +395,7 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     forged = Settings.from_dict({"run": {"learn": False}}).validate().resolved().to_toml()
     cfg = keys.config(run_id)
     first_world = threading.Event()
-    with _bare(run.endpoint) as bare, _bare(run.endpoint) as rogue:
+    with _bare(*run.endpoints()) as bare, _bare(*run.endpoints()) as rogue:
         # Answers to the config query, a phantom agent, a forged token of UAV 3.
         q1 = rogue.declare_queryable(cfg, lambda q: q.reply(
             q.key_expr, two.seal(cfg, forged.encode())))

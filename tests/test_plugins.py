@@ -82,7 +82,7 @@ def test_a_plugin_approach_and_message_kind_run_in_up(tmp_path: Path, up_runs,
     # Agent 1 is started by hand once the toy messages are sent: the run waits for it.
     run = up_runs(tmp_path / "up", *TOY, "--local-agents", "0")
     run_id = run.run_id()
-    conf = make_config("peer", connect=[run.endpoint], listen=["tcp/127.0.0.1:0"],
+    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
                        scouting_delay_ms=0)
     key_file = tmp_path / "up" / "keys" / "uav-1.key"
     one = identity.load(key_file, principal="uav/1")  # the kind's sender: UAV 1 on its key
@@ -98,7 +98,7 @@ def test_a_plugin_approach_and_message_kind_run_in_up(tmp_path: Path, up_runs,
     hand = subprocess.Popen(
         [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "1",
          "--key", str(key_file),
-         "--connect", run.endpoint], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+         *run.connect_args()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, start_new_session=True)
     try:
         rc, _, err = run.wait(timeout=240)

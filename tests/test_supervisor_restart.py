@@ -38,7 +38,7 @@ class Watch:
     """The run's world states and episode lines, as a process of the mesh sees them."""
 
     def __init__(self, run: ZuavUp, run_id: str) -> None:
-        conf = make_config("peer", connect=[run.endpoint], listen=["tcp/127.0.0.1:0"],
+        conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
                            scouting_delay_ms=0)
         self.session = zenoh.open(conf)
         self.lock = threading.Lock()

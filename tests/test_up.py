@@ -141,7 +141,7 @@ def test_malformed_messages_are_dropped_counted_and_the_run_completes(
     args = [*SMALL, "--episodes", "1"]
     run = up_runs(tmp_path / "up", *args)
     run_id = run.run_id()
-    conf = make_config("peer", connect=[run.endpoint], listen=["tcp/127.0.0.1:0"],
+    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
                        scouting_delay_ms=0)
     sent = 0
     with zenoh.open(conf) as session:
@@ -205,13 +205,14 @@ def test_interrupt_stops_everything_and_leaves_a_readable_recording(
 
 def test_agents_started_by_hand_join_the_run(tmp_path: Path, up_runs) -> None:
     # Two of the four agents run under `zuav up`; the other two are started by hand with
-    # --connect, as on other machines. The run waits for them, then is the same run.
+    # --connect to the router and the env (run.json endpoints), as on other machines.
+    # The run waits for them, then is the same run.
     run = up_runs(tmp_path / "up", *SMALL, "--local-agents", "0,1")
     run_id = run.run_id()
     hand = [subprocess.Popen(
         [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", str(u),
          "--key", str(tmp_path / "up" / "keys" / f"uav-{u}.key"),
-         "--connect", run.endpoint], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+         *run.connect_args()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, start_new_session=True) for u in (2, 3)]
     try:
         rc, _, err = run.wait(timeout=240)
