@@ -124,9 +124,54 @@ def test_a_greedy_fleet_over_the_mesh_never_imports_torch(tmp_path: Path, up_run
     stats = records(tmp_path / "up" / "recording.mcap", "/stats")
     assert sorted((s["uav"], s["episode"]) for s in stats) == \
         [(u, e) for u in range(3) for e in range(2)]
+    # Each agent process says whether torch is in it: the supervisor started them all
+    # with --no-torch, and nothing in them imported it.
+    assert [s["stats"]["torch_loaded"] for s in stats] == [0] * 6, stats[0]
     # The same episodes as the reference runner (whose greedy network test 2 ties to the
     # torch learner's), byte for byte.
     sim(tmp_path / "sim", *GREEDY)
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == \
         (tmp_path / "sim" / "episodes.jsonl").read_bytes()
     assert json.loads((tmp_path / "up" / "run.json").read_text())["status"] == "complete"
+
+
+REFUSE = textwrap.dedent("""
+    import sys
+    import zenoh
+    from zuav.errors import ZuavError
+    from zuav.nodes.agent import AgentNode
+    from conftest import make_settings
+
+    node = AgentNode("r", 0, zenoh.Config(), settings=make_settings(run__learn=True))
+    try:
+        node.on_start()
+    except ZuavError as e:
+        print(e)
+    print("torch" in sys.modules)
+""")
+
+
+def test_an_agent_without_torch_refuses_a_run_that_needs_it() -> None:
+    """`zuav agent --no-torch` in a learning run: one clear error, before torch (or the
+    learner) is imported after the session opened (that hung, #15)."""
+    code = BLOCK_TORCH + REFUSE
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120, cwd=Path(__file__).parent)
+    assert r.returncode == 0, r.stderr[-2000:]
+    message, loaded = r.stdout.strip().splitlines()
+    assert "need torch" in message and "without --no-torch" in message, message
+    assert loaded == "False"
+
+
+def test_which_agents_are_started_without_torch() -> None:
+    from zuav.nodes.children import agent_torch
+    from zuav.registry import APPROACHES
+
+    def flag(approach: str, learn: bool) -> list[str]:
+        return agent_torch(make_settings(run__approach=approach, run__learn=learn))
+
+    assert [flag(a, False) for a in ("dacemad", "cmad", "mad", "hover", "random")] == \
+        [["--no-torch"]] * 5
+    assert flag("dacemad", True) == flag("maddpg", False) == flag("maddpg", True) == []
+    assert flag("hover", True) == ["--no-torch"]  # it never learns
+    assert APPROACHES["maddpg"].needs_torch(False)

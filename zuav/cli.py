@@ -586,14 +586,20 @@ def env(run_id: str, first_episode: int, no_dial: bool, key_file: str | None,
 @click.option("--uav", type=click.IntRange(min=0), required=True, help="The UAV this agent flies.")
 @click.option("--restore", is_flag=True,
               help="Continue from the supervisor's latest checkpoint of this UAV (a restart).")
+@click.option("--no-torch", is_flag=True,
+              help="Do not load torch (about 200 MB and 2 s less): for a run whose agents "
+                   "need none, such as greedy DQN agents (the supervisor starts them so); "
+                   "refused by a run that needs it.")
 @key_option
 @mesh_options
 @user_errors
-def agent(run_id: str, uav: int, restore: bool, key_file: str | None,
+def agent(run_id: str, uav: int, restore: bool, no_torch: bool, key_file: str | None,
           connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int, log_level: str,
           zenoh_config: str | None) -> None:
     """One UAV's learner, in its own process."""
     ident = load_key(key_file, check_run_id(run_id), f"uav/{uav}")
+    if not no_torch:
+        import torch  # noqa: F401  before the Zenoh session: see zuav.nodes.agent
     from zuav.nodes.agent import AgentNode
 
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)

@@ -47,9 +47,17 @@ class Approach:
     goal: bool = False
     """It has the dense goal (`zuav.agents.goal`, `goal.*` settings) when it is enabled:
     a DQN agent then checks it and the runners may end an episode on it."""
+    torch: str = "always"
+    """When its agent imports torch: ``"always"``, ``"learning"`` (with learning off it
+    flies a numpy network: the DQN agents) or ``"never"``. An agent process that needs
+    no torch is started without it (`zuav agent --no-torch`: some 200 MB less each)."""
 
     def agent_class(self) -> Any:
         return resolve(self.agent)
+
+    def needs_torch(self, learn: bool) -> bool:
+        """Whether its agent imports torch, learning on (`learn`) or off."""
+        return self.torch == "always" or (self.torch == "learning" and learn)
 
 
 @dataclass(frozen=True)
@@ -71,11 +79,18 @@ APPROACHES: dict[str, Approach] = {}
 SCENARIOS: dict[str, Scenario] = {}
 
 
-def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = False) -> Approach:
-    """Add an approach (ValueError if the name is taken)."""
+TORCH_USES = ("always", "learning", "never")
+
+
+def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = False,
+                      torch: str = "always") -> Approach:
+    """Add an approach (ValueError if the name is taken). `torch`: see `Approach.torch`
+    (a plugin that says nothing is assumed to need torch)."""
     if name in APPROACHES:
         raise ValueError(f"approach {name!r} is already registered")
-    APPROACHES[name] = entry = Approach(name, label, agent, goal)
+    if torch not in TORCH_USES:
+        raise ValueError(f"torch must be one of {', '.join(TORCH_USES)}, not {torch!r}")
+    APPROACHES[name] = entry = Approach(name, label, agent, goal, torch)
     return entry
 
 
@@ -129,12 +144,13 @@ def load_plugins(modules: Iterable[str], key: str = "run.plugins") -> None:
 
 # -- zuav's own ------------------------------------------------------------------------
 # A new approach: its module in zuav/agents/ and one line here (docs/architecture.md).
-register_approach("dacemad", "DACEMAD-DDQN", "zuav.agents.dacemad:DacemadAgent", goal=True)
-register_approach("cmad", "CMAD-DDQN", "zuav.agents.cmad:CmadAgent")
-register_approach("mad", "MAD-DDQN", "zuav.agents.mad:MadAgent")
+register_approach("dacemad", "DACEMAD-DDQN", "zuav.agents.dacemad:DacemadAgent", goal=True,
+                  torch="learning")
+register_approach("cmad", "CMAD-DDQN", "zuav.agents.cmad:CmadAgent", torch="learning")
+register_approach("mad", "MAD-DDQN", "zuav.agents.mad:MadAgent", torch="learning")
 register_approach("maddpg", "MADDPG", "zuav.agents.maddpg:MaddpgAgent")
-register_approach("hover", "hover", "zuav.agents.hover:HoverAgent")
-register_approach("random", "random", "zuav.agents.hover:RandomAgent")
+register_approach("hover", "hover", "zuav.agents.hover:HoverAgent", torch="never")
+register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="never")
 
 # A new scenario: its builder in zuav/scenarios/ and one line here.
 register_scenario("city", "zuav.scenarios.sumo:from_settings", static=False)

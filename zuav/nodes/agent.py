@@ -40,7 +40,6 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
-import torch  # before any Zenoh session: imported after one, torch took 26 s and then hung (#15)
 import zenoh
 
 from zuav import checkpoint
@@ -56,6 +55,7 @@ from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import clip_to_area
 from zuav.nodes import wire
 from zuav.nodes.actor import Node
+from zuav.registry import APPROACHES
 
 log = logging.getLogger("zuav.agent")
 
@@ -76,6 +76,17 @@ ENV_POLL_S = 0.5
 """How often an agent waiting for its next Obs looks whether its env is still there."""
 
 
+def set_torch_threads(n: int) -> None:
+    """torch's thread count on this thread, if this process has torch.
+
+    The agent module never imports torch: `zuav agent` does, before its Zenoh session
+    opens (imported after one, torch took 26 s and then hung, #15), unless the run's
+    agents need none (``--no-torch``: a greedy DQN agent flies a numpy network)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(n)
+
+
 def learner_pool(threads: Callable[[], int]) -> ThreadPoolExecutor:
     """The one thread updates run on, with torch's thread count `threads()` (read when
     the thread starts: after the settings came).
@@ -84,7 +95,7 @@ def learner_pool(threads: Callable[[], int]) -> ThreadPoolExecutor:
     never called on, torch's ops use every core, and OpenMP's workers spin between
     them. Left so, a 4-UAV tick took 137 ms instead of 12 ms, with 10 times the CPU."""
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="learn",
-                              initializer=lambda: torch.set_num_threads(threads()))
+                              initializer=lambda: set_torch_threads(threads()))
 
 
 def cell_size(settings: Settings) -> float:
@@ -105,7 +116,7 @@ class AgentNode(Node):
         self.served_episode = -1
         self.done_at = 0.0
         self.restored: tuple[int, int] | None = None
-        torch.set_num_threads(1)
+        set_torch_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
         self.pending: list[Obs] = []
@@ -146,8 +157,12 @@ class AgentNode(Node):
         s = self.settings
         if not 0 <= self.uav < s.world.uavs:
             raise ZuavError(f"--uav {self.uav} is not in this run's fleet of {s.world.uavs}")
+        if APPROACHES[s.run.approach].needs_torch(s.run.learn) and "torch" not in sys.modules:
+            raise ZuavError(f"this run's agents need torch (approach {s.run.approach}, "
+                            f"learning {'on' if s.run.learn else 'off'}): start `zuav agent` "
+                            "without --no-torch")
         self.agent = make_agent(s, self.uav)
-        torch.set_num_threads(s.run.threads)
+        set_torch_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
         self.cell_size = cell_size(s)

@@ -28,9 +28,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from zuav.config import Settings
 from zuav.mesh.session import local_endpoint
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.procgroup import Adopted, Child, lifeline_fds, node_pids, stopped
+from zuav.registry import APPROACHES
 from zuav.runlog import RunDir
 
 log = logging.getLogger("zuav.supervisor")
@@ -61,6 +63,13 @@ def node_command(role: str, run: str, connect: list[str], lease_ms: int,
     return [sys.executable, "-m", "zuav", role, "--run", run,
             *[a for e in connect for a in ("--connect", e)], "--lease-ms", str(lease_ms),
             *extra]
+
+
+def agent_torch(settings: Settings) -> list[str]:
+    """``--no-torch`` for the agents of a run that need no torch (a greedy DQN fleet),
+    else nothing."""
+    s = settings.run
+    return [] if APPROACHES[s.approach].needs_torch(s.learn) else ["--no-torch"]
 
 
 class Children:
@@ -147,7 +156,8 @@ class Children:
         assert self.connect is not None
         connect = [self.connect, *([local_endpoint(self.env_listen)] if self.env_listen else [])]
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
-                           *(["--restore"] if restore else []), *self.key_option(f"uav/{j}"))
+                           *(["--restore"] if restore else []), *agent_torch(self.settings),
+                           *self.key_option(f"uav/{j}"))
         self.agents[j] = self._popen(f"agent-{j}", cmd)
 
     def adopt(self, env_needed: bool) -> str | None:
