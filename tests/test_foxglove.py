@@ -274,7 +274,7 @@ def test_up_records_the_scene_and_serves_it_live(tmp_path, up_runs):
 
     from zuav.nodes.launcher import free_port
 
-    args = [*UP_SMALL, "--episodes", "3", "--set", "mesh.scene_every=1"]
+    args = [*UP_SMALL, "--episodes", "3", "--greedy", "--set", "mesh.scene_every=1"]
     port = free_port()
     run = up_runs(tmp_path / "up", *args, "--live", f"127.0.0.1:{port}")
     got = asyncio.run(_watch_when_up(f"ws://127.0.0.1:{port}", want=3))

@@ -24,8 +24,9 @@ from zuav.nodes.procgroup import group_members
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
-# Long enough that it is still going when the test stops it.
-ARGS = [*SMALL, "--uavs", "2", "--episodes", "200", "--steps", "100"]
+# Long enough that it is still going when the test stops it, however fast its ticks go;
+# greedy: its agents need no torch, and start sooner (what it tests is the stopping).
+ARGS = [*SMALL, "--uavs", "2", "--episodes", "100000", "--steps", "100", "--greedy"]
 
 
 def status(out: Path) -> str | None:

@@ -83,10 +83,12 @@ TINY = ["--uavs", "4", "--steps", "30", "--scenario", "clusters",
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset,approach", [
-    ("authors", "dacemad"), ("authors", "cmad"), ("authors", "mad"), ("authors", "maddpg"),
-])  # paper (the defaults): test_up.py's first test (dacemad) and test_maddpg.py's
-# test_up_equals_sim_for_every_baseline (the three others)
+@pytest.mark.parametrize("preset,approach", [("authors", "dacemad"), ("authors", "maddpg")])
+# paper (the defaults): test_up.py's first test (dacemad) and test_maddpg.py's
+# test_up_equals_sim_for_every_baseline (the three others). Under authors, dacemad goes
+# over the mesh as cmad and mad do (beacons; mad none), with the goal besides, and
+# maddpg shares: the two cover what crosses the mesh; cmad's and mad's authors rewards
+# are the same functions in both runners (tests/test_readings.py).
 def test_up_writes_the_same_episodes_as_sim_under_each_preset(
         tmp_path: Path, up_runs, preset: str, approach: str) -> None:
     args = ["--preset", preset, "--approach", approach, *TINY, "--episodes", "3"]

@@ -110,7 +110,7 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
 
 def test_record_every_records_every_nth_tick(tmp_path: Path, up_runs) -> None:
     out = tmp_path / "up"
-    run = up_runs(out, *SMALL, "--set", "mesh.record_every=5")
+    run = up_runs(out, *SMALL, "--greedy", "--set", "mesh.record_every=5")
     rc, _, err = run.wait(timeout=300)
     assert rc == 0, err[-3000:]
     world = [(d["episode"], d["tick"]) for _, _, d in

@@ -184,7 +184,8 @@ def test_malformed_messages_are_dropped_counted_and_the_run_completes(
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_stops_everything_and_leaves_a_readable_recording(
         tmp_path: Path, up_runs, sig: signal.Signals) -> None:
-    run = up_runs(tmp_path / "up", *SMALL, "--episodes", "50")
+    # Greedy (agents without torch start sooner), and longer than the test waits.
+    run = up_runs(tmp_path / "up", *SMALL, "--episodes", "100000", "--greedy")
     # Wait until ticks are being recorded, i.e. every process is up and running.
     wait_for(lambda: (tmp_path / "up" / "episodes.jsonl").exists()
              and (tmp_path / "up" / "episodes.jsonl").stat().st_size > 0, 180,

@@ -39,7 +39,8 @@ def test_up_says_its_phases_and_writes_the_same_learning_record_as_sim(
 
 
 def test_repeated_ctrl_c_ends_with_130(tmp_path: Path, up_runs) -> None:
-    run = up_runs(tmp_path / "up", *SMALL, "--episodes", "50", quiet=False)
+    # Greedy (agents without torch start sooner), and longer than the test waits.
+    run = up_runs(tmp_path / "up", *SMALL, "--episodes", "100000", "--greedy", quiet=False)
     wait_for(lambda: (tmp_path / "up" / "episodes.jsonl").exists()
              and (tmp_path / "up" / "episodes.jsonl").stat().st_size > 0, 180,
              "the first episode")
