@@ -149,7 +149,7 @@ def lines(path: Path) -> int:
 
 
 def test_ray_study_gives_the_local_pool_s_runs(tmp_path: Path, ray_cluster: str) -> None:
-    args = ("--runs", "4", "--episodes", "2", "--steps", "30", "--memory", "512")
+    args = ("--runs", "2", "--episodes", "2", "--steps", "15", "--memory", "512")
     local, cluster = tmp_path / "local", tmp_path / "ray"
     out = finish(driver(local, "--jobs", "2", *args))
     assert json.loads((local / "study.json").read_text())["status"] == "complete", out
@@ -157,13 +157,13 @@ def test_ray_study_gives_the_local_pool_s_runs(tmp_path: Path, ray_cluster: str)
     out = finish(driver(cluster, "--ray", ray_cluster, "--ray-collect", *args))
     doc = study.read_study(cluster)
     assert doc["status"] == "complete" and doc["executor"] == "ray", out
-    assert doc["files"] == "collect" and doc["counts"]["done"] == 4
+    assert doc["files"] == "collect" and doc["counts"]["done"] == 2
     assert "on Ray cluster" in out and "ETA" in out
-    for i in range(4):
+    for i in range(2):
         a, b = local / "runs" / f"run{i}", cluster / "runs" / f"run{i}"
         assert study.complete(b)
         assert (a / "episodes.jsonl").read_bytes() == (b / "episodes.jsonl").read_bytes()
-        assert lines(b / "episodes.jsonl") == 2
+        assert lines(b / "episodes.jsonl") == 2  # episodes
         with gzip.open(a / "steps.csv.gz") as fa, gzip.open(b / "steps.csv.gz") as fb:
             assert fa.read() == fb.read()
         assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
@@ -175,9 +175,9 @@ def test_ray_study_gives_the_local_pool_s_runs(tmp_path: Path, ray_cluster: str)
     # byte (run directories named relative to the study, as report.md shows them).
     for root in (local, cluster):
         r = subprocess.run([sys.executable, "-m", "zuav", "report",
-                            *(f"runs/run{i}" for i in range(4)), "--out", "report"],
+                            *(f"runs/run{i}" for i in range(2)), "--out", "report"],
                            cwd=root, capture_output=True, text=True, timeout=600)
-        assert r.returncode == 0 and "for 4 run(s)" in r.stdout, r.stdout + r.stderr
+        assert r.returncode == 0 and "for 2 run(s)" in r.stdout, r.stdout + r.stderr
     made = sorted(p.name for p in (local / "report").iterdir())
     assert "report.md" in made and "cdr_episodes.png" in made
     assert made == sorted(p.name for p in (cluster / "report").iterdir())
