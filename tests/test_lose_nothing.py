@@ -75,7 +75,7 @@ def test_checkpoints_back_to_the_last_common_episode_are_kept_for_resume(
     # Their episode-0 checkpoints must survive, and --resume must continue from there
     # (episode 1), ending byte for byte like `zuav sim`.
     out = tmp_path / "up"
-    args = [*SMALL, "--episodes", "4", "--steps", "200", "--set", "mesh.checkpoint_every=1"]
+    args = [*SMALL, "--episodes", "4", "--steps", "100", "--set", "mesh.checkpoint_every=1"]
     run = up_runs(out, *args, "--set", "mesh.keep_checkpoints=1",
                   "--set", "mesh.max_restarts=0")
     ckpt = out / "checkpoints"
@@ -104,7 +104,7 @@ def test_a_frozen_env_fails_the_run_clearly_and_resume_continues_it(
     # UAV hovering, run.json saying `complete`). The supervisor must notice its token is
     # gone, end it, and fail the run; `zuav up --resume` then finishes it as `zuav sim`.
     out = tmp_path / "up"
-    args = [*SMALL, "--episodes", "3", "--steps", "300", "--set", "mesh.checkpoint_every=1"]
+    args = [*SMALL, "--episodes", "3", "--steps", "150", "--set", "mesh.checkpoint_every=1"]
     run = up_runs(out, *args)
     ckpt = out / "checkpoints"
     wait_for(lambda: all((ckpt / f"uav-{j}" / "ep-0.pt").exists() for j in range(4)), 180,

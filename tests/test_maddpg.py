@@ -224,8 +224,11 @@ def test_up_equals_sim_for_every_baseline(approach: str, tmp_path: Path, up_runs
     stats = [s["stats"] for s in records(tmp_path / "up" / "recording.mcap", "/stats")]
     assert len(stats) == 4 and all(st["updates"] > 0 for st in stats)
     if approach == "maddpg":  # every tick (31) from each of the 3 others; no beacons
-        assert all(st["shares_received"] == 31 * 3 and st["beacons_sent"] == 0
-                   for st in stats)
+        # A share the subscription missed (declared an instant after the sender's first
+        # put) is fetched from its sender's `latest` (counted in beacons_fetched).
+        assert all(st["shares_received"] <= 31 * 3 <= st["shares_received"]
+                   + st["beacons_fetched"] and st["beacons_sent"] == 0 for st in stats)
+        assert sum(st["shares_received"] for st in stats) >= 4 * 31 * 3 - 4
     elif approach == "mad":
         assert all(st["beacons_sent"] == st["beacons_received"] == 0 for st in stats)
     else:
