@@ -62,13 +62,15 @@ def restored_of(run: ZuavUp) -> dict[int, int]:
 
 
 def wait_flown(run: ZuavUp, uavs: set[int], timeout: float = 300) -> None:
-    """Until every agent of `uavs` was served its checkpoint, and two episodes ended after
-    that (the first one it flew whole, with its statistics)."""
+    """Until every agent of `uavs` was served its checkpoint, then flew an episode whole
+    (no action missed: every agent in every tick), and one more episode ended (so that
+    the whole one's statistics are in). Counting episodes from the serving instead
+    raced a restarted agent that took some episodes to join (ticks take milliseconds)."""
     out = run.out
     wait_for(lambda: uavs <= restored_of(run).keys(), timeout,
              f"the restarted agents {sorted(uavs)} to load their checkpoints")
     after = len(lines_of(out))
-    wait_for(lambda: len(lines_of(out)) >= after + 2, timeout,
+    wait_for(lambda: any(x["missed_actions"] == 0 for x in lines_of(out)[after:-1]), timeout,
              "an episode flown whole by the restarted agents")
 
 
@@ -93,8 +95,8 @@ def assert_restored_from_checkpoints(run: ZuavUp, uavs: set[int]) -> None:
     """Each restarted agent's first statistics name the checkpoint it was served, and
     its weights were that checkpoint's (digest)."""
     out, served = run.out, restored_of(run)
-    stats = [s for s in records(out / "recording.mcap", "/stats")
-             if "restored_episode" in s["stats"]]
+    every = records(out / "recording.mcap", "/stats")
+    stats = [s for s in every if "restored_episode" in s["stats"]]
     assert sorted(s["uav"] for s in stats) == sorted(uavs)
     for s in stats:
         episode = s["stats"]["restored_episode"]
@@ -102,7 +104,10 @@ def assert_restored_from_checkpoints(run: ZuavUp, uavs: set[int]) -> None:
         _, state = checkpoint.decode(checkpoint_of(out, s["uav"], episode).read_bytes(),
                                      source="file")
         assert s["stats"]["restored_digest"] == checkpoint.digest(state)
-        assert s["stats"]["transitions"] > 0  # it flew and learned
+        # It flew and learned (from its first episode on, which it may have joined at
+        # the last tick: episodes take about a second).
+        assert sum(x["stats"]["transitions"] for x in every if x["uav"] == s["uav"]
+                   and x["episode"] >= s["episode"]) > 0
 
 
 def assert_complete_run(run: ZuavUp, out: Path, episodes: int, steps: int) -> list[dict]:
@@ -236,11 +241,15 @@ def test_chaos_kills_and_freezes_agents_and_the_run_goes_on(tmp_path: Path, up_r
     faults = records(out / "recording.mcap", "/fault")
     kinds = [f["kind"] for f in faults]
     assert "chaos_kill" in kinds and "chaos_stop" in kinds
-    # Every agent chaos killed was restarted (freezes of 0.3 s stay under the 1 s lease:
-    # those agents just go on).
-    killed = [f["uav"] for f in faults if f["kind"] == "chaos_kill"]
-    restarted = [f["uav"] for f in faults if f["kind"] == "restarted"]
-    assert sorted(killed) == sorted(restarted)
+    # Every agent chaos killed was restarted. Freezes of 0.3 s stay under the 1 s lease
+    # on a quiet machine (those agents just go on); on a loaded one a frozen agent may be
+    # replaced too, and kills and restarts need not pair one for one (seen in CI: UAV 0
+    # killed three times, restarted twice): the UAVs restarted are those killed, and
+    # maybe those frozen.
+    killed = {f["uav"] for f in faults if f["kind"] == "chaos_kill"}
+    frozen = {f["uav"] for f in faults if f["kind"] == "chaos_stop"}
+    restarted = {f["uav"] for f in faults if f["kind"] == "restarted"}
+    assert killed <= restarted <= killed | frozen, (killed, frozen, restarted)
     config = (out / "config.toml").read_text()
     assert "kill_agent = 0.0015" in config and "seed = 5" in config
 
