@@ -5,6 +5,9 @@ and everything released. Synchronised by events with bounded waits."""
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
+import textwrap
 import threading
 from typing import Any
 
@@ -119,3 +122,30 @@ def test_a_node_without_its_own_credentials_does_not_start() -> None:
     with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not supervisor's"):
         node.serve()
     assert node.session is None and node.calls == []
+
+
+def test_a_node_whose_session_is_still_closing_leaves_at_once_with_its_code() -> None:
+    """A session that did not close within the bound (a hundred peers) is left to die
+    with the process: the node exits with its own code, its output flushed, instead of
+    the interpreter's shutdown tearing Zenoh's threads down under it (SIGABRT)."""
+    code = textwrap.dedent("""
+        import atexit, sys
+        from zuav.cli import served
+
+        class Slow:
+            role = "supervisor"
+            closed_cleanly = False
+            def serve(self):
+                print("served", flush=False)
+                return 3
+
+        atexit.register(lambda: print("atexit ran"))  # os._exit skips it
+        sys.exit(served(Slow()))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 3 and r.stdout == "served\n", (r.returncode, r.stdout, r.stderr)
+    code_clean = code.replace("closed_cleanly = False", "closed_cleanly = True")
+    r = subprocess.run([sys.executable, "-c", code_clean], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 3 and r.stdout == "served\natexit ran\n", r.stdout

@@ -99,6 +99,7 @@ def served(node: Any) -> int:
     """Run a node process to its end; once it has stopped, a further Ctrl-C (a terminal
     sends one to the whole group each time) is ignored, so that it cannot interrupt the
     interpreter's own shutdown with a traceback."""
+    import os
     import signal
 
     from zuav.nodes.procgroup import LIFELINE_CHILD_DELAY_S, watch_lifeline
@@ -107,9 +108,19 @@ def served(node: Any) -> int:
     # agents give the supervisor a moment to stop them first).
     watch_lifeline(LIFELINE_CHILD_DELAY_S if node.role in ("env", "agent") else 0.0)
     try:
-        return node.serve()
+        rc = node.serve()
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if not getattr(node, "closed_cleanly", True):
+        # Its Zenoh session is still closing on Zenoh's threads (a hundred peers: more
+        # than the close's bound). Left to the interpreter's shutdown, those threads were
+        # torn down under it and the process aborted (SIGABRT, "exception not rethrown"):
+        # a finished env then failed its run. Everything of ours is flushed and closed
+        # (on_stop ran), so leave at once with the node's own code.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 
 def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:

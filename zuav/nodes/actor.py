@@ -169,7 +169,7 @@ class Node:
                 pass
         self._handles.clear()
         if self.session is not None:
-            close_session(self.session, timeout_s=CLOSE_S)
+            self.closed_cleanly = close_session(self.session, timeout_s=CLOSE_S)
             self.session = None
 
     # -- declarations ------------------------------------------------------------------
