@@ -111,7 +111,7 @@ def served(node: Any) -> int:
         rc = node.serve()
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if not getattr(node, "closed_cleanly", True):
+    if not node.closed_cleanly:
         # Its Zenoh session is still closing on Zenoh's threads (a hundred peers: more
         # than the close's bound). Left to the interpreter's shutdown, those threads were
         # torn down under it and the process aborted (SIGABRT, "exception not rethrown"):

@@ -81,6 +81,9 @@ class Node:
     """A mesh process. Subclasses implement `on_start`, `main`, and the handlers."""
 
     role = "node"
+    closed_cleanly = True
+    """False once `close` gave up waiting for the Zenoh session (it closes on Zenoh's
+    threads): `zuav.cli.served` then leaves with ``os._exit``."""
     needs_identity = True
     """False only for the router, which runs no zuav logic and signs nothing."""
     max_message = MAX_MESSAGE

@@ -127,6 +127,11 @@ class Children:
         """Agents of ours with no process when we adopted."""
         self.chaos = np.random.default_rng([self.settings.chaos.seed, 0xC4A05])
 
+    @property
+    def env_local(self) -> str | None:
+        """The env's own endpoint for a process of this host (None: it has none)."""
+        return local_endpoint(self.env_listen) if self.env_listen else None
+
     # -- starting ----------------------------------------------------------------------
     def start(self, first_episode: int) -> None:
         """The env, then every local agent (restoring checkpoints in a resumed run)."""
@@ -154,7 +159,7 @@ class Children:
 
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
-        connect = [self.connect, *([local_endpoint(self.env_listen)] if self.env_listen else [])]
+        connect = [self.connect, *([self.env_local] if self.env_local else [])]
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
                            *(["--restore"] if restore else []), *agent_torch(self.settings),
                            *self.key_option(f"uav/{j}"))

@@ -38,7 +38,6 @@ from zuav.files import describe_os_error, is_storage_error
 from zuav.learning import Collector
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, AgentStats, Control, Episode, WorldState
-from zuav.mesh.session import local_endpoint
 from zuav.nodes.actor import Node
 from zuav.nodes.checkpoint_store import CheckpointStore
 from zuav.nodes.children import Children
@@ -150,13 +149,13 @@ class SupervisorNode(Node):
         record_other_kinds(self, self.recorder.write,  # a plugin's kinds: recorded only
                            (WorldState, Action, Episode, AgentStats, Control))
         self.token(keys.alive(run, "supervisor"))
-        if self.spawn and self.children.env_listen and self.children.connect:
+        if self.spawn and self.children.env_local and self.children.connect:
             # What a process of this host connects to: the router and the env's own port
             # (the env dials no peer, so one that connects only to the router may never
             # reach it: docs/protocol.md).
             self.rundir.update(endpoints={
                 "router": self.children.connect,
-                "env": local_endpoint(self.children.env_listen)})
+                "env": self.children.env_local})
         if self.spawn and self.adopt:
             self.failed = self.children.adopt(
                 env_needed=self.ledger.done < self.settings.run.episodes)
