@@ -16,10 +16,12 @@ import numpy as np
 
 from zuav.model.world import Tick
 
-COUNTERS = ("missed_actions", "late_actions", "bad_messages", "agent_deaths",
-            "agent_restarts")
+COUNTERS = ("missed_actions", "late_actions", "deadline_ticks", "bad_messages",
+            "agent_deaths", "agent_restarts")
 """Fault counters every episode line carries (0 in the in-process runner). The env
-counts the first three; the supervisor fills in deaths and restarts of agents."""
+counts the first four (``deadline_ticks``: steps it closed at the deadline with a live
+agent still silent, rather than when every live agent had answered); the supervisor
+fills in deaths and restarts of agents."""
 
 
 class EpisodeMeter:

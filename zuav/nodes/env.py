@@ -157,7 +157,7 @@ class EnvNode(Node):
             self.publish_obs(tick, last)
             if last:
                 break
-            moves, missed = self.collect_actions(episode, t)
+            moves, missed, timed_out = self.collect_actions(episode, t)
             for j, a in self.actions.items():
                 self.goals.add(j, a.goal)
             ended = self.goals.done
@@ -167,6 +167,8 @@ class EnvNode(Node):
             meter.add(tick)
             if missed:
                 meter.count("missed_actions", len(missed))
+            if timed_out:
+                meter.count("deadline_ticks")
             self.publish_world(tick, missed, users=self.users.dynamic)
         meter.count("late_actions", self.late)
         meter.count("bad_messages", self.drops.total - self.drops_before)
@@ -176,18 +178,20 @@ class EnvNode(Node):
         self.episode_pub.put(line)
         return True
 
-    def collect_actions(self, episode: int, t: int) -> tuple[np.ndarray, list[int]]:
-        """Wait for every live agent's action of (episode, t), up to the deadline."""
+    def collect_actions(self, episode: int, t: int) -> tuple[np.ndarray, list[int], bool]:
+        """Wait for every live agent's action of (episode, t), up to the deadline: the
+        moves, the UAVs without an action, and whether the deadline closed the step (a
+        live agent was still silent) rather than the last answer or a death."""
         self.current = (episode, t)
         self.actions = {}
         self.waiting = set(self.live)
-        self.pump(lambda: not self.waiting, timeout=self.deadline_s)
+        answered = self.pump(lambda: not self.waiting, timeout=self.deadline_s)
         self.current = (-1, -1)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
         missed = sorted(set(range(self.n)) - set(self.actions))
-        return moves, missed
+        return moves, missed, not answered and not self.stop_requested.is_set()
 
     def expected_beacons(self, tick: Tick) -> list[list[int]]:
         """For every UAV, the live UAVs whose beacons of this tick can change its
