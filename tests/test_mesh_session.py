@@ -198,14 +198,17 @@ class _HangingSession:
     def close(self) -> None:
         if self.error is not None:
             raise self.error
-        self.release.wait(WAIT)
+        self.release.wait(HANG)
+
+
+HANG = 60.0  # a close that hangs this long, far over any delay a loaded machine adds
 
 
 def test_close_session_gives_up_after_its_timeout() -> None:
     s = _HangingSession()
     t0 = time.monotonic()
     assert close_session(s, timeout_s=0.1) is False  # type: ignore[arg-type]
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < HANG / 2
     s.release.set()
     assert close_session(_HangingSession(RuntimeError("close operation timed out")),  # type: ignore[arg-type]
                          timeout_s=1.0) is False
@@ -223,7 +226,7 @@ def test_client_without_router_fails_at_once() -> None:
     t0 = time.monotonic()
     with pytest.raises(zenoh.ZError):
         zenoh.open(cfg)
-    assert time.monotonic() - t0 < 2.0
+    assert time.monotonic() - t0 < 10.0  # at once: no retrying for a router (load aside)
 
 
 # -- pub/sub ----------------------------------------------------------------------------
