@@ -82,7 +82,7 @@ def test_a_payload_opens_only_on_its_key_signed_by_its_sender() -> None:
     (keys.episode(RUN), {"env"}),
     (keys.episodes(RUN), {"env"}),
     (keys.obs(RUN, 3), {"env"}),
-    (keys.control(RUN), {"env", "supervisor"}),
+    (keys.control(RUN), {"env"}),
     (keys.config(RUN), {"supervisor"}),
     (keys.checkpoint(RUN, 3), {"supervisor"}),
     (keys.action(RUN, 3), {"uav/3"}),
@@ -106,7 +106,7 @@ def test_every_kind_states_its_sender_where_it_is_registered() -> None:
     assert {k: c.SENDER for k, c in KINDS.items() if k in (  # type: ignore[attr-defined]
         "obs", "action", "beacon", "share", "world", "episode", "stats", "control")} == {
         "obs": "env", "action": "uav", "beacon": "uav", "share": "uav", "world": "env",
-        "episode": "env", "stats": "uav", "control": ("env", "supervisor")}
+        "episode": "env", "stats": "uav", "control": "env"}
     with pytest.raises(TypeError):
         message("run")  # type: ignore[call-arg]  # no sender: refused
     with pytest.raises(ValueError, match="invalid sender"):

@@ -431,10 +431,12 @@ class AgentStats:
     bytes sent and received."""
 
 
-@message("run", sender=("env", "supervisor"), record=True)
+@message("run", sender="env", record=True)
 @dataclass(frozen=True, slots=True)
 class Control:
-    """A run lifecycle command (supervisor, env or launcher -> everyone)."""
+    """The end of the run, said by the env, which owns the world and its clock (env ->
+    everyone). The supervisor ends processes with signals; it commands nothing on the
+    mesh, so its credentials may not send this."""
 
     KIND: ClassVar[str] = "control"
 
