@@ -12,9 +12,11 @@ texts; the work is in the library (`sim.train`, `evaluate`, `resume`, `launcher.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import shlex
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -448,6 +450,81 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
     return out
 
 
+def new_run(out: str | None, opts: dict[str, Any]) -> tuple[Path, Settings, str]:
+    """A new run's directory, settings and id from the run options; bad input (the
+    settings, the users or SUMO files) is reported here, before anything is written."""
+    from zuav.runlog import default_run_dir, new_run_id
+    from zuav.scenarios import build_user_source
+
+    settings = resolve_settings(**opts)
+    build_user_source(settings).close()
+    run_id = new_run_id()
+    return (Path(out) if out else default_run_dir(settings, run_id)), settings, run_id
+
+
+def write_new_run(path: Path, settings: Settings, run_id: str) -> None:
+    """The run directory (config.toml, run.json) and every node's credentials (keys/,
+    0600); an existing non-empty directory is refused (InputError), never reused."""
+    from zuav.mesh.identity import make_run_credentials
+    from zuav.runlog import prepare
+
+    prepare(path, settings, run_id)
+    make_run_credentials(path, run_id, settings.world.uavs)
+
+
+@contextlib.contextmanager
+def storage_errors(command: str, path: Path) -> Iterator[None]:
+    """A full disk or a refused write: one line naming the path, exit code 1."""
+    from zuav.files import describe_os_error, is_storage_error
+
+    try:
+        yield
+    except OSError as e:
+        if not is_storage_error(e):
+            raise
+        click.echo(f"{command}: {describe_os_error(e, path)}", err=True)
+        raise SystemExit(1) from None
+
+
+@cli.command()
+@run_options
+@click.option("--router", metavar="ENDPOINT", default="tcp/127.0.0.1:7447",
+              show_default=True,
+              help="The router's endpoint as the other hosts reach it, e.g. "
+                   "tcp/10.0.0.1:7447: the router listens there, every node connects to it.")
+@click.option("--listen-host", default="0.0.0.0", show_default=True,
+              help="Address each node listens on for its direct links (any free port); "
+                   "every process must be reachable by the others (deploy/README.md).")
+@zenoh_config_option
+@user_errors
+def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | None,
+            **opts: Any) -> None:
+    """Prepare a run for processes started by hand, on one host or several: write its
+    run directory (settings, run.json, every node's credentials) and print the command
+    of each process, in the order to start them. The supervisor runs where the run
+    directory is; copy each other node's key file to its host."""
+    from zuav.mesh.session import parse_endpoint
+    from zuav.nodes.children import agent_torch
+    from zuav.nodes.launcher import hand_commands
+
+    try:
+        endpoint = parse_endpoint(router)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--router") from None
+    path, settings, run_id = new_run(out, opts)
+    with storage_errors("zuav prepare", path):
+        write_new_run(path, settings, run_id)
+    commands = hand_commands(path.resolve(), run_id, settings.world.uavs, str(endpoint),
+                             listen_host=listen_host, lease_ms=settings.mesh.lease_ms,
+                             agent_flags=tuple(agent_torch(settings)),
+                             zenoh_config=zenoh_config)
+    click.echo(f"run {run_id} prepared in {path} ({settings.world.uavs} agents); start "
+               "these processes in this order, the agents on any host, each with its "
+               "key file there:", err=True)
+    for _, argv in commands:
+        click.echo(shlex.join(argv))
+
+
 @cli.command()
 @run_options
 @click.option("--port", type=click.IntRange(1, 65535),
@@ -486,8 +563,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     The defaults are the paper's run, hours long (see the README); `--episodes 2
     --steps 60 --scenario clusters` is a one-minute try."""
     from zuav.nodes import launcher
-    from zuav.runlog import default_run_dir, new_run_id, prepare, read_run
-    from zuav.scenarios import build_user_source
+    from zuav.runlog import read_run
 
     if live is not None:
         from zuav.foxglove_sink import parse_address
@@ -505,10 +581,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         path, settings, run_id = resume.path, resume.settings, resume.run_id
         first_episode = resume.first_episode
     else:
-        settings = resolve_settings(**opts)
-        build_user_source(settings).close()  # bad input is reported before anything starts
-        run_id = new_run_id()
-        path = Path(out) if out else default_run_dir(settings, run_id)
+        path, settings, run_id = new_run(out, opts)
     n = settings.world.uavs
     from zuav.mesh.identity import credential_path, make_run_credentials
 
@@ -526,23 +599,15 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
             raise UserError(str(e)) from None
     layout = launcher.Layout.make(listen_host, port, env_port=env_port, protocol=protocol,
                                   zenoh_config=zenoh_config)
-    from zuav.files import describe_os_error, is_storage_error
-
-    try:
+    with storage_errors("zuav up", path):
         if resume_dir is None:
-            prepare(path, settings, run_id)
-            make_run_credentials(path, run_id, n)  # every node's key, in keys/ (0600)
+            write_new_run(path, settings, run_id)
             click.echo(f"run {run_id}: {n} agents, writing {path}", err=True)
         else:  # written only now that the input is checked
             resume.apply()
             make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
             click.echo(f"run {run_id}: resuming at episode {first_episode + 1} "
                        "(counted from 1)", err=True)
-    except OSError as e:  # a full disk: one line, exit code 1
-        if not is_storage_error(e):
-            raise
-        click.echo(f"zuav up: {describe_os_error(e, path)}", err=True)
-        raise SystemExit(1) from None
     phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
           f"continues it from its last checkpoint (every {settings.mesh.checkpoint_every} "
           "episodes)", quiet)

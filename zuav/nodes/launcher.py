@@ -200,6 +200,34 @@ def remote_command(run_id: str, uav: int, layout: Layout, host: str = HOST_PLACE
     return " ".join(parts)
 
 
+def hand_commands(run_dir: Path, run_id: str, uavs: int, router: str, *,
+                  listen_host: str = "0.0.0.0", lease_ms: int = 1000,
+                  agent_flags: tuple[str, ...] = (),
+                  zenoh_config: str | None = None) -> list[tuple[str, list[str]]]:
+    """Every process of a prepared run started by hand, in the order to start them:
+    (node, argv), the router (listening on `router`), the supervisor, the env, then one
+    agent per UAV, each connecting to `router` and listening on `listen_host` (any free
+    port) for its direct links. Key files are named where `make_run_credentials` put
+    them; on another host, the copy of that file."""
+    from zuav.mesh.identity import credential_path
+
+    e = parse_endpoint(router)
+    zc = [] if zenoh_config is None and e.proto != "tls" else \
+        ["--zenoh-config", zenoh_config or CONFIG_PLACEHOLDER]
+    host = f"[{listen_host}]" if ":" in listen_host else listen_host
+    mesh = ["--connect", str(e), "--listen", f"{e.proto}/{host}:0", "--lease-ms",
+            str(lease_ms), *zc]
+
+    def key(node: str) -> list[str]:
+        return ["--key", str(credential_path(run_dir, node))]
+
+    return [("router", ["zuav", "router", "--listen", str(e), *zc]),
+            ("supervisor", ["zuav", "supervisor", "--run-dir", str(run_dir), *mesh]),
+            ("env", ["zuav", "env", "--run", run_id, *key("env"), *mesh]),
+            *((f"uav/{j}", ["zuav", "agent", "--run", run_id, "--uav", str(j),
+                            *key(f"uav/{j}"), *agent_flags, *mesh]) for j in range(uavs))]
+
+
 def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
        progress: bool = True, listen_host: str = "127.0.0.1",
        local_agents: list[int] | None = None, first_episode: int = 0,

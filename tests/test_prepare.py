@@ -1,0 +1,101 @@
+"""`zuav prepare`: a run for processes started by hand. The commands it prints, run as
+printed (on loopback), make the same run as `zuav sim`. Real processes; every process
+the test starts is ended by it."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from meshrun import SMALL, sim, wait_for
+
+from zuav.cli import cli
+from zuav.nodes.launcher import free_port
+
+
+def prepare(*args: str) -> tuple[int, str, str]:
+    r = CliRunner().invoke(cli, ["prepare", *args])
+    return r.exit_code, r.stdout, r.stderr
+
+
+def accepts(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=1):
+            return True
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path) -> None:
+    port = free_port("127.0.0.1")
+    out = tmp_path / "run"
+    rc, stdout, stderr = prepare(*SMALL, "--out", str(out), "--router",
+                                 f"tcp/127.0.0.1:{port}", "--listen-host", "127.0.0.1")
+    assert rc == 0, stderr
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "starting" and meta["run"] in stderr
+    commands = [shlex.split(line) for line in stdout.splitlines()]
+    assert [c[1] for c in commands] == ["router", "supervisor", "env", *["agent"] * 4]
+    for c in commands[2:]:  # each node's own key file, as made for the run
+        key = Path(c[c.index("--key") + 1])
+        assert key.parent == (out / "keys").resolve() and key.is_file()
+
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        for i, argv in enumerate(commands):
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "zuav", *argv[1:]], stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True))
+            if i == 0:  # the router first, as an operator starts it
+                wait_for(lambda: accepts(port), 30, "the router to listen")
+        supervisor, rest = procs[1], procs[2:]
+        assert supervisor.wait(timeout=300) == 0, supervisor.stderr.read().decode()[-3000:]
+        for p in rest:
+            assert p.wait(timeout=60) == 0, p.stderr.read().decode()[-3000:]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=30)
+    assert json.loads((out / "run.json").read_text())["status"] == "complete"
+    sim(tmp_path / "sim", *SMALL)
+    assert (out / "episodes.jsonl").read_bytes() == \
+        (tmp_path / "sim" / "episodes.jsonl").read_bytes()
+
+
+def test_a_greedy_fleet_s_agents_are_told_to_skip_torch(tmp_path: Path) -> None:
+    rc, stdout, _ = prepare("--uavs", "2", "--approach", "hover", "--out", str(tmp_path / "h"))
+    assert rc == 0
+    agents = [c for c in map(shlex.split, stdout.splitlines()) if c[1] == "agent"]
+    assert len(agents) == 2 and all("--no-torch" in c for c in agents)
+    rc, stdout, _ = prepare("--uavs", "2", "--out", str(tmp_path / "d"))  # dacemad learns
+    assert rc == 0 and "--no-torch" not in stdout
+
+
+def test_tls_commands_name_a_zenoh_config_on_every_node(tmp_path: Path) -> None:
+    rc, stdout, _ = prepare("--uavs", "1", "--out", str(tmp_path / "t"),
+                            "--router", "tls/10.0.0.1:7447")
+    assert rc == 0
+    for c in map(shlex.split, stdout.splitlines()):
+        assert c[c.index("--zenoh-config") + 1] == "HOST.json5"
+        assert c[c.index("--listen") + 1] in ("tls/10.0.0.1:7447", "tls/0.0.0.0:0")
+
+
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    rc, stdout, stderr = prepare("--out", str(tmp_path / "x"), "--router", "tcp/host")
+    assert rc == 2 and "--router" in stderr and not (tmp_path / "x").exists()
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    (kept / "episodes.jsonl").write_text("finished\n")
+    rc, stdout, stderr = prepare("--out", str(kept))
+    assert rc == 2 and stderr.count("\n") == 1 and "already exists" in stderr
+    assert (kept / "episodes.jsonl").read_text() == "finished\n" and stdout == ""
