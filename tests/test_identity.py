@@ -6,6 +6,7 @@ Loopback only, multicast scouting off, a free port each, bounded waits on events
 from __future__ import annotations
 
 import json
+import os
 import queue
 import stat
 import subprocess
@@ -100,6 +101,62 @@ def test_who_may_send_on_each_key(key: str, allowed: set[str]) -> None:
             assert checker.open(key, payload) == b"x"
         else:
             assert _reason(checker, key, payload) == "wrong_sender", who
+
+
+@pytest.mark.parametrize("key, askers", [
+    (keys.config(RUN), {"env", "uav/0", "uav/1", "uav/2", "uav/3"}),
+    (keys.checkpoint(RUN, 3), {"uav/3"}),
+    (keys.agent_state(RUN, 3), {"supervisor"}),
+    (keys.latest_beacon(RUN, 3), {"uav/0", "uav/1", "uav/2", "uav/3", "supervisor"}),
+    (keys.episodes(RUN), {"supervisor"}),
+    (keys.world(RUN), set()),  # no queryable: nobody may ask
+])
+def test_who_may_ask_on_each_queryable(key: str, askers: set[str]) -> None:
+    for who, ident in CREDS.items():
+        check = identity.QueryCheck(CREDS["supervisor"])
+        if who in askers:
+            check(key, ident.seal_query(key))
+        else:
+            with pytest.raises(Refused) as e:
+                check(key, ident.seal_query(key))
+            assert e.value.reason == "wrong_sender", who
+
+
+def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
+    now = [10**18]
+    check = identity.QueryCheck(CREDS["supervisor"], window_s=60.0, cap=4,
+                                clock=lambda: now[0])
+    key, other = keys.checkpoint(RUN, 2), keys.checkpoint(RUN, 3)
+    two = CREDS["uav/2"]
+
+    def reason(k: str, payload: bytes | None) -> str:
+        with pytest.raises(Refused) as e:
+            check(k, payload)
+        return e.value.reason
+
+    def at(t_ns: int) -> bytes:  # a query of UAV 2 made at t_ns
+        body = t_ns.to_bytes(8, "big") + os.urandom(16)
+        return two.seal(key, body)
+
+    q = at(now[0])
+    check(key, q)
+    assert reason(key, q) == "replayed"  # seen on the mesh, asked again
+    assert reason(key, two.seal_query(keys.config(RUN))) == "bad_signature"  # another key's
+    assert reason(other, two.seal_query(other)) == "wrong_sender"  # UAV 3's checkpoint
+    assert reason(key, None) == "unsigned" and reason(key, b"x" * 100) == "unsigned"
+    assert reason(key, at(now[0] - 61 * 10**9)) == "stale"
+    assert reason(key, at(now[0] + 61 * 10**9)) == "stale"
+    assert reason(key, two.seal(key, b"short")) == "bad_query"
+    # Past the cap the oldest nonce goes, and no query as old as it is taken any more.
+    qs = [at(now[0] + i) for i in range(1, 5)]
+    for x in qs:
+        check(key, x)
+    assert len(check.seen) <= 4
+    assert reason(key, q) == "stale"  # evicted, yet not answerable again
+    # Past the window a nonce is forgotten: its query is stale by then.
+    now[0] += 120 * 10**9
+    check(key, at(now[0]))
+    assert reason(key, qs[-1]) == "stale" and len(check.seen) == 1
 
 
 def test_every_kind_states_its_sender_where_it_is_registered() -> None:
@@ -430,8 +487,20 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
             if wait_matched(pub, 10.0):
                 pub.put(payload)
             pub.undeclare()
+        q1.undeclare()
+        q2.undeclare()
+        # Queries: unsigned, for another UAV's checkpoint, and one replayed.
+        ck2, ck3 = keys.checkpoint(run_id, 2), keys.checkpoint(run_id, 3)
+        asked = two.seal_query(ck2)
+        for session, key, payload in [(bare, cfg, None), (bare, ck3, None),
+                                      (rogue, ck3, two.seal_query(ck3)),
+                                      (rogue, ck2, two.seal_query(cfg)),
+                                      (rogue, ck2, asked), (rogue, ck2, asked)]:
+            replies = list(session.get(key, payload=payload, timeout=3.0))
+            if payload is not asked:
+                assert [r for r in replies if r.ok is not None] == [], key
         rc, _, err = run.wait(timeout=300)
-        for h in (q1, q2, t1, t2, sub):
+        for h in (t1, t2, sub):
             h.undeclare()
     assert rc == 0, err[-3000:]
     meta = json.loads((tmp_path / "up" / "run.json").read_text())
@@ -440,7 +509,9 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     for what in ("action:wrong_sender", "action:unsigned", "episode:wrong_sender",
                  "episode:unsigned", "control:wrong_sender", "control:unsigned",
                  "world:wrong_sender", "stats:wrong_sender", "alive:unsigned",
-                 "alive:bad_signature"):
+                 "alive:bad_signature", "config_query:unsigned", "checkpoint_query:unsigned",
+                 "checkpoint_query:wrong_sender", "checkpoint_query:bad_signature",
+                 "checkpoint_query:replayed"):
         assert bad.get(what, 0) >= 1, (what, bad)
     lines = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
     assert sum(x["bad_messages"] for x in lines) >= 2  # the env's refusals, counted too

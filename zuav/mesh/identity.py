@@ -35,9 +35,20 @@ base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<pro
 A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
 deterministic, so a restarted agent declares the same key as before.
 
+Queries are signed too
+----------------------
+A query's payload is ``time (8 bytes, big endian, Unix ns) || nonce (16 random bytes)``
+signed like any payload for the query's key (`Identity.seal_query`). The queryable
+answers only a query whose asker may ask there (`QUERY_ASKERS`), whose time is within
+`QUERY_WINDOW_S` of its own clock, and whose nonce it has not seen in that window
+(`QueryCheck`): a rogue without credentials reads neither the settings nor a
+checkpoint, UAV 2's credentials fetch only UAV 2's checkpoint, and a query seen on the
+mesh cannot be asked again. (What a reply holds is still readable by whoever can read
+the link: TLS keeps the links private, deploy/.)
+
 A refusal raises `Refused` with a reason (``unsigned``, ``bad_signature``,
-``wrong_sender``, ``unknown_signer``) and the signer it names, which the nodes count
-and log like a `zuav.mesh.codec.BadMessage`.
+``wrong_sender``, ``unknown_signer``; for a query also ``stale``, ``replayed``) and the
+signer it names, which the nodes count and log like a `zuav.mesh.codec.BadMessage`.
 
 Files
 -----
@@ -52,6 +63,8 @@ import base64
 import json
 import os
 import struct
+import time
+from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,7 +84,9 @@ __all__ = [
     "ENV",
     "SUPERVISOR",
     "KEY_SENDERS",
+    "QUERY_ASKERS",
     "Identity",
+    "QueryCheck",
     "Refused",
     "Roster",
     "SignedPublisher",
@@ -101,6 +116,22 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "episodes": "env",      # every Episode the env published
 }
 """Who may answer on the keys that carry no message kind (queryables)."""
+
+QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
+    "latest": ("any_uav", "supervisor"),  # a neighbour's beacon or share
+    "state": "supervisor",  # an agent's snapshot, for its checkpoint
+    "checkpoint": "uav",  # the UAV's own, when its agent restarts
+    "config": ("env", "any_uav"),  # every node but the supervisor, at start
+    "episodes": "supervisor",  # the lines a dead supervisor missed
+}
+"""Who may ask on each queryable's keys (``uav``: the UAV in the key; ``any_uav``: any
+UAV of the run). A query on any other key is refused."""
+QUERY_WINDOW_S = 300.0
+"""How far a query's time may be from the queryable's clock, either way: the hosts'
+clocks must agree to within this (NTP does far better); a replay is refused by its
+nonce within it, and by its time after it."""
+QUERY_BODY = 8 + 16
+"""A signed query's body: its time (Unix ns) and a random nonce."""
 
 
 class Refused(Exception):
@@ -180,6 +211,7 @@ class Roster:
 def _allowed(rule: str | tuple[str, ...], signer: int, uav: int | None) -> bool:
     for r in (rule,) if isinstance(rule, str) else rule:
         if (r == "uav" and uav is not None and signer == uav) or (
+                r == "any_uav" and signer not in (ENV, SUPERVISOR)) or (
                 r == "env" and signer == ENV) or (r == "supervisor" and signer == SUPERVISOR):
             return True
     return False
@@ -237,14 +269,34 @@ class Identity:
             self._rules[key] = got
         return got
 
+    def seal_query(self, key: str) -> bytes:
+        """The payload of a query on `key`: its time and a fresh nonce, signed."""
+        return self.seal(key, struct.pack(">Q", time.time_ns()) + os.urandom(16))
+
     def open(self, key: str, payload: bytes) -> bytes:
         """The body of a payload received on `key`, once its signature is checked and
         its signer may send there; `Refused` otherwise."""
+        return self._open(key, payload, self._rule(key))
+
+    def open_query(self, key: str, payload: bytes) -> tuple[int, bytes]:
+        """The (time ns, nonce) of a query on `key`, once its signature is checked and
+        its asker may ask there (`QUERY_ASKERS`); `Refused` otherwise."""
+        try:
+            pk = keys.parse_key(key)
+        except ValueError:
+            raise Refused("wrong_key") from None
+        body = self._open(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
+        if len(body) != QUERY_BODY:
+            raise Refused("bad_query")
+        return struct.unpack(">Q", body[:8])[0], body[8:]
+
+    def _open(self, key: str, payload: bytes,
+              rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
         n = len(payload)
         if n < TRAILER or payload[-2:] != MAGIC:
             raise Refused("unsigned")
         signer = int.from_bytes(payload[n - TRAILER:n - TRAILER + 4], "big")
-        rule, uav = self._rule(key)
+        rule, uav = rule_uav
         if rule is None or not _allowed(rule, signer, uav):
             raise Refused("wrong_sender", principal_name(signer))
         pub = self.roster.key(signer)
@@ -297,6 +349,41 @@ class Identity:
 
     def __repr__(self) -> str:
         return f"Identity({self.run!r}, {self.principal!r})"
+
+
+class QueryCheck:
+    """A queryable node's check of the queries it receives: signed by one who may ask
+    (`Identity.open_query`), timed within `window_s` of our clock, and not seen before
+    (the nonces of the window are kept, at most `cap`: past it the oldest go, and so
+    does the window's start, so nothing older than what is kept is taken). One per node,
+    used from the node's own thread."""
+
+    def __init__(self, identity: Identity, window_s: float = QUERY_WINDOW_S,
+                 cap: int = 1 << 16, clock: Callable[[], int] = time.time_ns) -> None:
+        self.identity, self.cap, self.clock = identity, cap, clock
+        self.window = int(window_s * 1e9)
+        self.seen: OrderedDict[bytes, int] = OrderedDict()  # nonce: time, in arrival order
+        self.floor = 0  # queries older than this are refused (past the evicted ones)
+
+    def __call__(self, key: str, payload: bytes | None) -> None:
+        """Nothing if the query may be answered; `Refused` otherwise."""
+        if payload is None:
+            raise Refused("unsigned")
+        t, nonce = self.identity.open_query(key, payload)
+        now = self.clock()
+        floor = max(self.floor, now - self.window)
+        if t < floor or t > now + self.window:
+            raise Refused("stale")
+        if nonce in self.seen:
+            raise Refused("replayed")
+        while self.seen:  # forget what the window has left behind, and past the cap
+            old, ot = next(iter(self.seen.items()))
+            if len(self.seen) >= self.cap:
+                self.floor = max(self.floor, ot + 1)  # its replay would now be stale
+            elif ot >= now - self.window:
+                break
+            del self.seen[old]
+        self.seen[nonce] = t
 
 
 # -- senders' handles: what a node puts is signed on the way out -------------------

@@ -39,7 +39,7 @@ import zenoh
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
-from zuav.mesh.identity import Identity, Refused, SignedPublisher, SignedQuery
+from zuav.mesh.identity import Identity, QueryCheck, Refused, SignedPublisher, SignedQuery
 from zuav.mesh.session import close_session
 from zuav.nodes.inbox import Inbox, payload_size
 
@@ -77,6 +77,15 @@ def _kind_of(key: str) -> str:
         return "unknown"
 
 
+def query_kind(key: str) -> str:
+    """The kind of a queryable's key (``config``, ``latest``...), ``?`` for a key that
+    is not zuav's."""
+    try:
+        return keys.parse_key(key).kind
+    except ValueError:
+        return "?"
+
+
 class Node:
     """A mesh process. Subclasses implement `on_start`, `main`, and the handlers."""
 
@@ -94,6 +103,7 @@ class Node:
         self.conf = conf
         self.session: zenoh.Session | None = None
         self.identity: Identity | None = None
+        self.query_check: QueryCheck | None = None  # made with the first queryable
         """This node's credentials; `zuav.cli` sets them before `serve`."""
         self.drops = codec.DropCounter()
         self.inbox = Inbox(on_drop=self._inbox_dropped)
@@ -214,13 +224,16 @@ class Node:
             **options: Any) -> Any:
         """``session.get`` on one concrete key, every reply kept (no consolidation: a
         refused reply must not hide a good one); with `handler`, the replies go through
-        the inbox. `options` go to ``session.get`` (congestion_control, say)."""
-        assert self.session is not None
+        the inbox. `options` go to ``session.get`` (congestion_control, say). The
+        query is signed (`Identity.seal_query`): a queryable answers no one else."""
+        assert self.session is not None and self.identity is not None
         cons = zenoh.ConsolidationMode.NONE
+        payload = self.identity.seal_query(key)
         if handler is None:
-            return self.session.get(key, timeout=timeout, consolidation=cons, **options)
+            return self.session.get(key, timeout=timeout, consolidation=cons, payload=payload,
+                                    **options)
         return self.session.get(key, self.later(handler), timeout=timeout, consolidation=cons,
-                                **options)
+                                payload=payload, **options)
 
     def reply_body(self, reply: Any, key: str, kind: str) -> bytes | None:
         """The checked body of a reply to a query on `key` (None for an error reply;
@@ -266,12 +279,24 @@ class Node:
             key, on_token, history=True))
 
     def queryable(self, key: str, handler: Handler) -> Any:
-        """Queries on `key` go to the inbox; `handler` replies on our thread (each reply
-        signed)."""
-        assert self.session is not None
-        put, seal = self.inbox.put, self.seal
-        return self._keep(self.session.declare_queryable(
-            key, lambda q: put((handler, SignedQuery(q, seal)))))
+        """Queries on `key` go to the inbox; those signed by one who may ask, fresh and
+        not seen before (`QueryCheck`) reach `handler`, which replies on our thread
+        (each reply signed); the others are dropped, unanswered, and counted as
+        ``<kind>_query``."""
+        assert self.session is not None and self.identity is not None
+        if self.query_check is None:
+            self.query_check = QueryCheck(self.identity)
+        put, seal, check, drop = self.inbox.put, self.seal, self.query_check, self.drops.drop
+
+        def checked(q: Any) -> None:
+            k = str(q.key_expr)
+            try:
+                check(k, None if q.payload is None else q.payload.to_bytes())
+            except Refused as e:
+                drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
+                return
+            handler(SignedQuery(q, seal))
+        return self._keep(self.session.declare_queryable(key, lambda q: put((checked, q))))
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""
