@@ -116,11 +116,13 @@ class ZuavUp:
 
 
 # A small learning run: 4 UAVs in a 1500 m square (neighbours in range of each other),
-# learning from the 16th step, a target update within the run.
+# learning from the 16th step, an update every other step (the updates are most of an
+# agent's CPU, and the suite runs dozens of these), target updates within the run.
 SMALL = ["--uavs", "4", "--episodes", "2", "--steps", "30", "--scenario", "clusters",
          "--set", "world.width=1500.0", "--set", "world.height=1500.0",
          "--set", "scenario.users=300", "--set", "agent.batch_size=16",
-         "--set", "agent.target_update=20", "--set", "agent.hidden=[32, 16]"]
+         "--set", "agent.train_every=2", "--set", "agent.target_update=10",
+         "--set", "agent.hidden=[32, 16]"]
 
 
 def sim(out: Path, *args: str) -> list[dict]:

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.slow
 # (imports, joining the mesh) and rejoin before it ends.
 STEPS = 400
 FAULTY = [*SMALL, "--episodes", "3", "--steps", str(STEPS), "--set", "mesh.checkpoint_every=1",
-          "--set", "mesh.keep_checkpoints=10",
+          "--set", "mesh.keep_checkpoints=10", "--set", "agent.train_every=8",
           "--set", "mesh.deadline_ms=600.0", "--set", "mesh.beacon_wait_ms=300.0"]
 
 
@@ -261,7 +261,8 @@ def test_resume_after_everything_was_killed_continues_without_a_gap_or_a_repeat(
     # directory. Checkpoints sit at episode boundaries and each episode's world is a
     # seeded function of the episode, so the resumed run is the uninterrupted run.
     out = tmp_path / "up"
-    args = [*SMALL, "--episodes", "3", "--steps", "200", "--set", "mesh.checkpoint_every=1"]
+    steps = 100
+    args = [*SMALL, "--episodes", "3", "--steps", str(steps), "--set", "mesh.checkpoint_every=1"]
     first = up_runs(out, *args)
     wait_for_checkpoint(first, out, 0)
     os.killpg(first.pgid, signal.SIGKILL)
@@ -279,10 +280,10 @@ def test_resume_after_everything_was_killed_continues_without_a_gap_or_a_repeat(
     # start; the new segment holds every tick of the resumed episodes, once.
     ticks = [(d["episode"], d["tick"]) for _, _, d in
              read_messages(out / "recording.mcap", ["/world"])]
-    assert ticks and ticks == [(e, t) for e in range(3) for t in range(201)][:len(ticks)]
+    assert ticks and ticks == [(e, t) for e in range(3) for t in range(steps + 1)][:len(ticks)]
     resumed = [(d["episode"], d["tick"]) for _, _, d in
                read_messages(out / "recording-1.mcap", ["/world"])]
-    assert resumed == [(e, t) for e in (1, 2) for t in range(201)]
+    assert resumed == [(e, t) for e in (1, 2) for t in range(steps + 1)]
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert "episodes: 3 of 3 done" in r.output, r.output
     assert "recording: recording.mcap, recording-1.mcap" in r.output
