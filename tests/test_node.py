@@ -26,12 +26,12 @@ CREDENTIALS = identity.generate("lifecycle", 2)
 
 class Probe(Node):
     role = "probe"
-    principal = "supervisor"  # whose credentials it holds: it may publish Control
+    principal = "env"  # whose credentials it holds: it may publish Control
 
     def __init__(self, fail: bool = False) -> None:
         super().__init__("lifecycle", make_config(
             "peer", listen=["tcp/127.0.0.1:0"], connect=[], scouting_delay_ms=0))
-        self.identity = CREDENTIALS["supervisor"]
+        self.identity = CREDENTIALS["env"]
         self.fail = fail
         self.calls: list[str] = []
         self.received: list[Control] = []
@@ -119,7 +119,7 @@ def test_a_node_without_its_own_credentials_does_not_start() -> None:
     with pytest.raises(ZuavError, match="no credentials"):
         node.serve()
     node.identity = CREDENTIALS["uav/1"]
-    with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not supervisor's"):
+    with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not env's"):
         node.serve()
     assert node.session is None and node.calls == []
 
