@@ -12,6 +12,7 @@ import stat
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -333,6 +334,38 @@ def test_only_the_supervisors_signed_settings_are_taken(router: str) -> None:
     assert got.run.learn is True
 
 
+def test_a_node_waits_longer_for_the_settings_while_the_supervisor_is_up(
+        router: str) -> None:
+    key = keys.config(RUN)
+    good = Settings().validate().resolved().to_toml()
+    token = CREDS["supervisor"].token_key(keys.alive(RUN, "supervisor"))
+
+    def answer_after(s: zenoh.Session, delay: float, out: list) -> threading.Thread:
+        def run() -> None:
+            time.sleep(delay)  # a supervisor busy starting processes
+            out.append(s.declare_queryable(key, lambda q: q.reply(
+                q.key_expr, CREDS["supervisor"].seal(key, good.encode()))))
+        t = threading.Thread(target=run)
+        t.start()
+        return t
+
+    with _bare(router) as s, Probe("uav/1", router) as node:
+        held: list = []
+        t = answer_after(s, 3.0, held)  # no supervisor token: 1 s, then it gives up
+        with pytest.raises(ZuavError, match="no supervisor"):
+            node.fetch_settings(timeout_s=1.0, supervised_s=WAIT_S)
+        t.join()
+        held.pop().undeclare()
+        with s.liveliness().declare_token(token):  # its token is up: it waits on
+            t = answer_after(s, 6.0, held)
+            got = node.fetch_settings(timeout_s=3.0, supervised_s=WAIT_S)
+            t.join()
+            held.pop().undeclare()
+            with pytest.raises(ZuavError, match="is up but did not answer"):
+                node.fetch_settings(timeout_s=3.0, supervised_s=6.0)
+    assert got.run.learn is True
+
+
 def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> None:
     key = keys.world(RUN)
     mib = 1024 * 1024
@@ -520,3 +553,55 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     assert sum(agent0) >= 1  # the absurd Obs: dropped, and the agent went on
     assert _without_counts(lines) == _without_counts(sim(tmp_path / "sim", *TINY))
     assert all(x["missed_actions"] == 0 for x in lines)
+
+
+@pytest.mark.slow
+def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_a_few_deadlines_only(
+        tmp_path: Path, up_runs) -> None:
+    # UAV 3's agent runs by hand (no supervisor restarts it). A process on the mesh saw its
+    # liveliness token and declares the same key; then the agent is killed. The token
+    # looks alive, so the env would wait the deadline for UAV 3 at every tick; it stops
+    # waiting for an agent silent for QUIET_AFTER deadlines in a row, until it acts.
+    import signal
+    import subprocess
+    import sys
+
+    from meshrun import SMALL, wait_for
+
+    from zuav.nodes.env import QUIET_AFTER
+
+    steps = 40
+    out = tmp_path / "up"
+    run = up_runs(out, *SMALL, "--steps", str(steps), "--local-agents", "0,1,2",
+                  "--set", "mesh.deadline_ms=1000.0", "--set", "mesh.beacon_wait_ms=500.0")
+    run_id = run.run_id()
+    hand = subprocess.Popen(
+        [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "3",
+         "--key", str(out / "keys" / "uav-3.key"), *run.connect_args()],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+    seen: list[str] = []
+    ticks: list[int] = []
+    try:
+        with _bare(*run.endpoints()) as rogue:
+            alive = rogue.liveliness().declare_subscriber(
+                keys.alive_all(run_id), lambda s: seen.append(str(s.key_expr)), history=True)
+            world = rogue.declare_subscriber(keys.world(run_id), lambda s: ticks.append(1))
+            wait_for(lambda: len(ticks) > 3, 240, "the run to fly")
+            [token] = [k for k in seen if "/alive/agent/3/" in k]
+            replayed = rogue.liveliness().declare_token(token)
+            hand.kill()
+            hand.wait(timeout=30)
+            rc, _, err = run.wait(timeout=300)
+            for h in (replayed, alive, world):
+                h.undeclare()
+    finally:
+        if hand.poll() is None:
+            os.killpg(hand.pid, signal.SIGKILL)
+            hand.wait()
+    assert rc == 0, err[-3000:]
+    lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    assert [x["episode"] for x in lines] == [0, 1]
+    assert sum(x["missed_actions"] for x in lines) > steps  # UAV 3 hovered from the kill on
+    # Held by a few deadlines in all, not one per tick of the ~70 left.
+    assert sum(x["deadline_ticks"] for x in lines) <= QUIET_AFTER + 2, lines

@@ -49,6 +49,9 @@ CLOSE_S = 3.0
 """The longest a node waits for its session to close (a frozen peer can hold it ~10 s)."""
 SETTINGS_WAIT_S = 60.0
 """How long a node keeps asking the supervisor for the run's settings."""
+SETTINGS_SUPERVISED_S = 600.0
+"""How long it keeps asking while the supervisor's token is up: the supervisor is there,
+only slow to answer (a machine starting a hundred processes at once)."""
 SETTINGS_GET_S = 1.0
 """How long each ask may take."""
 SETTINGS_RETRY_S = 0.2
@@ -331,12 +334,35 @@ class Node:
                 return False
             handler(item)
 
-    def fetch_settings(self, timeout_s: float = SETTINGS_WAIT_S) -> Settings:
-        """The run's settings, from the supervisor's ``config`` queryable (retrying)."""
-        assert self.session is not None
+    def fetch_settings(self, timeout_s: float = SETTINGS_WAIT_S,
+                       supervised_s: float = SETTINGS_SUPERVISED_S) -> Settings:
+        """The run's settings, from the supervisor's ``config`` queryable (retrying), for
+        up to `timeout_s`, or `supervised_s` while the supervisor's token is up."""
+        assert self.session is not None and self.identity is not None
         key = keys.config(self.run)
-        end = time.monotonic() + timeout_s
-        while not self.stop_requested.is_set() and time.monotonic() < end:
+        up = threading.Event()
+        check = self.identity.check_token
+
+        def on_token(sample: Any) -> None:  # Zenoh's thread: an Event is all it touches
+            try:
+                check(str(sample.key_expr))
+            except Refused:
+                return
+            (up.set if sample.kind == zenoh.SampleKind.PUT else up.clear)()
+        watch = self.session.liveliness().declare_subscriber(
+            keys.alive_signed(self.run, "supervisor"), on_token, history=True)
+        try:
+            return self._ask_settings(key, timeout_s, supervised_s, up)
+        finally:
+            watch.undeclare()
+
+    def _ask_settings(self, key: str, timeout_s: float, supervised_s: float,
+                      up: threading.Event) -> Settings:
+        start = time.monotonic()
+        while not self.stop_requested.is_set():
+            waited = time.monotonic() - start
+            if waited >= (supervised_s if up.is_set() else timeout_s):
+                break
             for reply in self.get(key, timeout=SETTINGS_GET_S):
                 body = self.reply_body(reply, key, "config")
                 if body is None:
@@ -348,6 +374,9 @@ class Node:
                     self.drops.drop("config", "bad_settings", key)
                     log.warning("unusable settings from %s: %s", key, e)
             self.stop_requested.wait(SETTINGS_RETRY_S)
+        if up.is_set():
+            raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
+                            f"on {key} within {supervised_s:.0f} s")
         raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
                         f"within {timeout_s:.0f} s")
 

@@ -8,7 +8,12 @@ After each step it publishes the `WorldState` (for the supervisor's recording), 
 the end of an episode its `Episode` line, computed by the same `EpisodeMeter` as
 `zuav sim`.
 
-Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists.
+Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists,
+and waited for while it answers: one silent for `QUIET_AFTER` deadlines in a row is
+*quiet*, not waited for (nor its beacon by its neighbours) until it acts again. A token
+can outlive its agent (a process on the mesh that saw the token key can declare it
+again; a hung process keeps its session), and then costs a few deadlines, not one per
+tick.
 The env never relays neighbour data; it tells each agent only which UAV ids' beacons of
 the tick to wait for (`Obs.expect`), so that lockstep agents wait for exactly those and
 nothing else (see docs/protocol.md). The env does not know the approach: an agent that
@@ -43,6 +48,9 @@ DONE_REPEAT_S = 5.0
 """After the run, the env says `done` until every agent has left, up to this long."""
 DONE_EVERY_S = 0.5
 """How often it says it meanwhile."""
+QUIET_AFTER = 3
+"""Deadlines in a row a live agent may miss before the env stops waiting for it, until
+an action of its comes (for this episode, at most this many ticks old)."""
 
 
 class EnvNode(Node):
@@ -54,6 +62,8 @@ class EnvNode(Node):
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.first_episode = first_episode
         self.live: set[int] = set()
+        self.silent: dict[int, int] = {}  # deadlines missed in a row, per live agent
+        self.quiet: set[int] = set()  # live, but not waited for until they act
         # The tick being waited for, and the actions received for it.
         self.current: tuple[int, int] = (-1, -1)
         self.waiting: set[int] = set()
@@ -96,6 +106,8 @@ class EnvNode(Node):
         else:
             self.live.discard(uav)
             self.waiting.discard(uav)
+            self.silent.pop(uav, None)
+            self.quiet.discard(uav)
 
     def on_episodes_query(self, query: Any) -> None:
         """Every Episode published so far, one reply each, in order: a supervisor that
@@ -109,11 +121,23 @@ class EnvNode(Node):
             return
         if a.uav >= self.n:
             self.drops.drop(Action.KIND, "unknown_uav", str(sample.key_expr))
-        elif (a.episode, a.tick) == self.current and a.uav in self.waiting:
+        elif (a.episode, a.tick) == self.current and (
+                a.uav in self.waiting or (a.uav in self.quiet and a.uav not in self.actions)):
             self.actions[a.uav] = a
             self.waiting.discard(a.uav)
+            self.wake(a.uav)
         else:
             self.late += 1  # an answer to a tick already stepped, or a duplicate
+            episode, t = self.current
+            if a.episode == episode and t - QUIET_AFTER - 1 <= a.tick < t:
+                self.wake(a.uav)  # a quiet agent is back (not an old action replayed)
+
+    def wake(self, uav: int) -> None:
+        """A quiet agent acted: waited for again."""
+        if uav in self.quiet:
+            log.info("UAV %d acts again: waited for again", uav)
+            self.quiet.discard(uav)
+            self.silent.pop(uav, None)
 
     # -- the run -----------------------------------------------------------------------
     def main(self) -> int:
@@ -184,9 +208,17 @@ class EnvNode(Node):
         live agent was still silent) rather than the last answer or a death."""
         self.current = (episode, t)
         self.actions = {}
-        self.waiting = set(self.live)
+        self.waiting = self.live - self.quiet
         answered = self.pump(lambda: not self.waiting, timeout=self.deadline_s)
         self.current = (-1, -1)
+        for j in self.actions:
+            self.silent.pop(j, None)
+        for j in self.waiting:  # live, and silent to the deadline
+            self.silent[j] = self.silent.get(j, 0) + 1
+            if self.silent[j] >= QUIET_AFTER:
+                log.warning("UAV %d missed %d deadlines in a row: not waited for until it "
+                            "acts again", j, QUIET_AFTER)
+                self.quiet.add(j)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
@@ -200,7 +232,7 @@ class EnvNode(Node):
         xy = tick.uav_xy
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
         live = np.zeros(self.n, dtype=bool)
-        live[list(self.live)] = True
+        live[list(self.live - self.quiet)] = True
         near = (d <= self.expect_range) & live[None, :]
         np.fill_diagonal(near, False)
         return [np.flatnonzero(row).tolist() for row in near]
@@ -208,7 +240,7 @@ class EnvNode(Node):
     def publish_obs(self, tick: Tick, last: bool) -> None:
         expect = self.expected_beacons(tick)
         deadline_ms = self.settings.mesh.deadline_ms
-        live = sorted(self.live)
+        live = sorted(self.live - self.quiet)
         for j in range(self.n):
             self.obs_pub[j].put(encode(wire.obs_message(
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
