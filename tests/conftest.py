@@ -13,8 +13,9 @@ from zuav.model.users import StaticUsers
 from zuav.model.world import World
 
 # The files of the longest process tests, longest first: with one file per xdist worker
-# at a time (`--dist loadfile`), the suite ends soonest when they start first rather
-# than last (measured with --durations on 2 cores: each takes minutes).
+# at a time (`--dist loadfile`, and `--no-loadscope-reorder` so that xdist keeps this
+# order), the suite ends soonest when they start first rather than last (measured with
+# --durations on 2 cores: each takes minutes).
 FIRST = ("test_lose_nothing.py", "test_faults.py", "test_tell_the_truth.py",
          "test_supervisor_restart.py", "test_ablation.py", "test_reproduce.py",
          "test_study.py", "test_up.py", "test_presets.py", "test_two_hosts.py")

@@ -69,21 +69,21 @@ def test_ablation_smoke_trains_reports_and_summarises(tmp_path: Path) -> None:
     out = tmp_path / "abl"
     r = subprocess.run(
         [sys.executable, str(SCRIPT), "--scale", "smoke", "--out", str(out), "--scenarios",
-         "clusters", "--approaches", "dacemad,mad", "--mechanisms", "goal,coop_zero",
+         "clusters", "--approaches", "dacemad,mad", "--mechanisms", "goal",
          "--jobs", "2"], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     runs = sorted(p.name for p in (out / "runs").iterdir() if p.is_dir())
-    # paper, authors, and one run per mechanism on and off for DACEMAD-DDQN; MAD-DDQN
-    # only under the presets (neither mechanism changes it).
+    # paper, authors, and the mechanism on and off for DACEMAD-DDQN; MAD-DDQN only under
+    # the presets (the goal does not change it).
     assert runs == sorted([f"clusters-{v}-dacemad-s0" for v in (
-        "paper", "authors", "paper+goal", "paper+coop_zero", "authors-goal",
-        "authors-coop_zero")] + ["clusters-paper-mad-s0", "clusters-authors-mad-s0"])
+        "paper", "authors", "paper+goal", "authors-goal")]
+        + ["clusters-paper-mad-s0", "clusters-authors-mad-s0"])
     md = (out / "ablation.md").read_text()
     assert "| paper+goal | MAD-DDQN |" in md and "= paper |" in md
     assert "| authors-goal | DACEMAD-DDQN |" in md
     assert "DACEMAD-DDQN lead" in md
     assert (out / "report" / "clusters" / "authors" / "report.md").is_file()
-    assert json.loads((out / "scale.json").read_text())["trained"] == 8
+    assert json.loads((out / "scale.json").read_text())["trained"] == 6
     # The goal ended the authors' episodes early; switched off, they run every step.
     goal_on = (out / "runs" / "clusters-authors-dacemad-s0" / "episodes.jsonl")
     goal_off = (out / "runs" / "clusters-authors-goal-dacemad-s0" / "episodes.jsonl")

@@ -195,7 +195,10 @@ def test_a_frozen_agent_holds_the_world_by_the_deadline_and_is_replaced(
     # The world was held by the deadline, not until the frozen agent was found dead: the
     # env closed steps at the deadline while UAV 2 was live and silent. (A bound on the
     # time between ticks said the same, but a loaded machine stretches any such bound.)
-    assert sum(x["deadline_ticks"] for x in lines) > 0
+    held = sum(x["deadline_ticks"] for x in lines)
+    assert held > 0
+    r = CliRunner().invoke(cli, ["inspect", str(out)])
+    assert f"steps closed by the deadline: {held}" in r.output, r.output
 
 
 def test_killing_the_router_does_not_stop_a_connected_run(tmp_path: Path, up_runs) -> None:

@@ -126,6 +126,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "missed_actions": sum(int(x.get("missed_actions", 0)) for x in lines),
         "deaths": sum(int(x.get("agent_deaths", 0)) for x in lines),
         "late_actions": sum(int(x.get("late_actions", 0)) for x in lines),
+        "deadline_ticks": sum(int(x.get("deadline_ticks", 0)) for x in lines),
         "bad_messages_env": sum(int(x.get("bad_messages", 0)) for x in lines),
         "bad_messages_supervisor": sum((meta.get("bad_messages") or {}).values()),
         "ticks_missing": missing,
@@ -204,7 +205,8 @@ def format_summary(s: dict[str, Any]) -> str:
     if s["faults"]:
         out.append("faults: " + ", ".join(f"{k} {n}" for k, n in sorted(s["faults"].items())))
     out.append(f"agent deaths: {s['deaths']}, missed actions: {s['missed_actions']}, "
-               f"late actions: {s['late_actions']}")
+               f"late actions: {s['late_actions']}, steps closed by the deadline: "
+               f"{s['deadline_ticks']}")
     out.append(f"bad messages dropped: {s['bad_messages_env']} by the env, "
                f"{s['bad_messages_supervisor']} by the supervisor")
     if s["checkpoints"]:
