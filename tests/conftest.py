@@ -90,3 +90,6 @@ def up_runs():
     yield start
     for run in started:
         run.stop()
+        # Shown by pytest only when the test failed: what the run's processes said.
+        print(f"--- zuav up {run.out} (exit {run.proc.returncode}), stderr's tail:\n"
+              f"{run.output()[1][-4000:]}")

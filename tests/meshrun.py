@@ -55,6 +55,10 @@ def wait_matched(pub: zenoh.Publisher, timeout: float) -> bool:
                 return True
 
 
+def _read(f: Any) -> str:
+    return Path(f.name).read_bytes().decode(errors="replace")
+
+
 class ZuavUp:
     """One `zuav up` run in a tmp directory."""
 
@@ -65,9 +69,21 @@ class ZuavUp:
         where = [] if "--resume" in args else ["--out", str(out)]
         cmd = [sys.executable, "-m", "zuav", "up", *where, "--port", str(self.port),
                *(["--quiet"] if quiet else []), *args]
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, start_new_session=True)
+        # Output goes to files, not pipes: the run's processes all write to the launcher's
+        # stderr, and a pipe nobody reads while the test polls fills (64 KiB of warnings
+        # on a loaded machine) and then blocks every process of the run in a write.
+        n = 0
+        while (out.parent / f"{out.name}.{n}.err").exists():
+            n += 1
+        self.out_file = open(out.parent / f"{out.name}.{n}.out", "wb")  # noqa: SIM115
+        self.err_file = open(out.parent / f"{out.name}.{n}.err", "wb")  # noqa: SIM115
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self.out_file,
+                                     stderr=self.err_file, start_new_session=True)
         self.pgid = self.proc.pid
+
+    def output(self) -> tuple[str, str]:
+        """What the launcher (and every process of the run) wrote so far: stdout, stderr."""
+        return _read(self.out_file), _read(self.err_file)
 
     @property
     def endpoint(self) -> str:
@@ -94,13 +110,13 @@ class ZuavUp:
 
     def wait(self, timeout: float) -> tuple[int, str, str]:
         try:
-            out, err = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.stop()
-            out, err = self.proc.communicate()
             raise AssertionError(f"zuav up did not finish in {timeout:.0f} s:\n"
-                                 f"{err.decode()[-3000:]}") from None
-        return self.proc.returncode, out.decode(), err.decode()
+                                 f"{self.output()[1][-3000:]}") from None
+        out, err = self.output()
+        return self.proc.returncode, out, err
 
     def members(self) -> list[int]:
         return group_members(self.pgid)
@@ -113,6 +129,8 @@ class ZuavUp:
             pass
         if self.proc.poll() is None:
             self.proc.wait(timeout=10)
+        self.out_file.close()
+        self.err_file.close()
 
 
 # A small learning run: 4 UAVs in a 1500 m square (neighbours in range of each other),

@@ -50,17 +50,18 @@ def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path) -> None:
         assert key.parent == (out / "keys").resolve() and key.is_file()
 
     procs: list[subprocess.Popen[bytes]] = []
+    logs: list[Path] = []  # files, not pipes: a pipe nobody reads can fill and block
     try:
         for i, argv in enumerate(commands):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "zuav", *argv[1:]], stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True))
+            logs.append(tmp_path / f"{i}-{argv[1]}.err")
+            with open(logs[-1], "wb") as err:
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "zuav", *argv[1:]], stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL, stderr=err, start_new_session=True))
             if i == 0:  # the router first, as an operator starts it
                 wait_for(lambda: accepts(port), 30, "the router to listen")
-        supervisor, rest = procs[1], procs[2:]
-        assert supervisor.wait(timeout=300) == 0, supervisor.stderr.read().decode()[-3000:]
-        for p in rest:
-            assert p.wait(timeout=60) == 0, p.stderr.read().decode()[-3000:]
+        for p, log in list(zip(procs, logs, strict=True))[1:]:  # the supervisor, then the rest
+            assert p.wait(timeout=300) == 0, log.read_text()[-3000:]
     finally:
         for p in procs:
             if p.poll() is None:
