@@ -338,8 +338,18 @@ class Node:
                        supervised_s: float = SETTINGS_SUPERVISED_S) -> Settings:
         """The run's settings, from the supervisor's ``config`` queryable (retrying), for
         up to `timeout_s`, or `supervised_s` while the supervisor's token is up."""
-        assert self.session is not None and self.identity is not None
         key = keys.config(self.run)
+        up, watch = self.watch_supervisor()
+        try:
+            return self._ask_settings(key, timeout_s, supervised_s, up)
+        finally:
+            watch.undeclare()
+
+    def watch_supervisor(self) -> tuple[threading.Event, Any]:
+        """An Event set while the supervisor's (proven) liveliness token is up, and the
+        subscriber to undeclare when done: a node that asks the supervisor for
+        something waits longer while it is there, only slow."""
+        assert self.session is not None and self.identity is not None
         up = threading.Event()
         check = self.identity.check_token
 
@@ -349,12 +359,8 @@ class Node:
             except Refused:
                 return
             (up.set if sample.kind == zenoh.SampleKind.PUT else up.clear)()
-        watch = self.session.liveliness().declare_subscriber(
+        return up, self.session.liveliness().declare_subscriber(
             keys.alive_signed(self.run, "supervisor"), on_token, history=True)
-        try:
-            return self._ask_settings(key, timeout_s, supervised_s, up)
-        finally:
-            watch.undeclare()
 
     def _ask_settings(self, key: str, timeout_s: float, supervised_s: float,
                       up: threading.Event) -> Settings:

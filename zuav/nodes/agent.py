@@ -54,13 +54,15 @@ from zuav.model.neighbours import Beacon as ModelBeacon
 from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import clip_to_area
 from zuav.nodes import wire
-from zuav.nodes.actor import Node
+from zuav.nodes.actor import SETTINGS_RETRY_S, SETTINGS_SUPERVISED_S, Node
 from zuav.registry import APPROACHES
 
 log = logging.getLogger("zuav.agent")
 
 CHECKPOINT_GET_S = 10.0
-"""How long a restarted agent waits for each of its 3 asks for its checkpoint."""
+"""How long a restarted agent waits for each of its asks for its checkpoint: 3 asks, or
+more while the supervisor's token is up, up to `SETTINGS_SUPERVISED_S` (a supervisor
+that is there but slow: a resumed run starting on a loaded machine)."""
 LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
 DONE_GRACE_S = 15.0
@@ -276,7 +278,18 @@ class AgentNode(Node):
         """Continue from the supervisor's latest checkpoint of this UAV, if it has one."""
         assert self.session is not None
         key = keys.checkpoint(self.run, self.uav)
-        for _ in range(3):
+        up, watch = self.watch_supervisor()
+        try:
+            self._ask_checkpoint(key, up)
+        finally:
+            watch.undeclare()
+
+    def _ask_checkpoint(self, key: str, up: Any) -> None:
+        start = time.monotonic()
+        asks = 0
+        while not self.stop_requested.is_set() and (asks < 3 or (
+                up.is_set() and time.monotonic() - start < SETTINGS_SUPERVISED_S)):
+            asks += 1
             for reply in self.get(key, timeout=CHECKPOINT_GET_S):
                 data = self.reply_body(reply, key, "checkpoint")  # the supervisor's, signed
                 if data is None:
@@ -290,6 +303,10 @@ class AgentNode(Node):
                 log.info("uav %d: restored from the checkpoint of episode %d", self.uav,
                          header["episode"])
                 return
+            if up.is_set():
+                self.stop_requested.wait(SETTINGS_RETRY_S)  # an ask that found no answer
+        if self.stop_requested.is_set():
+            return  # stopping anyway: nothing to restore for
         raise ZuavError(f"the supervisor did not answer on {key}: cannot restore UAV {self.uav}")
 
     def _keep_beacon(self, b: Beacon) -> None:
