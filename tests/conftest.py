@@ -93,3 +93,4 @@ def up_runs():
         # Shown by pytest only when the test failed: what the run's processes said.
         print(f"--- zuav up {run.out} (exit {run.proc.returncode}), stderr's tail:\n"
               f"{run.output()[1][-4000:]}")
+        run.remove_output()

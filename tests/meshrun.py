@@ -14,6 +14,7 @@ import queue
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -56,7 +57,10 @@ def wait_matched(pub: zenoh.Publisher, timeout: float) -> bool:
 
 
 def _read(f: Any) -> str:
-    return Path(f.name).read_bytes().decode(errors="replace")
+    try:
+        return Path(f.name).read_bytes().decode(errors="replace")
+    except OSError:
+        return ""
 
 
 class ZuavUp:
@@ -72,11 +76,12 @@ class ZuavUp:
         # Output goes to files, not pipes: the run's processes all write to the launcher's
         # stderr, and a pipe nobody reads while the test polls fills (64 KiB of warnings
         # on a loaded machine) and then blocks every process of the run in a write.
-        n = 0
-        while (out.parent / f"{out.name}.{n}.err").exists():
-            n += 1
-        self.out_file = open(out.parent / f"{out.name}.{n}.out", "wb")  # noqa: SIM115
-        self.err_file = open(out.parent / f"{out.name}.{n}.err", "wb")  # noqa: SIM115
+        # In the system's temporary folder, not beside the run: a test may fill or unmount
+        # the run's file system (test_lose_nothing's full disk).
+        self.out_file = tempfile.NamedTemporaryFile(  # noqa: SIM115
+            prefix="zuav-up-", suffix=".out", delete=False)
+        self.err_file = tempfile.NamedTemporaryFile(  # noqa: SIM115
+            prefix="zuav-up-", suffix=".err", delete=False)
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self.out_file,
                                      stderr=self.err_file, start_new_session=True)
         self.pgid = self.proc.pid
@@ -131,6 +136,11 @@ class ZuavUp:
             self.proc.wait(timeout=10)
         self.out_file.close()
         self.err_file.close()
+
+    def remove_output(self) -> None:
+        """Delete the output files (once the fixture has shown them)."""
+        for f in (self.out_file, self.err_file):
+            Path(f.name).unlink(missing_ok=True)
 
 
 # A small learning run: 4 UAVs in a 1500 m square (neighbours in range of each other),
