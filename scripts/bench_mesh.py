@@ -367,6 +367,37 @@ def print_ping(quick: bool) -> None:
           f"| {r['cpu_per_message_us']:.0f} us |")
 
 
+def print_greedy_cpu(quick: bool, uavs: int, runs: int) -> None:
+    """The greedy `zuav up` run alone, `runs` times: CPU ms per tick per process kind and
+    messages each agent receives per tick. The code measured is whatever `python -m zuav`
+    imports in a fresh process (PYTHONPATH first), so one script compares two trees."""
+    import zuav
+
+    steps = 300 if quick else 1500
+    args = ["--uavs", str(uavs), "--episodes", "1", "--steps", str(steps),
+            "--scenario", "clusters", "--greedy"]
+    code = subprocess.run([sys.executable, "-c", "import zuav; print(zuav.__file__)"],
+                          capture_output=True, text=True, cwd=tempfile.gettempdir()).stdout
+    print(f"# greedy zuav up, {uavs} UAVs, {steps} steps; code: {code.strip() or zuav.__file__}"
+          f"; load {os.getloadavg()[0]:.1f}\n")
+    kinds = ["agents", "env", "supervisor", "router", "up (launcher)"]
+    print("| run | ticks/s | tick p50 ms | " + " | ".join(kinds)
+          + " | all | Zenoh's threads | msgs received / agent / tick |")
+    print("|---" * (len(kinds) + 6) + "|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(runs):
+            up = run_up(Path(tmp) / f"greedy-{i}", args)
+            times = up["worlds"][0]
+            periods = tick_periods(times)[1:]
+            c = cpu_per_tick(up["cpu"], times[1], times[-1], len(times) - 2)
+            stats = [x["stats"] for x in up["stats"]]
+            recv = traffic_per_tick(stats, steps + 1, steps)["msgs_received"]
+            print(f"| {i + 1} | {1000.0 / statistics.mean(periods):.1f} | {pct(periods, 0.5):.2f} | "
+                  + " | ".join(f"{c.get(k, 0.0):.2f}" for k in kinds)
+                  + f" | {sum(c.get(k, 0.0) for k in kinds):.2f} | {c.get('zenoh threads', 0.0):.2f}"
+                  f" | {recv:.2f} |", flush=True)
+
+
 SCALE_ROWS = ((10, "greedy"), (25, "greedy"), (50, "greedy"), (100, "greedy"),
               (10, "learning"), (25, "learning"))
 BASE_UAVS, BASE_SIDE_M, USERS_PER_UAV, SCALE_BATCH = 10, 3000.0, 100, 64
@@ -481,7 +512,13 @@ def main() -> None:
     ap.add_argument("--uavs", type=int, default=10)
     ap.add_argument("--ping-only", action="store_true",
                     help="only the two-process Zenoh round trip (a few seconds)")
+    ap.add_argument("--greedy-only", type=int, metavar="RUNS",
+                    help="only the greedy `zuav up` row's CPU per tick, RUNS times (for an "
+                         "A/B of two trees: PYTHONPATH=TREE picks the code the run uses)")
     a = ap.parse_args()
+    if a.greedy_only:
+        print_greedy_cpu(a.quick, a.uavs, a.greedy_only)
+        return
     if a.scale:
         print_scale(a.quick, a.only, a.json, a.mode, a.greedy_steps)
         return

@@ -539,7 +539,7 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     meta = json.loads((tmp_path / "up" / "run.json").read_text())
     assert meta["status"] == "complete"
     bad = meta["bad_messages"]
-    for what in ("action:wrong_sender", "action:unsigned", "episode:wrong_sender",
+    for what in ("episode:wrong_sender",
                  "episode:unsigned", "control:wrong_sender", "control:unsigned",
                  "world:wrong_sender", "stats:wrong_sender", "alive:unsigned",
                  "alive:bad_signature", "config_query:unsigned", "checkpoint_query:unsigned",
@@ -547,7 +547,10 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
                  "checkpoint_query:replayed"):
         assert bad.get(what, 0) >= 1, (what, bad)
     lines = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
-    assert sum(x["bad_messages"] for x in lines) >= 2  # the env's refusals, counted too
+    # The env's refusals, counted too: the two forged actions (the supervisor no longer
+    # receives actions: it records those the world state says were applied) and the two
+    # forged tokens.
+    assert sum(x["bad_messages"] for x in lines) >= 4
     agent0 = [r["stats"]["bad_messages"] for r in records(tmp_path / "up" / "recording.mcap",
                                                           "/stats") if r["uav"] == 0]
     assert sum(agent0) >= 1  # the absurd Obs: dropped, and the agent went on

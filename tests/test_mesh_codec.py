@@ -44,7 +44,9 @@ def _world(n: int = 4, m: int | None = 6, seed: int = 0) -> WorldState:
         energy=energy, bits=bits, battery=rng.uniform(0, 1.2787e6, n), users=1000,
         connected_total=123, missed=[1, 3] if n > 3 else [],
         user_ids=None if m is None else np.arange(m, dtype=np.int64) * 7,
-        user_xy=None if m is None else rng.uniform(0, 3000, (m, 2)).astype(np.float32))
+        user_xy=None if m is None else rng.uniform(0, 3000, (m, 2)).astype(np.float32),
+        moves=rng.uniform(-20, 20, (n, 2)), actions=rng.integers(-1, 5, n),
+        goals=[0, 2] if n > 2 else [])
 
 
 def _share(uav: int = 3) -> Share:
@@ -399,6 +401,11 @@ def test_world_bad_arrays() -> None:
         ("user_ids", _arr(np.arange(6, dtype=np.int32))),
         ("missed", [4]), ("missed", [1, 1]), ("missed", [-1]), ("missed", [True]),
         ("missed", {"a": 1}), ("missed", None),
+        ("moves", None), ("actions", None),                     # go together
+        ("moves", _arr(w.moves[:3])), ("actions", _arr(w.actions[:3])),  # n rows each
+        ("moves", _arr(np.full((4, 2), math.nan))),
+        ("actions", _arr(np.array([0, 1, 5, 2]))), ("actions", _arr(np.array([0, -2, 1, 2]))),
+        ("goals", [4]), ("goals", [0, 0]),
         ("users", -1), ("connected_total", 1.5),
     ]
     for name, value in bad:

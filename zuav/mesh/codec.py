@@ -175,9 +175,12 @@ def _arr(v: Any, name: str, dtypes: tuple[str, ...], cols: int, nonneg: bool,
     return a
 
 
-def _bounds(a: np.ndarray, name: str, length: int | None, lo: float | None,
+def _bounds(a: np.ndarray | None, name: str, length: int | None, lo: float | None,
             hi: float | None) -> None:
-    """An array's fixed length and element range (NaN fails both comparisons)."""
+    """An array's fixed length and element range (NaN fails both comparisons); an
+    optional array that is absent (None) passes."""
+    if a is None:
+        return
     if length is not None and a.shape != (length,):
         raise _bad(name, f"expected {length} numbers")
     if a.size and not ((lo is None or a.min() >= lo) and (hi is None or a.max() <= hi)):

@@ -31,9 +31,11 @@ import numpy as np
 
 from zuav.mesh import keys
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """Version of every message schema in this module (the ``"v"`` entry on the wire).
-4: every payload is signed by its sender (`zuav.mesh.identity`)."""
+4: every payload is signed by its sender (`zuav.mesh.identity`). 5: the world state
+carries the actions the env applied (`WorldState.moves`, ``actions``, ``goals``), so
+that the supervisor records them without receiving every agent's action."""
 
 SENDERS = ("uav", "env", "supervisor")
 """Who may send a kind: ``uav`` is the UAV whose id is in the key (`message`)."""
@@ -267,7 +269,9 @@ class Obs(UavTick):
 @message("uav", sender="uav", record=True)
 @dataclass(frozen=True, slots=True)
 class Action(UavTick):
-    """Agent `uav`'s move for tick `tick` (agent -> env)."""
+    """Agent `uav`'s move for tick `tick` (agent -> env). Recorded: the supervisor
+    writes the actions the env applied, from the next `WorldState` (it does not
+    subscribe to the actions themselves)."""
 
     KIND: ClassVar[str] = "action"
 
@@ -365,6 +369,16 @@ class WorldState:
     user_xy: np.ndarray | None = array(F8 + F4, cols=2, optional=True)
     """User positions, metres, float32 or float64 (m, 2), finite (not range-checked:
     SUMO coordinates may lie outside the area); None with `user_ids`."""
+    moves: np.ndarray | None = array(F8, cols=2, optional=True)
+    """The move (dx, dy) of every UAV's action the env applied in this step, metres,
+    float64 (n, 2), finite; (0, 0) for the `missed`. None at an episode's first state
+    (tick 0: no step before it)."""
+    actions: np.ndarray | None = array(I8, optional=True, lo=-1, hi=4)
+    """The discrete action index of those actions (`Action.action`), int64 (n,) in
+    -1..4 (-1: continuous, or missed); None with `moves`."""
+    goals: list[int] = natlist()
+    """UAVs whose applied action said they reached their goal (`Action.goal`): distinct
+    ids in [0, n)."""
 
     def check(self) -> None:
         """Cross-field rules: every per-UAV array has n rows, and so on."""
@@ -380,6 +394,16 @@ class WorldState:
         if self.user_ids is not None and self.user_xy is not None \
                 and self.user_ids.shape[0] != self.user_xy.shape[0]:
             raise FieldError("user_xy", "length differs from user_ids")
+        if (self.moves is None) != (self.actions is None):
+            raise FieldError("moves" if self.moves is None else "actions",
+                             "moves and actions go together")
+        for name in ("moves", "actions"):
+            a = getattr(self, name)
+            if a is not None and a.shape[0] != n:
+                raise FieldError(name, f"length differs from uav_xy ({n})")
+        goals = self.goals
+        if len(set(goals)) != len(goals) or any(j >= n for j in goals):
+            raise FieldError("goals", "ids must be distinct and < n")
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, WorldState):

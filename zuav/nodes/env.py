@@ -4,7 +4,8 @@ Each tick it publishes to every UAV what that UAV can measure about itself (an `
 waits for the tick's `Action` of every live agent up to the deadline, and steps the
 world. A UAV whose action is late or missing hovers for that tick and the miss is
 counted: a dead or slow agent never holds the world up for longer than the deadline.
-After each step it publishes the `WorldState` (for the supervisor's recording), and at
+After each step it publishes the `WorldState` (for the supervisor's recording, the
+actions it applied included), and at
 the end of an episode its `Episode` line, computed by the same `EpisodeMeter` as
 `zuav sim`.
 
@@ -174,7 +175,7 @@ class EnvNode(Node):
         meter = EpisodeMeter(episode)
         tick = self.world.reset(episode)
         self.goals.reset()
-        self.publish_world(tick, [], users=True)
+        self.publish_world(tick, [], users=True, applied=False)
         ended = False  # every UAV reached its goal: this tick is the episode's last
         for t in range(steps + 1):
             last = t == steps or ended
@@ -246,14 +247,27 @@ class EnvNode(Node):
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
                 expect=expect[j], live=[k for k in live if k != j])))
 
-    def publish_world(self, tick: Tick, missed: list[int], users: bool) -> None:
+    def publish_world(self, tick: Tick, missed: list[int], users: bool,
+                      applied: bool = True) -> None:
+        """The world after a step, with the actions applied in it (`applied`: the
+        supervisor records those, so it need not receive every agent's action)."""
+        moves = actions = None
+        goals: list[int] = []
+        if applied:
+            moves = np.zeros((self.n, 2))
+            actions = np.full(self.n, -1, dtype=np.int64)
+            for j, a in self.actions.items():
+                moves[j] = (a.dx, a.dy)
+                actions[j] = a.action
+            goals = sorted(j for j, a in self.actions.items() if a.goal)
         self.world_pub.put(encode(WorldState(
             run=self.run, episode=tick.episode, tick=tick.tick, uav_xy=tick.uav_xy,
             connected=tick.connected, energy=tick.energy, bits=tick.bits,
             battery=tick.battery, users=tick.n_users, connected_total=tick.connected_total,
             missed=missed,
             user_ids=tick.users.ids if users else None,
-            user_xy=tick.users.xy.astype(np.float32) if users else None)))
+            user_xy=tick.users.xy.astype(np.float32) if users else None,
+            moves=moves, actions=actions, goals=goals)))
 
     def on_stop(self) -> None:
         users = getattr(self, "users", None)

@@ -3,7 +3,7 @@
 It serves the run's settings on ``zuav/<run>/config`` (so a process started on another
 machine needs nothing but the run id and an endpoint), watches every liveliness token,
 and writes the run directory: the same ``config.toml``, ``episodes.jsonl`` and CSV files
-as `zuav sim`, plus ``recording.mcap`` with every tick's world state, every action and
+as `zuav sim`, plus ``recording.mcap`` with every tick's world state, every action applied and
 the metrics. With `spawn`, it starts the env and one agent per UAV as child processes
 and stops them when the run ends.
 
@@ -143,7 +143,6 @@ class SupervisorNode(Node):
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
         self.subscribe(keys.world(run), self.on_world)
         self.subscribe(keys.episode(run), self.on_episode)
-        self.subscribe(keys.action_all(run), self.on_action)
         self.subscribe(keys.agent_stats_all(run), self.on_stats)
         self.subscribe(keys.control(run), self.on_control)
         record_other_kinds(self, self.recorder.write,  # a plugin's kinds: recorded only
@@ -401,6 +400,8 @@ class SupervisorNode(Node):
             self.drops.drop(WorldState.KIND, "out_of_order", str(sample.key_expr))
             return
         self.last_world = (w.episode, w.tick)
+        if w.tick > 0 and self.records(w.tick - 1):
+            self.record_actions(w)  # the actions of the step, before the world after it
         if self.records(w.tick):
             self.recorder.write("world", w)
         self.scene.world(w)
@@ -439,10 +440,18 @@ class SupervisorNode(Node):
         if self.bar:
             self.bar(Progress(e.episode, self.settings.run.steps, self.ticks, self.last_line))
 
-    def on_action(self, sample: Any) -> None:
-        a = self.decode(sample, Action, max_step=self.settings.world.step_size)
-        if a is not None and self.records(a.tick):
-            self.recorder.write("action", a)
+    def record_actions(self, w: WorldState) -> None:
+        """The actions the env applied in the step to `w` (of tick ``w.tick - 1``), one
+        `Action` record per UAV that acted: read from the world state, so that no
+        agent's action has to reach the supervisor too."""
+        if w.moves is None or w.actions is None:
+            return
+        missed, goals = set(w.missed), set(w.goals)
+        for j in range(w.moves.shape[0]):
+            if j not in missed:
+                self.recorder.write("action", Action(
+                    w.run, w.episode, w.tick - 1, j, float(w.moves[j, 0]),
+                    float(w.moves[j, 1]), int(w.actions[j]), j in goals))
 
     def records(self, tick: int) -> bool:
         """Whether the recording holds this tick's world state and actions
