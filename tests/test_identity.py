@@ -79,6 +79,69 @@ def test_a_payload_opens_only_on_its_key_signed_by_its_sender() -> None:
     assert _reason(env, a7, ghost.seal(a7, _action(7))) == "unknown_signer"
 
 
+def test_obs_and_actions_are_authenticated_by_their_link_and_no_one_else() -> None:
+    env, two, three, sup = CREDS["env"], CREDS["uav/2"], CREDS["uav/3"], CREDS["supervisor"]
+    a2, o2 = keys.action(RUN, 2), keys.obs(RUN, 2)
+    p = two.sealer(a2)(_action(2))
+    assert p.endswith(identity.LINK_MAGIC)  # a MAC, not a signature: cheap to check
+    assert len(p) == len(_action(2)) + identity.LINK_TRAILER
+    assert env.open(a2, p) == _action(2)
+    obs = env.sealer(o2)(b"obs of 2")
+    assert two.open(o2, obs) == b"obs of 2"
+    # Only the two ends of the link hold its key: a third node can check neither way
+    # (UAV 3 checks with its own link to the env, which is not 2's).
+    assert _reason(three, o2, obs) == "bad_signature"
+    assert _reason(sup, a2, p) == "not_linked"
+    # UAV 3 cannot act for UAV 2 with its own link, nor replay 2's action on its key.
+    forged = three.sealer(keys.action(RUN, 3))(_action(2))
+    assert _reason(env, a2, forged) == "wrong_sender"
+    assert _reason(env, keys.action(RUN, 3), p) == "wrong_sender"
+    # A MAC made with UAV 3's key but naming UAV 2 as its sender: the env checks it
+    # with 2's link key, and it fails.
+    n = len(forged)
+    renamed = forged[:n - identity.LINK_TRAILER] + (2).to_bytes(4, "big") + \
+        forged[n - identity.LINK_TRAILER + 4:]
+    assert _reason(env, a2, renamed) == "bad_signature"
+    tampered = bytearray(p)
+    tampered[10] ^= 1
+    assert _reason(env, a2, bytes(tampered)) == "bad_signature"
+    assert _reason(env, keys.agent_stats(RUN, 2), p) == "bad_signature"  # made for a2 only
+    assert _reason(env, keys.action(RUN, 2).replace(RUN, "other"), p) in (
+        "bad_signature", "wrong_key")
+    other_run = identity.generate(RUN, 4)  # same run id and UAV, another run's keys
+    assert _reason(env, a2, other_run["uav/2"].sealer(a2)(_action(2))) == "bad_signature"
+    # Every other key is signed; a signature is still good on a link key (credentials
+    # without links), and so is one read back from its credential file.
+    assert not two.sealer(keys.agent_stats(RUN, 2))(b"x").endswith(identity.LINK_MAGIC)
+    assert env.open(a2, two.seal(a2, _action(2))) == _action(2)
+    assert identity.unverified_body(p) == _action(2)
+
+
+def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    identity.make_run_credentials(run_dir, RUN, 3)
+    env = identity.load(identity.credential_path(run_dir, "env"), run=RUN)
+    one = identity.load(identity.credential_path(run_dir, "uav/1"), run=RUN)
+    sup = identity.load(identity.credential_path(run_dir, "supervisor"), run=RUN)
+    a1 = keys.action(RUN, 1)
+    assert env.open(a1, one.sealer(a1)(b"a")) == b"a"
+    assert "link_key" not in json.loads(
+        identity.credential_path(run_dir, "supervisor").read_text())
+    assert not sup.sealer(keys.config(RUN))(b"x").endswith(identity.LINK_MAGIC)
+    # A credential file of before links: no link_key; it signs, and is understood.
+    old = json.loads(identity.credential_path(run_dir, "uav/1").read_text())
+    del old["link_key"]
+    (tmp_path / "old.key").write_text(json.dumps(old))
+    legacy = identity.load(tmp_path / "old.key", run=RUN)
+    p = legacy.sealer(a1)(b"a")
+    assert p.endswith(identity.MAGIC) and env.open(a1, p) == b"a"
+    bad = dict(old, link_key="AAAA")
+    (tmp_path / "bad.key").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="link_key"):
+        identity.load(tmp_path / "bad.key")
+
+
 @pytest.mark.parametrize("key, allowed", [
     (keys.world(RUN), {"env"}),
     (keys.episode(RUN), {"env"}),

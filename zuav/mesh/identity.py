@@ -30,6 +30,21 @@ is in the key), ``"env"``, ``"supervisor"``, or a tuple of those. Keys that carr
 message kind (the queryables') have their rule in `KEY_SENDERS`. A liveliness token
 is its node's own: ``alive/env``, ``alive/supervisor``, ``alive/agent/<j>`` (UAV j).
 
+Links: the env and each agent, a MAC instead of a signature
+-------------------------------------------------------------
+The two kinds that travel between the env and one agent, each way, every tick (`Obs`
+and `Action`: `LINK_KINDS`) are authenticated by a MAC under a key only that pair
+holds, not by a signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the
+tag a keyed BLAKE2b of ``key || 0x00 || signer || body`` under the link key of the env
+and UAV j. UAV j's link key is derived from the env's link master (HMAC-SHA256 of the
+run id and j): the env holds the master, agent j its own key, the supervisor none. An
+Ed25519 check costs about 150-300 us of CPU and a keyed BLAKE2b about 3 (issue #15:
+two of every five checks of a greedy tick), and nothing is lost: a MAC under the
+pair's key is made by one of the two ends only, so UAV 2 still cannot act for UAV 3
+nor a rogue forge an Obs; only the receiver can check it, and on these keys the
+receiver is the only other end. A node without a link key (credentials from before
+this) signs, and a signature is accepted on every key.
+
 Liveliness tokens carry no payload: a node's token key ends with a proof chunk, the
 base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``).
 A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
@@ -46,7 +61,8 @@ checkpoint, UAV 2's credentials fetch only UAV 2's checkpoint, and a query seen 
 mesh cannot be asked again. (What a reply holds is still readable by whoever can read
 the link: TLS keeps the links private, deploy/.)
 
-A refusal raises `Refused` with a reason (``unsigned``, ``bad_signature``,
+A refusal raises `Refused` with a reason (``unsigned``, ``bad_signature`` (a bad MAC too),
+``not_linked`` (a MAC from a node we share no link with),
 ``wrong_sender``, ``unknown_signer``; for a query also ``stale``, ``replayed``) and the
 signer it names, which the nodes count and log like a `zuav.mesh.codec.BadMessage`.
 
@@ -60,6 +76,8 @@ one. The crypto is `cryptography`'s Ed25519 (OpenSSL): no hand-made primitive he
 from __future__ import annotations
 
 import base64
+import hashlib
+import hmac
 import json
 import os
 import struct
@@ -105,6 +123,15 @@ MAGIC = b"z1"
 SIG_LEN = 64
 TRAILER = 4 + SIG_LEN + len(MAGIC)
 """Bytes a signature adds to a payload."""
+LINK_MAGIC = b"m1"
+"""Last two bytes of a payload authenticated by a link MAC."""
+TAG_LEN = 16
+LINK_TRAILER = 4 + TAG_LEN + len(LINK_MAGIC)
+"""Bytes a link MAC adds to a payload."""
+LINK_KINDS = frozenset({"obs", "action"})
+"""Kinds that travel between the env and one agent (the UAV of the key): authenticated
+by their link's MAC."""
+LINK_KEY_LEN = 32
 FORMAT = 1
 """Version of the credential file."""
 
@@ -227,11 +254,27 @@ def sender_rule(kind: str) -> str | tuple[str, ...] | None:
     return KEY_SENDERS.get(kind)
 
 
+def link_key(master: bytes, run: str, uav: int) -> bytes:
+    """UAV `uav`'s link key with the env, from the env's link master."""
+    return hmac.digest(master, f"zuav link\0{run}\0{uav}".encode(), "sha256")
+
+
+def _tag(link: bytes, key: bytes, signer: bytes, body: bytes) -> bytes:
+    h = hashlib.blake2b(key, key=link, digest_size=TAG_LEN)
+    h.update(b"\0")
+    h.update(signer)
+    h.update(body)
+    return h.digest()
+
+
 class Identity:
-    """One node's credentials: it signs what it sends and checks what it receives."""
+    """One node's credentials: it signs what it sends and checks what it receives.
+
+    `link` is the env's link master or an agent's link key (`link_key`); None for the
+    supervisor, or credentials made before links (they sign everything)."""
 
     def __init__(self, run: str, principal: str, private: Ed25519PrivateKey,
-                 roster: Roster) -> None:
+                 roster: Roster, link: bytes | None = None) -> None:
         self.run = keys.check_run(run)
         self.principal = principal
         self.code = principal_code(principal)
@@ -243,6 +286,42 @@ class Identity:
                              "roster's key of that node")
         self._signer = struct.pack(">I", self.code)
         self._rules: dict[str, tuple[str | tuple[str, ...] | None, int | None]] = {}
+        if link is not None and (len(link) != LINK_KEY_LEN or self.code == SUPERVISOR):
+            raise InputError(f"credentials of {principal}: a link key is "
+                             f"{LINK_KEY_LEN} bytes, and the env's or an agent's only")
+        self._link = link
+        self._links: dict[int, bytes] = {}  # the link key shared with each peer code
+
+    def link_with(self, code: int) -> bytes | None:
+        """The link key this node shares with node `code`, if any: the env shares one
+        with every UAV, a UAV with the env only."""
+        got = self._links.get(code)
+        if got is None and self._link is not None:
+            if self.code == ENV and code not in (ENV, SUPERVISOR) and \
+                    self.roster.key(code) is not None:
+                got = self._links[code] = link_key(self._link, self.run, code)
+            elif self.code not in (ENV, SUPERVISOR) and code == ENV:
+                got = self._links[code] = self._link
+        return got
+
+    def sealer(self, key: str) -> Callable[[bytes], bytes]:
+        """What seals the payloads of a publisher on `key`: a link MAC for a link kind
+        between this node and its peer there (`LINK_KINDS`), else a signature."""
+        try:
+            pk = keys.parse_key(key)
+        except ValueError:
+            pk = None
+        link = None
+        if pk is not None and pk.kind in LINK_KINDS and pk.uav is not None:
+            peer = pk.uav if self.code == ENV else ENV if self.code == pk.uav else None
+            link = None if peer is None else self.link_with(peer)
+        if link is None:
+            return lambda body: self.seal(key, body)
+        kb, signer = key.encode(), self._signer
+
+        def mac(body: bytes) -> bytes:
+            return b"".join((body, signer, _tag(link, kb, signer, body), LINK_MAGIC))
+        return mac
 
     # -- sending ----------------------------------------------------------------------
     def seal(self, key: str, body: bytes) -> bytes:
@@ -293,6 +372,8 @@ class Identity:
     def _open(self, key: str, payload: bytes,
               rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
         n = len(payload)
+        if n >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
+            return self._open_link(key, payload, rule_uav)
         if n < TRAILER or payload[-2:] != MAGIC:
             raise Refused("unsigned")
         signer = int.from_bytes(payload[n - TRAILER:n - TRAILER + 4], "big")
@@ -309,6 +390,23 @@ class Identity:
                                  body)))
         except InvalidSignature:
             raise Refused("bad_signature", principal_name(signer)) from None
+        return body
+
+    def _open_link(self, key: str, payload: bytes,
+                   rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
+        n = len(payload)
+        raw_signer = payload[n - LINK_TRAILER:n - LINK_TRAILER + 4]
+        signer = int.from_bytes(raw_signer, "big")
+        rule, uav = rule_uav
+        if rule is None or not _allowed(rule, signer, uav):
+            raise Refused("wrong_sender", principal_name(signer))
+        link = self.link_with(signer)
+        if link is None:  # no link with the signer: a MAC we cannot check
+            raise Refused("not_linked", principal_name(signer))
+        body = payload[:n - LINK_TRAILER]
+        if not hmac.compare_digest(payload[n - 2 - TAG_LEN:n - 2],
+                                   _tag(link, key.encode(), raw_signer, body)):
+            raise Refused("bad_signature", principal_name(signer))
         return body
 
     def check_token(self, key: str) -> None:
@@ -334,9 +432,11 @@ class Identity:
         from cryptography.hazmat.primitives.serialization import NoEncryption, PrivateFormat
 
         raw = self._sk.private_bytes(Encoding.Raw, PrivateFormat.Raw, NoEncryption())
-        return json.dumps({"zuav_credentials": FORMAT, "run": self.run,
-                           "principal": self.principal, "private_key": _b64(raw),
-                           "roster": self.roster.to_dict()}, indent=1) + "\n"
+        d = {"zuav_credentials": FORMAT, "run": self.run, "principal": self.principal,
+             "private_key": _b64(raw), "roster": self.roster.to_dict()}
+        if self._link is not None:
+            d["link_key"] = _b64(self._link)
+        return json.dumps(d, indent=1) + "\n"
 
     def write(self, path: str | Path) -> Path:
         """Write the credential file, readable by its owner only (0600)."""
@@ -389,15 +489,16 @@ class QueryCheck:
 # -- senders' handles: what a node puts is signed on the way out -------------------
 
 class SignedPublisher:
-    """A Zenoh publisher whose `put` signs the payload for its key."""
+    """A Zenoh publisher whose `put` seals the payload for its key (`seal`: one of
+    `Identity.sealer`'s)."""
 
-    __slots__ = ("_pub", "_key", "_seal")
+    __slots__ = ("_pub", "_seal")
 
-    def __init__(self, pub: Any, key: str, seal: Callable[[str, bytes], bytes]) -> None:
-        self._pub, self._key, self._seal = pub, key, seal
+    def __init__(self, pub: Any, seal: Callable[[bytes], bytes]) -> None:
+        self._pub, self._seal = pub, seal
 
     def put(self, payload: bytes, **kw: Any) -> None:
-        self._pub.put(self._seal(self._key, payload), **kw)
+        self._pub.put(self._seal(payload), **kw)
 
     def undeclare(self) -> None:
         self._pub.undeclare()
@@ -422,8 +523,10 @@ class SignedQuery:
 
 
 def unverified_body(payload: bytes) -> bytes:
-    """A signed payload's body, its signature NOT checked: for an observer that holds
-    no credentials (a test watching a run). Nodes use `Identity.open`."""
+    """A signed (or link-authenticated) payload's body, NOT checked: for an observer
+    that holds no credentials (a test watching a run). Nodes use `Identity.open`."""
+    if len(payload) >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
+        return payload[:-LINK_TRAILER]
     if len(payload) < TRAILER or payload[-2:] != MAGIC:
         raise Refused("unsigned")
     return payload[:-TRAILER]
@@ -436,7 +539,10 @@ def generate(run: str, uavs: int) -> dict[str, Identity]:
     pub = {n: _pub_raw(k.public_key()) for n, k in sks.items()}
     roster = Roster(run, pub["env"], pub["supervisor"],
                     tuple(pub[f"uav/{j}"] for j in range(uavs)))
-    return {n: Identity(run, n, k, roster) for n, k in sks.items()}
+    master = os.urandom(LINK_KEY_LEN)
+    links = {"env": master, "supervisor": None,
+             **{f"uav/{j}": link_key(master, run, j) for j in range(uavs)}}
+    return {n: Identity(run, n, k, roster, links[n]) for n, k in sks.items()}
 
 
 def credential_path(run_dir: str | Path, principal: str) -> Path:
@@ -489,7 +595,9 @@ def load(path: str | Path, *, run: str | None = None,
         raise InputError(f"{what}: {e}") from None
     sk = Ed25519PrivateKey.from_private_bytes(_unb64(d.get("private_key"),
                                                      f"{what}: private_key", 32))
-    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what))
+    link = None if d.get("link_key") is None else _unb64(d["link_key"], f"{what}: link_key",
+                                                         LINK_KEY_LEN)
+    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what), link)
 
 
 def principals(uavs: int) -> Iterable[str]:

@@ -308,10 +308,13 @@ class Node:
             self.identity.token_key(key)))
 
     def publisher(self, key: str) -> Any:
-        """A DROP publisher on `key` whose payloads are signed."""
+        """A DROP publisher on `key` whose payloads are sealed (signed, or for a link
+        kind a MAC: `Identity.sealer`)."""
         assert self.session is not None
+        assert self.identity is not None
         return self._keep(SignedPublisher(self.session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.DROP), key, self.seal))
+            key, congestion_control=zenoh.CongestionControl.DROP),
+            self.identity.sealer(key)))
 
     # -- the loop ----------------------------------------------------------------------
     def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None) -> bool:
