@@ -429,6 +429,7 @@ def traffic_per_tick(stats: list[dict], ticks: int, steps: int) -> dict[str, flo
 
     return {"msgs_sent": mean(lambda x: x["beacons_sent"] + x["shares_sent"] + steps),
             "msgs_received": mean(lambda x: x["beacons_received"] + x["beacons_fetched"]
+                                  + x.get("beacons_unaddressed", 0)
                                   + x["shares_received"] + ticks),
             "bytes_sent": mean(lambda x: x["bytes_sent"]),
             "bytes_received": mean(lambda x: x["bytes_received"])}

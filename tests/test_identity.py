@@ -117,6 +117,37 @@ def test_obs_and_actions_are_authenticated_by_their_link_and_no_one_else() -> No
     assert identity.unverified_body(p) == _action(2)
 
 
+def test_a_beacon_carries_a_mac_for_each_uav_that_waits_for_it_only() -> None:
+    one, two, three, env = CREDS["uav/1"], CREDS["uav/2"], CREDS["uav/3"], CREDS["env"]
+    b1 = keys.beacon(RUN, 0, 0, 1)
+    body = b"beacon of 1"
+    p = one.seal_to(b1, body, [2, 3])
+    assert p.endswith(identity.TAGS_MAGIC)
+    assert len(p) == len(body) + 4 + 2 * 20 + 4
+    assert two.open(b1, p) == body and three.open(b1, p) == body
+    assert identity.unverified_body(p) == body
+    # Not among the receivers: cannot check it, and says so (nodes ignore it).
+    assert _reason(CREDS["uav/0"], b1, one.seal_to(b1, body, [2])) == identity.NOT_ADDRESSED
+    assert _reason(env, b1, p) == identity.NOT_ADDRESSED
+    # UAV 2 holds its pair key with 1, but cannot make 1's beacon for UAV 3 (the 1-3 key
+    # is theirs), nor sign as 1 (its MACs name 2, and 2 may not send on 1's key).
+    forged = two.seal_to(b1, body, [3])
+    assert _reason(three, b1, forged) == "wrong_sender"
+    n = len(forged)
+    renamed = forged[:n - 28] + (1).to_bytes(4, "big") + forged[n - 24:]
+    assert _reason(three, b1, renamed) == "bad_signature"
+    tampered = bytearray(p)
+    tampered[3] ^= 1
+    assert _reason(two, b1, bytes(tampered)) == "bad_signature"
+    assert _reason(two, keys.beacon(RUN, 0, 1, 1), p) == "bad_signature"  # made for b1
+    assert _reason(two, b1, b"x" * 6 + (500).to_bytes(2, "big") + identity.TAGS_MAGIC) \
+        == "unsigned"  # more entries than bytes
+    # No pair keys (credentials of before): signed, and understood by everyone.
+    legacy = identity.Identity(RUN, "uav/1", one._sk, one.roster)
+    signed = legacy.seal_to(b1, body, [2])
+    assert signed.endswith(identity.MAGIC) and CREDS["uav/0"].open(b1, signed) == body
+
+
 def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     run_dir.mkdir()
@@ -136,6 +167,10 @@ def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path
     legacy = identity.load(tmp_path / "old.key", run=RUN)
     p = legacy.sealer(a1)(b"a")
     assert p.endswith(identity.MAGIC) and env.open(a1, p) == b"a"
+    assert len(old["pair_keys"]) == 3 and old["pair_keys"][1] is None
+    two = identity.load(identity.credential_path(run_dir, "uav/2"), run=RUN)
+    b1 = keys.beacon(RUN, 0, 0, 1)
+    assert two.open(b1, one.seal_to(b1, b"b", [0, 2])) == b"b"  # pair keys read back
     bad = dict(old, link_key="AAAA")
     (tmp_path / "bad.key").write_text(json.dumps(bad))
     with pytest.raises(InputError, match="link_key"):

@@ -64,7 +64,8 @@ def per_agent_per_tick(stats: list[dict]) -> dict[str, float]:
     n = len(stats)
     return {
         "msgs_sent": sum(s["beacons_sent"] + STEPS for s in stats) / n / ticks,
-        "msgs_received": sum(s["beacons_received"] + s["beacons_fetched"] + ticks
+        "msgs_received": sum(s["beacons_received"] + s["beacons_fetched"]
+                             + s["beacons_unaddressed"] + ticks
                              for s in stats) / n / ticks,
         "bytes_sent": sum(s["bytes_sent"] for s in stats) / n / ticks,
         "bytes_received": sum(s["bytes_received"] for s in stats) / n / ticks,

@@ -53,7 +53,9 @@ def test_up_writes_the_same_episodes_as_sim(tmp_path: Path, up_runs) -> None:
     assert all(s["stats"]["updates"] > 0 for s in stats)
     assert all(s["stats"]["beacon_timeouts"] == 0 for s in stats)
     # Each agent heard its neighbours: all four are within range of each other.
-    assert all(s["stats"]["beacons_received"] >= 30 * 3 for s in stats)
+    # (Delivered: those out of reach at a tick carry no MAC for it, and are not heard.)
+    assert all(s["stats"]["beacons_received"] + s["stats"]["beacons_unaddressed"] >= 30 * 3
+               for s in stats)
 
 
 def spread_fleet(n_side: int, spacing: float) -> list[str]:
@@ -89,15 +91,18 @@ def test_beacon_traffic_per_agent_does_not_grow_with_the_fleet(tmp_path: Path, u
 def test_neighbours_in_adjacent_cells_are_heard(tmp_path: Path, up_runs) -> None:
     # The same grid 900 m apart: cells 0 and 1, so each agent's 3 x 3 block holds the
     # other three. The two at 900 m are in range: their beacons are waited for, every
-    # tick (21 ticks). The diagonal one, 1273 m away, is out of range and not waited
-    # for; its beacon of the last tick may come after the agent's statistics left.
+    # tick (21 ticks), and carry a MAC for this agent. The diagonal one, 1273 m away, is
+    # out of range and not waited for: delivered, but with no MAC for us (unaddressed),
+    # and its beacon of the last tick may come after the agent's statistics left.
     run = up_runs(tmp_path / "near", *spread_fleet(2, 900.0))
     rc, _, err = run.wait(timeout=240)
     assert rc == 0, err[-3000:]
     stats = records(tmp_path / "near" / "recording.mcap", "/stats")
     assert len(stats) == 4
     for s in stats:
-        assert 3 * 21 - 1 <= s["stats"]["beacons_received"] <= 3 * 21, s
+        st = s["stats"]
+        assert 2 * 21 - 1 <= st["beacons_received"] <= 2 * 21, s
+        assert 21 - 1 <= st["beacons_unaddressed"] <= 21, s
         assert s["stats"]["beacon_timeouts"] == 0
 
 

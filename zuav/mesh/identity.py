@@ -45,6 +45,20 @@ nor a rogue forge an Obs; only the receiver can check it, and on these keys the
 receiver is the only other end. A node without a link key (credentials from before
 this) signs, and a signature is accepted on every key.
 
+Beacons: a MAC for each neighbour that waits for it
+----------------------------------------------------
+A beacon (`PEER_KINDS`) has one sender and a few receivers, the UAVs its Obs says it is
+waited for by (`Obs.expect` is symmetric): ``body || signer (4 bytes) || m entries of
+(receiver id (4 bytes) || tag (16 bytes)) || m (2 bytes) || b"t1"``, each tag a keyed
+BLAKE2b, under the pair key of the sender and that receiver, of the BLAKE2b digest of
+``key || 0x00 || signer || body``. The pair keys are dealt when the run's credentials
+are made (HMAC-SHA256 of a master that is then thrown away): agent j's file holds its
+key with every other UAV, and no one holds another pair's. A receiver not among the m
+(a UAV in the sender's 3 x 3 cells but out of reach, or quiet) cannot check it: the
+refusal is ``not_addressed``, which a node ignores rather than counts, and a beacon it
+waits for and cannot check it fetches from the sender's ``latest`` queryable, whose
+replies are signed.
+
 Liveliness tokens carry no payload: a node's token key ends with a proof chunk, the
 base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``).
 A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
@@ -132,6 +146,14 @@ LINK_KINDS = frozenset({"obs", "action"})
 """Kinds that travel between the env and one agent (the UAV of the key): authenticated
 by their link's MAC."""
 LINK_KEY_LEN = 32
+TAGS_MAGIC = b"t1"
+"""Last two bytes of a payload with one MAC per receiver (a beacon)."""
+PEER_KINDS = frozenset({"beacon"})
+"""Kinds sent to the few UAVs that wait for them: a MAC for each (`Identity.seal_to`)."""
+MAX_RECEIVERS = 4096
+NOT_ADDRESSED = "not_addressed"
+"""The refusal of a payload with per-receiver MACs, none of them for this node: not a
+bad message (it was meant for others), so nodes ignore it rather than count it."""
 FORMAT = 1
 """Version of the credential file."""
 
@@ -259,6 +281,20 @@ def link_key(master: bytes, run: str, uav: int) -> bytes:
     return hmac.digest(master, f"zuav link\0{run}\0{uav}".encode(), "sha256")
 
 
+def pair_key(master: bytes, run: str, a: int, b: int) -> bytes:
+    """The pair key of UAVs a and b (either order), from the dealer's master."""
+    lo, hi = min(a, b), max(a, b)
+    return hmac.digest(master, f"zuav pair\0{run}\0{lo}\0{hi}".encode(), "sha256")
+
+
+def _digest(key: bytes, signer: bytes, body: bytes) -> bytes:
+    h = hashlib.blake2b(key, digest_size=32)
+    h.update(b"\0")
+    h.update(signer)
+    h.update(body)
+    return h.digest()
+
+
 def _tag(link: bytes, key: bytes, signer: bytes, body: bytes) -> bytes:
     h = hashlib.blake2b(key, key=link, digest_size=TAG_LEN)
     h.update(b"\0")
@@ -270,11 +306,13 @@ def _tag(link: bytes, key: bytes, signer: bytes, body: bytes) -> bytes:
 class Identity:
     """One node's credentials: it signs what it sends and checks what it receives.
 
-    `link` is the env's link master or an agent's link key (`link_key`); None for the
-    supervisor, or credentials made before links (they sign everything)."""
+    `link` is the env's link master or an agent's link key (`link_key`); `peers`, an
+    agent's pair key with each UAV (None at its own index). Both None for the
+    supervisor, or credentials made before them (they sign everything)."""
 
     def __init__(self, run: str, principal: str, private: Ed25519PrivateKey,
-                 roster: Roster, link: bytes | None = None) -> None:
+                 roster: Roster, link: bytes | None = None,
+                 peers: tuple[bytes | None, ...] | None = None) -> None:
         self.run = keys.check_run(run)
         self.principal = principal
         self.code = principal_code(principal)
@@ -291,6 +329,40 @@ class Identity:
                              f"{LINK_KEY_LEN} bytes, and the env's or an agent's only")
         self._link = link
         self._links: dict[int, bytes] = {}  # the link key shared with each peer code
+        if peers is not None and (self.code in (ENV, SUPERVISOR) or len(peers) != len(
+                roster.uavs) or peers[self.code] is not None or any(
+                k is not None and len(k) != LINK_KEY_LEN
+                for j, k in enumerate(peers) if j != self.code)):
+            raise InputError(f"credentials of {principal}: pair keys are an agent's, one "
+                             f"of {LINK_KEY_LEN} bytes per other UAV of the run")
+        self._peers = peers
+        self._tag_entries: dict[int, bytes] = {}
+
+    def seal_to(self, key: str, body: bytes, receivers: Iterable[int]) -> bytes:
+        """`body` for `key` with a MAC for each of `receivers` (UAV ids: those that wait
+        for it), for a kind of `PEER_KINDS`; signed if this node holds no pair keys."""
+        peers = self._peers
+        if peers is None:
+            return self.seal(key, body)
+        signer = self._signer
+        d = _digest(key.encode(), signer, body)
+        parts = [body, signer]
+        m = 0
+        for r in receivers:
+            k = peers[r] if 0 <= r < len(peers) else None
+            if k is None:
+                continue
+            rid = self._tag_entries.get(r)
+            if rid is None:
+                rid = self._tag_entries[r] = struct.pack(">I", r)
+            parts.append(rid)
+            parts.append(hashlib.blake2b(d, key=k, digest_size=TAG_LEN).digest())
+            m += 1
+        if m > MAX_RECEIVERS:
+            raise ValueError(f"at most {MAX_RECEIVERS} receivers")
+        parts.append(struct.pack(">H", m))
+        parts.append(TAGS_MAGIC)
+        return b"".join(parts)
 
     def link_with(self, code: int) -> bytes | None:
         """The link key this node shares with node `code`, if any: the env shares one
@@ -374,6 +446,8 @@ class Identity:
         n = len(payload)
         if n >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
             return self._open_link(key, payload, rule_uav)
+        if n >= 8 and payload[-2:] == TAGS_MAGIC:
+            return self._open_tags(key, payload, rule_uav)
         if n < TRAILER or payload[-2:] != MAGIC:
             raise Refused("unsigned")
         signer = int.from_bytes(payload[n - TRAILER:n - TRAILER + 4], "big")
@@ -409,6 +483,37 @@ class Identity:
             raise Refused("bad_signature", principal_name(signer))
         return body
 
+    def _open_tags(self, key: str, payload: bytes,
+                   rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
+        n = len(payload)
+        m = int.from_bytes(payload[n - 4:n - 2], "big")
+        start = n - 4 - 20 * m  # the entries
+        if m > MAX_RECEIVERS or start < 4:
+            raise Refused("unsigned")
+        raw_signer = payload[start - 4:start]
+        signer = int.from_bytes(raw_signer, "big")
+        rule, uav = rule_uav
+        if rule is None or not _allowed(rule, signer, uav):
+            raise Refused("wrong_sender", principal_name(signer))
+        me = self._signer
+        tag = None
+        for i in range(start, n - 4, 20):
+            if payload[i:i + 4] == me:
+                tag = payload[i + 4:i + 20]
+                break
+        if tag is None:
+            raise Refused(NOT_ADDRESSED, principal_name(signer))
+        peers = self._peers
+        k = peers[signer] if peers is not None and signer < len(peers) else None
+        if k is None:
+            raise Refused("not_linked", principal_name(signer))
+        body = payload[:start - 4]
+        want = hashlib.blake2b(_digest(key.encode(), raw_signer, body), key=k,
+                               digest_size=TAG_LEN).digest()
+        if not hmac.compare_digest(tag, want):
+            raise Refused("bad_signature", principal_name(signer))
+        return body
+
     def check_token(self, key: str) -> None:
         """A liveliness token key's proof is its node's; `Refused` otherwise."""
         try:
@@ -436,6 +541,8 @@ class Identity:
              "private_key": _b64(raw), "roster": self.roster.to_dict()}
         if self._link is not None:
             d["link_key"] = _b64(self._link)
+        if self._peers is not None:
+            d["pair_keys"] = [None if k is None else _b64(k) for k in self._peers]
         return json.dumps(d, indent=1) + "\n"
 
     def write(self, path: str | Path) -> Path:
@@ -492,13 +599,19 @@ class SignedPublisher:
     """A Zenoh publisher whose `put` seals the payload for its key (`seal`: one of
     `Identity.sealer`'s)."""
 
-    __slots__ = ("_pub", "_seal")
+    __slots__ = ("_pub", "_seal", "_seal_to")
 
-    def __init__(self, pub: Any, seal: Callable[[bytes], bytes]) -> None:
-        self._pub, self._seal = pub, seal
+    def __init__(self, pub: Any, seal: Callable[[bytes], bytes],
+                 seal_to: Callable[[bytes, Iterable[int]], bytes] | None = None) -> None:
+        self._pub, self._seal, self._seal_to = pub, seal, seal_to
 
     def put(self, payload: bytes, **kw: Any) -> None:
         self._pub.put(self._seal(payload), **kw)
+
+    def put_to(self, payload: bytes, receivers: Iterable[int], **kw: Any) -> None:
+        """Put `payload` with a MAC for each of `receivers` (`Identity.seal_to`)."""
+        assert self._seal_to is not None
+        self._pub.put(self._seal_to(payload, receivers), **kw)
 
     def undeclare(self) -> None:
         self._pub.undeclare()
@@ -527,6 +640,10 @@ def unverified_body(payload: bytes) -> bytes:
     that holds no credentials (a test watching a run). Nodes use `Identity.open`."""
     if len(payload) >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
         return payload[:-LINK_TRAILER]
+    if len(payload) >= 8 and payload[-2:] == TAGS_MAGIC:
+        m = int.from_bytes(payload[-4:-2], "big")
+        if len(payload) >= 8 + 20 * m:
+            return payload[:len(payload) - 8 - 20 * m]
     if len(payload) < TRAILER or payload[-2:] != MAGIC:
         raise Refused("unsigned")
     return payload[:-TRAILER]
@@ -542,7 +659,16 @@ def generate(run: str, uavs: int) -> dict[str, Identity]:
     master = os.urandom(LINK_KEY_LEN)
     links = {"env": master, "supervisor": None,
              **{f"uav/{j}": link_key(master, run, j) for j in range(uavs)}}
-    return {n: Identity(run, n, k, roster, links[n]) for n, k in sks.items()}
+    dealer = os.urandom(LINK_KEY_LEN)  # the pairs' master: used here, kept nowhere
+    pairs: dict[tuple[int, int], bytes] = {}
+    for a in range(uavs):
+        for b in range(a + 1, uavs):
+            pairs[a, b] = pair_key(dealer, run, a, b)
+    peers: dict[str, tuple[bytes | None, ...] | None] = {"env": None, "supervisor": None}
+    for j in range(uavs):
+        peers[f"uav/{j}"] = tuple(None if k == j else pairs[min(j, k), max(j, k)]
+                                  for k in range(uavs))
+    return {n: Identity(run, n, k, roster, links[n], peers[n]) for n, k in sks.items()}
 
 
 def credential_path(run_dir: str | Path, principal: str) -> Path:
@@ -597,7 +723,13 @@ def load(path: str | Path, *, run: str | None = None,
                                                      f"{what}: private_key", 32))
     link = None if d.get("link_key") is None else _unb64(d["link_key"], f"{what}: link_key",
                                                          LINK_KEY_LEN)
-    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what), link)
+    peers = d.get("pair_keys")
+    if peers is not None:
+        if not isinstance(peers, list):
+            raise InputError(f"{what}: pair_keys is not a list")
+        peers = tuple(None if k is None else _unb64(k, f"{what}: pair_keys[{j}]",
+                                                    LINK_KEY_LEN) for j, k in enumerate(peers))
+    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what), link, peers)
 
 
 def principals(uavs: int) -> Iterable[str]:

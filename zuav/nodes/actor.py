@@ -39,7 +39,14 @@ import zenoh
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
-from zuav.mesh.identity import Identity, QueryCheck, Refused, SignedPublisher, SignedQuery
+from zuav.mesh.identity import (
+    NOT_ADDRESSED,
+    Identity,
+    QueryCheck,
+    Refused,
+    SignedPublisher,
+    SignedQuery,
+)
 from zuav.mesh.session import close_session
 from zuav.nodes.inbox import Inbox, payload_size
 
@@ -311,10 +318,11 @@ class Node:
         """A DROP publisher on `key` whose payloads are sealed (signed, or for a link
         kind a MAC: `Identity.sealer`)."""
         assert self.session is not None
-        assert self.identity is not None
+        ident = self.identity
+        assert ident is not None
         return self._keep(SignedPublisher(self.session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.DROP),
-            self.identity.sealer(key)))
+            ident.sealer(key), lambda body, to: ident.seal_to(key, body, to)))
 
     # -- the loop ----------------------------------------------------------------------
     def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None) -> bool:
@@ -402,7 +410,10 @@ class Node:
             body = self.identity.open(key, payload.to_bytes())
             msg = codec.decode(body, expect, key, run=self.run, **checks)
         except Refused as e:
-            self.drops.drop(expect.KIND, e.reason, key, sender=e.signer)
+            if e.reason == NOT_ADDRESSED:  # meant for other receivers: not a bad message
+                self.on_unaddressed(expect.KIND, len(payload))
+            else:
+                self.drops.drop(expect.KIND, e.reason, key, sender=e.signer)
             return None
         except codec.BadMessage as e:
             self.drops.drop(expect.KIND, e.reason, key)
@@ -412,6 +423,11 @@ class Node:
             self.drops.drop(expect.KIND, why, key)
             return None
         return msg
+
+    def on_unaddressed(self, kind: str, size: int) -> None:
+        """A `kind` message of `size` bytes with a MAC for other receivers only (a
+        beacon of a UAV out of reach): ignored; a node that counts its traffic counts it
+        here."""
 
     def absurd(self, msg: Any) -> str | None:
         """Why a valid message cannot belong to this run (an episode past the run's

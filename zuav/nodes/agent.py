@@ -436,7 +436,9 @@ class AgentNode(Node):
             self.cell_subs[cell] = self.subscribe_direct(
                 keys.beacon_cell(self.run, *cell), self.on_beacon)
 
-    def send_beacon(self, b: ModelBeacon, episode: int) -> None:
+    def send_beacon(self, b: ModelBeacon, episode: int, to: list[int]) -> None:
+        """Publish our beacon in the cell of our position, with a MAC for each UAV that
+        waits for it (`to`: the Obs's `expect`, which is symmetric)."""
         cell = keys.cell_of(b.x, b.y, self.cell_size)
         pub = self.beacon_pubs.get(cell)
         if pub is None:
@@ -446,7 +448,7 @@ class AgentNode(Node):
             pub = self.beacon_pubs[cell] = self.publisher(keys.beacon(self.run, *cell, self.uav))
         payload = encode(wire.beacon_message(b, self.run, episode))
         self.latest_payload = payload
-        pub.put(payload)
+        pub.put_to(payload, to)
         self.count(bytes_sent=len(payload), beacons_sent=1)
 
     def send_share(self, sh: Shared, episode: int) -> None:
@@ -483,7 +485,7 @@ class AgentNode(Node):
         beacon = agent.beacon(local)
         tick = (obs.episode, obs.tick)
         if beacon is not None:
-            self.send_beacon(beacon, obs.episode)
+            self.send_beacon(beacon, obs.episode, obs.expect)
             # A beacon the (chaos) link loses is neither heard nor waited for.
             heard = self.wait_peers("beacons", tick, {
                 k for k in obs.expect if not self.link_drops(k, obs.episode, obs.tick)})
@@ -591,5 +593,11 @@ class AgentNode(Node):
         """Per-episode counters (what AgentStats reports)."""
         self.traffic = {"bytes_sent": 0, "bytes_received": 0, "beacons_sent": 0,
                         "beacons_received": 0, "beacons_fetched": 0, "beacons_dropped": 0,
-                        "beacon_timeouts": 0, "shares_sent": 0, "shares_received": 0}
+                        "beacon_timeouts": 0, "shares_sent": 0, "shares_received": 0,
+                        "beacons_unaddressed": 0}
+
+    def on_unaddressed(self, kind: str, size: int) -> None:
+        """A beacon for others only (a UAV in our cells but out of reach): counted in
+        the traffic, not heard."""
+        self.count(beacons_unaddressed=1, bytes_received=size)
 
