@@ -91,7 +91,16 @@ def test_obs_and_actions_are_authenticated_by_their_link_and_no_one_else() -> No
     # Only the two ends of the link hold its key: a third node can check neither way
     # (UAV 3 checks with its own link to the env, which is not 2's).
     assert _reason(three, o2, obs) == "bad_signature"
-    assert _reason(sup, a2, p) == "not_linked"
+    assert _reason(sup, a2, p) == "not_linked"  # the supervisor links with the env only
+    # The world state: the env's link with the supervisor; no agent can check it, and
+    # no agent can make one (only the env may send on that key).
+    w = keys.world(RUN)
+    world = env.sealer(w)(b"world")
+    assert world.endswith(identity.LINK_MAGIC) and sup.open(w, world) == b"world"
+    assert _reason(two, w, world) == "bad_signature"
+    assert _reason(sup, w, two.sealer(w)(b"world")) == "wrong_sender"
+    assert _reason(CREDS["uav/0"], a2, p) == "not_linked"  # UAVs link with the env only
+    assert _reason(identity.generate(RUN, 4)["supervisor"], w, world) == "bad_signature"
     # UAV 3 cannot act for UAV 2 with its own link, nor replay 2's action on its key.
     forged = three.sealer(keys.action(RUN, 3))(_action(2))
     assert _reason(env, a2, forged) == "wrong_sender"
@@ -157,8 +166,8 @@ def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path
     sup = identity.load(identity.credential_path(run_dir, "supervisor"), run=RUN)
     a1 = keys.action(RUN, 1)
     assert env.open(a1, one.sealer(a1)(b"a")) == b"a"
-    assert "link_key" not in json.loads(
-        identity.credential_path(run_dir, "supervisor").read_text())
+    w = keys.world(RUN)
+    assert sup.open(w, env.sealer(w)(b"world")) == b"world"  # the env-supervisor link
     assert not sup.sealer(keys.config(RUN))(b"x").endswith(identity.LINK_MAGIC)
     # A credential file of before links: no link_key; it signs, and is understood.
     old = json.loads(identity.credential_path(run_dir, "uav/1").read_text())

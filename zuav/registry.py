@@ -51,6 +51,10 @@ class Approach:
     """When its agent imports torch: ``"always"``, ``"learning"`` (with learning off it
     flies a numpy network: the DQN agents) or ``"never"``. An agent process that needs
     no torch is started without it (`zuav agent --no-torch`: some 200 MB less each)."""
+    shares: bool = False
+    """Its agents share with the whole fleet each tick (`Agent.shares`: MADDPG's
+    centralised critic): the env then names every live UAV in each Obs (`Obs.live`),
+    which grows with the fleet, and only then (the env never imports an agent class)."""
 
     def agent_class(self) -> Any:
         return resolve(self.agent)
@@ -83,14 +87,15 @@ TORCH_USES = ("always", "learning", "never")
 
 
 def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = False,
-                      torch: str = "always") -> Approach:
+                      torch: str = "always", shares: bool = False) -> Approach:
     """Add an approach (ValueError if the name is taken). `torch`: see `Approach.torch`
-    (a plugin that says nothing is assumed to need torch)."""
+    (a plugin that says nothing is assumed to need torch); `shares`: `Approach.shares`
+    (an agent that shares where its approach does not say so refuses to start)."""
     if name in APPROACHES:
         raise ValueError(f"approach {name!r} is already registered")
     if torch not in TORCH_USES:
         raise ValueError(f"torch must be one of {', '.join(TORCH_USES)}, not {torch!r}")
-    APPROACHES[name] = entry = Approach(name, label, agent, goal, torch)
+    APPROACHES[name] = entry = Approach(name, label, agent, goal, torch, shares)
     return entry
 
 
@@ -148,7 +153,7 @@ register_approach("dacemad", "DACEMAD-DDQN", "zuav.agents.dacemad:DacemadAgent",
                   torch="learning")
 register_approach("cmad", "CMAD-DDQN", "zuav.agents.cmad:CmadAgent", torch="learning")
 register_approach("mad", "MAD-DDQN", "zuav.agents.mad:MadAgent", torch="learning")
-register_approach("maddpg", "MADDPG", "zuav.agents.maddpg:MaddpgAgent")
+register_approach("maddpg", "MADDPG", "zuav.agents.maddpg:MaddpgAgent", shares=True)
 register_approach("hover", "hover", "zuav.agents.hover:HoverAgent", torch="never")
 register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="never")
 

@@ -33,12 +33,13 @@ is its node's own: ``alive/env``, ``alive/supervisor``, ``alive/agent/<j>`` (UAV
 
 Links: the env and each agent, a MAC instead of a signature
 -------------------------------------------------------------
-The two kinds that travel between the env and one agent, each way, every tick (`Obs`
-and `Action`: `LINK_KINDS`) are authenticated by a MAC under a key only that pair
-holds, not by a signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the
+The kinds that travel every tick on one of the env's links, each way (`Obs` and
+`Action` between the env and one agent, `WorldState` from the env to the supervisor:
+`LINK_KINDS`) are authenticated by a MAC under a key only that pair holds, not by a
+signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the
 tag a keyed BLAKE2b of ``key || 0x00 || signer || body`` under the link key of the env
-and UAV j. UAV j's link key is derived from the env's link master (HMAC-SHA256 of the
-run id and j): the env holds the master, agent j its own key, the supervisor none. An
+and its peer. A peer's link key is derived from the env's link master (HMAC-SHA256 of
+the run id and the peer's name): the env holds the master, every other node its own key. An
 Ed25519 check costs about 150-300 us of CPU and a keyed BLAKE2b about 3 (issue #15:
 two of every five checks of a greedy tick), and nothing is lost: a MAC under the
 pair's key is made by one of the two ends only, so UAV 2 still cannot act for UAV 3
@@ -143,9 +144,10 @@ LINK_MAGIC = b"m1"
 TAG_LEN = 16
 LINK_TRAILER = 4 + TAG_LEN + len(LINK_MAGIC)
 """Bytes a link MAC adds to a payload."""
-LINK_KINDS = frozenset({"obs", "action"})
-"""Kinds that travel between the env and one agent (the UAV of the key): authenticated
-by their link's MAC."""
+LINK_KINDS: dict[str, str] = {"obs": "uav", "action": "uav", "world": "supervisor"}
+"""Kinds that travel on one link of the env, each with the env's peer there: the UAV of
+the key (an Obs, an action) or the supervisor (the world state). Authenticated by that
+link's MAC."""
 LINK_KEY_LEN = 32
 TAGS_MAGIC = b"t1"
 """Last two bytes of a payload with one MAC per receiver (a beacon)."""
@@ -277,9 +279,11 @@ def sender_rule(kind: str) -> str | tuple[str, ...] | None:
     return KEY_SENDERS.get(kind)
 
 
-def link_key(master: bytes, run: str, uav: int) -> bytes:
-    """UAV `uav`'s link key with the env, from the env's link master."""
-    return hmac.digest(master, f"zuav link\0{run}\0{uav}".encode(), "sha256")
+def link_key(master: bytes, run: str, peer: int) -> bytes:
+    """The link key of the env and node `peer` (a UAV id or `SUPERVISOR`), from the
+    env's link master."""
+    return hmac.digest(master, f"zuav link\0{run}\0{principal_name(peer)}".encode(),
+                       "sha256")
 
 
 def pair_key(master: bytes, run: str, a: int, b: int) -> bytes:
@@ -325,9 +329,9 @@ class Identity:
                              "roster's key of that node")
         self._signer = struct.pack(">I", self.code)
         self._rules: dict[str, tuple[str | tuple[str, ...] | None, int | None]] = {}
-        if link is not None and (len(link) != LINK_KEY_LEN or self.code == SUPERVISOR):
+        if link is not None and len(link) != LINK_KEY_LEN:
             raise InputError(f"credentials of {principal}: a link key is "
-                             f"{LINK_KEY_LEN} bytes, and the env's or an agent's only")
+                             f"{LINK_KEY_LEN} bytes")
         self._link = link
         self._links: dict[int, bytes] = {}  # the link key shared with each peer code
         if peers is not None and (self.code in (ENV, SUPERVISOR) or len(peers) != len(
@@ -367,13 +371,12 @@ class Identity:
 
     def link_with(self, code: int) -> bytes | None:
         """The link key this node shares with node `code`, if any: the env shares one
-        with every UAV, a UAV with the env only."""
+        with every UAV and the supervisor, the others with the env only."""
         got = self._links.get(code)
         if got is None and self._link is not None:
-            if self.code == ENV and code not in (ENV, SUPERVISOR) and \
-                    self.roster.key(code) is not None:
+            if self.code == ENV and code != ENV and self.roster.key(code) is not None:
                 got = self._links[code] = link_key(self._link, self.run, code)
-            elif self.code not in (ENV, SUPERVISOR) and code == ENV:
+            elif self.code != ENV and code == ENV:
                 got = self._links[code] = self._link
         return got
 
@@ -385,9 +388,14 @@ class Identity:
         except ValueError:
             pk = None
         link = None
-        if pk is not None and pk.kind in LINK_KINDS and pk.uav is not None:
+        side = None if pk is None else LINK_KINDS.get(pk.kind)
+        peer: int | None = None
+        if side == "uav" and pk is not None and pk.uav is not None:
             peer = pk.uav if self.code == ENV else ENV if self.code == pk.uav else None
-            link = None if peer is None else self.link_with(peer)
+        elif side == "supervisor" and self.code == ENV:
+            peer = SUPERVISOR
+        if peer is not None:
+            link = self.link_with(peer)
         if link is None:
             return lambda body: self.seal(key, body)
         kb, signer = key.encode(), self._signer
@@ -658,7 +666,7 @@ def generate(run: str, uavs: int) -> dict[str, Identity]:
     roster = Roster(run, pub["env"], pub["supervisor"],
                     tuple(pub[f"uav/{j}"] for j in range(uavs)))
     master = os.urandom(LINK_KEY_LEN)
-    links = {"env": master, "supervisor": None,
+    links = {"env": master, "supervisor": link_key(master, run, SUPERVISOR),
              **{f"uav/{j}": link_key(master, run, j) for j in range(uavs)}}
     dealer = os.urandom(LINK_KEY_LEN)  # the pairs' master: used here, kept nowhere
     pairs: dict[tuple[int, int], bytes] = {}

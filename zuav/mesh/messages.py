@@ -263,7 +263,8 @@ class Obs(UavTick):
     """Jain's index of the users' coverage so far in the episode, in [0, 1]."""
     live: list[int] = natlist()
     """Every live UAV but the receiver (distinct ids): whose `Share` of this tick an agent
-    of a centralised-critic approach waits for."""
+    of a centralised-critic approach waits for; empty unless the run's approach shares
+    (`Approach.shares`: the list grows with the fleet)."""
 
 
 @message("uav", sender="uav", record=True)

@@ -314,14 +314,16 @@ class Node:
         return self._keep(self.session.liveliness().declare_token(
             self.identity.token_key(key)))
 
-    def publisher(self, key: str) -> Any:
+    def publisher(self, key: str, remote_only: bool = False) -> Any:
         """A DROP publisher on `key` whose payloads are sealed (signed, or for a link
-        kind a MAC: `Identity.sealer`)."""
+        kind a MAC: `Identity.sealer`); with `remote_only`, never delivered to this
+        node's own subscriptions (an agent's beacon, in its own cell)."""
         assert self.session is not None
         ident = self.identity
         assert ident is not None
+        where = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         return self._keep(SignedPublisher(self.session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.DROP),
+            key, congestion_control=zenoh.CongestionControl.DROP, allowed_destination=where),
             ident.sealer(key), lambda body, to: ident.seal_to(key, body, to)))
 
     # -- the loop ----------------------------------------------------------------------

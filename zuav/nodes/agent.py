@@ -164,6 +164,10 @@ class AgentNode(Node):
                             f"learning {'on' if s.run.learn else 'off'}): start `zuav agent` "
                             "without --no-torch")
         self.agent = make_agent(s, self.uav)
+        if self.agent.shares and not APPROACHES[s.run.approach].shares:
+            raise ZuavError(f"approach {s.run.approach}'s agents share (Agent.shares) but "
+                            "its registration does not say so: register_approach(..., "
+                            "shares=True), or the env names no UAV to wait for")
         set_torch_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
@@ -218,7 +222,7 @@ class AgentNode(Node):
     def on_beacon(self, sample: Any) -> None:
         """On Zenoh's thread."""
         if str(sample.key_expr).endswith(self.own_key_end):
-            return  # its own beacon, back from its own cell
+            return  # its own beacon (its publisher does not deliver to its own session)
         b = self.decode(sample, Beacon, cell_size=self.cell_size)
         if b is None:
             return
@@ -445,7 +449,8 @@ class AgentNode(Node):
             for old in list(self.beacon_pubs):
                 self._handles.remove(self.beacon_pubs[old])
                 self.beacon_pubs.pop(old).undeclare()
-            pub = self.beacon_pubs[cell] = self.publisher(keys.beacon(self.run, *cell, self.uav))
+            pub = self.beacon_pubs[cell] = self.publisher(
+                keys.beacon(self.run, *cell, self.uav), remote_only=True)
         payload = encode(wire.beacon_message(b, self.run, episode))
         self.latest_payload = payload
         pub.put_to(payload, to)

@@ -41,6 +41,7 @@ from zuav.model.neighbours import beacon_reach
 from zuav.model.world import Tick, World
 from zuav.nodes import wire
 from zuav.nodes.actor import Node
+from zuav.registry import APPROACHES
 from zuav.scenarios import build_user_source
 
 log = logging.getLogger("zuav.env")
@@ -81,6 +82,7 @@ class EnvNode(Node):
         self.n = s.world.uavs
         self.expect_range = beacon_reach(s.neighbours.comm_range, s.world.step_size)
         self.deadline_s = s.mesh.deadline_ms / 1000.0
+        self.names_live = APPROACHES[s.run.approach].shares  # Obs.live: sharing agents
         self.users = build_user_source(self.settings)
         self.world = World(self.settings, self.users)
         self.goals = EpisodeGoals(self.settings)
@@ -241,7 +243,7 @@ class EnvNode(Node):
     def publish_obs(self, tick: Tick, last: bool) -> None:
         expect = self.expected_beacons(tick)
         deadline_ms = self.settings.mesh.deadline_ms
-        live = sorted(self.live - self.quiet)
+        live = sorted(self.live - self.quiet) if self.names_live else []
         for j in range(self.n):
             self.obs_pub[j].put(encode(wire.obs_message(
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
