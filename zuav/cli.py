@@ -462,13 +462,14 @@ def new_run(out: str | None, opts: dict[str, Any]) -> tuple[Path, Settings, str]
     return (Path(out) if out else default_run_dir(settings, run_id)), settings, run_id
 
 
-def write_new_run(path: Path, settings: Settings, run_id: str) -> None:
-    """The run directory (config.toml, run.json) and every node's credentials (keys/,
-    0600); an existing non-empty directory is refused (InputError), never reused."""
+def write_new_run(path: Path, settings: Settings, run_id: str, **meta: Any) -> None:
+    """The run directory (config.toml, run.json with `meta`) and every node's
+    credentials (keys/, 0600); an existing non-empty directory is refused (InputError),
+    never reused."""
     from zuav.mesh.identity import make_run_credentials
     from zuav.runlog import prepare
 
-    prepare(path, settings, run_id)
+    prepare(path, settings, run_id, **meta)
     make_run_credentials(path, run_id, settings.world.uavs)
 
 
@@ -819,17 +820,33 @@ def config_cmd(out: str | None, no_comments: bool, **opts: Any) -> None:
 @click.option("--sumo-cfg", type=click.Path(dir_okay=False), metavar="FILE.sumocfg",
               help="Fly the policies over this SUMO scenario instead of the run's "
                    "(its area; a seeded take-off layout).")
+@click.option("--mesh", is_flag=True,
+              help="Run it as `zuav up` does: one process per UAV over Zenoh on this "
+                   "machine, the policies served by the supervisor (greedy DQN agents "
+                   "without torch); the same episodes.jsonl, plus recording.mcap.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @user_errors
 def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
-             sumo_cfg: str | None) -> None:
+             sumo_cfg: str | None, mesh: bool) -> None:
     """Evaluate a finished run (`zuav sim` or `zuav up`): its trained policies fly
     greedily (no learning, no exploration) in the run's settings, and the same metrics
     are written to a new run directory (episodes.jsonl, steps.csv.gz, trajectory.csv.gz)."""
-    from zuav.evaluate import eval_dir, evaluate
+    from zuav.evaluate import eval_dir, evaluate, evaluate_mesh
 
-    lines = evaluate(run_dir, episodes, out, show_progress=not quiet, sumo_cfg=sumo_cfg)
     target = eval_dir(run_dir, out)
+    if mesh:
+        from zuav.runlog import read_episodes, read_run
+
+        with storage_errors("zuav eval", target):
+            rc = evaluate_mesh(run_dir, episodes, out, show_progress=not quiet,
+                               sumo_cfg=sumo_cfg)
+        _, meta = read_run(target)
+        if rc != 0 or meta.get("status") != "complete":
+            click.echo(f"{target}: evaluation {meta.get('status')} (exit code {rc})", err=True)
+            raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
+        lines = read_episodes(target)
+    else:
+        lines = evaluate(run_dir, episodes, out, show_progress=not quiet, sumo_cfg=sumo_cfg)
     cdr = sum(x["cdr"] for x in lines) / len(lines)
     ee = sum(x["ee_bits_per_joule"] for x in lines) / len(lines)
     click.echo(f"{target}: {len(lines)} greedy episode{'s' if len(lines) != 1 else ''}, "

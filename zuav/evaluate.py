@@ -7,6 +7,11 @@ training run's episodes 0, 1, ... (the same users, the same SUMO traffic). The o
 an ordinary run directory (default RUN_DIR/eval) written by the reference runner
 `zuav.sim.run`, so every reader of run directories reads it too.
 
+With ``--mesh`` (`evaluate_mesh`) the same evaluation runs as `zuav up` does: one
+process per UAV over Zenoh, the policies served to the agents by the supervisor (run.json
+``start_from``), greedy DQN agents without torch; it writes the same episodes.jsonl as
+the in-process evaluation, byte for byte, plus the recording.
+
 Greedy evaluation is deterministic: the same run and episode count give the same
 episodes.jsonl. The bests C_j*, (x*, y*), C_o* start from the saved ones and keep
 updating during the evaluation, as they do in any greedy run (docs/model.md, section 11).
@@ -20,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from zuav.config import Settings
-from zuav.policies import load_policies, read_manifest
+from zuav.errors import InputError
+from zuav.policies import DIRNAME, load_policies, read_manifest
 from zuav.progress import Bar
 from zuav.runlog import RunDir, new_run_id, read_run
 
@@ -48,6 +54,42 @@ def eval_settings(settings: Settings, episodes: int, sumo_cfg: str | None = None
 def eval_dir(run_dir: str | Path, out_dir: str | Path | None = None) -> Path:
     """Where the evaluation of RUN_DIR goes: `out_dir`, default RUN_DIR/eval."""
     return Path(out_dir) if out_dir is not None else Path(run_dir) / EVAL_DIRNAME
+
+
+def check_policies(run_dir: Path, settings: Settings) -> dict[str, Any]:
+    """RUN_DIR's policies manifest, checked against the settings (approach, fleet) and
+    for every policy file; InputError (one line) otherwise."""
+    m = read_manifest(run_dir)
+    if m["approach"] != settings.run.approach:
+        raise InputError(f"{run_dir}: the policies are {m['approach']!r}, the settings ask "
+                         f"for {settings.run.approach!r}")
+    if m["uavs"] != settings.world.uavs:
+        raise InputError(f"{run_dir}: {m['uavs']} saved policies for {settings.world.uavs} UAVs")
+    for name in m["files"]:
+        if not (run_dir / DIRNAME / str(name)).is_file():
+            raise InputError(f"{run_dir / DIRNAME / str(name)} is missing")
+    return m
+
+
+def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None = None,
+                  show_progress: bool = False, sumo_cfg: str | None = None) -> int:
+    """`evaluate` over the mesh: a `zuav up` run on this machine (loopback) whose agents
+    start from RUN_DIR's policies; its exit code (0: complete). Raises InputError, before
+    anything is written, as `evaluate` does."""
+    from zuav.mesh.identity import make_run_credentials
+    from zuav.nodes import launcher
+    from zuav.runlog import prepare
+
+    run_dir = Path(run_dir)
+    settings, _ = read_run(run_dir)
+    s = eval_settings(settings, episodes, sumo_cfg)
+    manifest = check_policies(run_dir, s)
+    target = eval_dir(run_dir, out_dir)
+    run_id = new_run_id()
+    prepare(target, s, run_id, evaluates=manifest["run"],
+            policies=str(run_dir / DIRNAME), start_from=str((run_dir / DIRNAME).resolve()))
+    make_run_credentials(target, run_id, s.world.uavs)
+    return launcher.up(target, lease_ms=s.mesh.lease_ms, progress=show_progress)
 
 
 def evaluate(run_dir: str | Path, episodes: int, out_dir: str | Path | None = None,

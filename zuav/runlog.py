@@ -233,8 +233,9 @@ class RunDir:
         self._write_meta()
 
 
-def prepare(path: str | Path, settings: Settings, run_id: str) -> Path:
-    """Make a new run directory holding config.toml and run.json ("starting")."""
+def prepare(path: str | Path, settings: Settings, run_id: str, **meta: Any) -> Path:
+    """Make a new run directory holding config.toml and run.json ("starting", and the
+    `meta` facts: an evaluation's ``start_from``, say)."""
     p = Path(path)
     if p.exists() and (not p.is_dir() or any(p.iterdir())):
         raise InputError(f"run directory {p} already exists and is not empty")
@@ -243,7 +244,8 @@ def prepare(path: str | Path, settings: Settings, run_id: str) -> Path:
     except OSError as e:
         raise InputError(f"cannot create run directory {p}: {e}") from None
     write_atomic(p / "config.toml", settings.resolved().to_toml())
-    write_atomic(p / "run.json", json.dumps({"run": run_id, "status": "starting"}) + "\n")
+    write_atomic(p / "run.json",
+                 json.dumps({"run": run_id, "status": "starting", **meta}) + "\n")
     return p
 
 

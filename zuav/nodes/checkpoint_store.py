@@ -174,15 +174,37 @@ class CheckpointStore:
 
     # -- serving -----------------------------------------------------------------------
     def on_checkpoint_query(self, query: Any, j: int) -> None:
-        """UAV j's latest stored checkpoint, or an empty reply if there is none."""
+        """UAV j's latest stored checkpoint; in a run that starts from trained policies
+        (run.json ``start_from``, `zuav eval --mesh`), its policy until it has one; else
+        an empty reply."""
         episode = self.latest.get(j)
-        data = b"" if episode is None else self.path(j, episode).read_bytes()
+        start_from = self.rundir.meta.get("start_from")
+        if episode is not None:
+            data = self.path(j, episode).read_bytes()
+        elif start_from:
+            data = self.policy_checkpoint(Path(start_from), j)
+        else:
+            data = b""
         query.reply(query.key_expr, data)
         # Which checkpoint a (re)started agent actually loads: what it is served (-1:
-        # none, it starts afresh), which may be newer than the latest at its restart.
+        # none, it starts afresh, or its policy), which may be newer than the latest
+        # at its restart.
         self.rundir.update(restored=[*(self.rundir.meta.get("restored") or []),
                                      {"uav": j, "episode": -1 if episode is None else episode,
+                                      **({"policy": True} if episode is None and start_from
+                                         else {}),
                                       "time": time.time()}])
+
+    def policy_checkpoint(self, policies: Path, j: int) -> bytes:
+        """UAV j's saved policy (`zuav.policies`) as a checkpoint of this run, of
+        episode -1 (before the first): what an evaluation's agents start from."""
+        from zuav import checkpoint
+        from zuav.policies import read_manifest, read_policy
+
+        m = read_manifest(policies.parent)
+        state = read_policy(policies / str(m["files"][j]), m["schema"])
+        return checkpoint.encode(state, run=self.run, uav=j, episode=-1,
+                                 approach=self.settings.run.approach)
 
     def save_policies(self) -> None:
         """The last checkpoint of every UAV as the run's policies (for `zuav eval`)."""

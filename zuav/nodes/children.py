@@ -142,8 +142,11 @@ class Children:
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
                                         *listen, "--first-episode", str(first_episode),
                                         *self.key_option("env")))
+        # A resumed run's agents, and an evaluation's (run.json start_from: they fly
+        # trained policies), start from what the supervisor serves them.
+        restore = first_episode > 0 or bool(self.rundir.meta.get("start_from"))
         for j in self.local_agents:
-            self.start_agent(j, restore=first_episode > 0)
+            self.start_agent(j, restore=restore)
 
     def key_option(self, principal: str) -> list[str]:
         """``--key FILE``: the node's credentials in the run directory (made with it)."""
