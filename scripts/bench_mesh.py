@@ -392,10 +392,11 @@ def print_greedy_cpu(quick: bool, uavs: int, runs: int) -> None:
             c = cpu_per_tick(up["cpu"], times[1], times[-1], len(times) - 2)
             stats = [x["stats"] for x in up["stats"]]
             recv = traffic_per_tick(stats, steps + 1, steps)["msgs_received"]
-            print(f"| {i + 1} | {1000.0 / statistics.mean(periods):.1f} | {pct(periods, 0.5):.2f} | "
+            rate, p50 = 1000.0 / statistics.mean(periods), pct(periods, 0.5)
+            total, zenoh = sum(c.get(k, 0.0) for k in kinds), c.get("zenoh threads", 0.0)
+            print(f"| {i + 1} | {rate:.1f} | {p50:.2f} | "
                   + " | ".join(f"{c.get(k, 0.0):.2f}" for k in kinds)
-                  + f" | {sum(c.get(k, 0.0) for k in kinds):.2f} | {c.get('zenoh threads', 0.0):.2f}"
-                  f" | {recv:.2f} |", flush=True)
+                  + f" | {total:.2f} | {zenoh:.2f} | {recv:.2f} |", flush=True)
 
 
 SCALE_ROWS = ((10, "greedy"), (25, "greedy"), (50, "greedy"), (100, "greedy"),

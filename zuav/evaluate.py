@@ -26,7 +26,7 @@ from typing import Any
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.policies import DIRNAME, load_policies, read_manifest
+from zuav.policies import DIRNAME, check_manifest, load_policies, read_manifest
 from zuav.progress import Bar
 from zuav.runlog import RunDir, new_run_id, read_run
 
@@ -59,12 +59,7 @@ def eval_dir(run_dir: str | Path, out_dir: str | Path | None = None) -> Path:
 def check_policies(run_dir: Path, settings: Settings) -> dict[str, Any]:
     """RUN_DIR's policies manifest, checked against the settings (approach, fleet) and
     for every policy file; InputError (one line) otherwise."""
-    m = read_manifest(run_dir)
-    if m["approach"] != settings.run.approach:
-        raise InputError(f"{run_dir}: the policies are {m['approach']!r}, the settings ask "
-                         f"for {settings.run.approach!r}")
-    if m["uavs"] != settings.world.uavs:
-        raise InputError(f"{run_dir}: {m['uavs']} saved policies for {settings.world.uavs} UAVs")
+    m = check_manifest(run_dir, settings)
     for name in m["files"]:
         if not (run_dir / DIRNAME / str(name)).is_file():
             raise InputError(f"{run_dir / DIRNAME / str(name)} is missing")

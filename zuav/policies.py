@@ -98,18 +98,25 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     return m
 
 
-def load_policies(run_dir: str | Path, settings: Settings) -> list[Agent]:
-    """One agent per UAV for `settings`, each continued from its saved state.
-
-    The settings decide how the agents run (e.g. ``run.learn = False`` for a greedy
-    evaluation); their approach and fleet size must match the saved policies.
-    """
+def check_manifest(run_dir: str | Path, settings: Settings) -> dict[str, Any]:
+    """RUN_DIR's manifest (`read_manifest`), whose approach and fleet size must be the
+    settings'; InputError (one line) otherwise."""
     m = read_manifest(run_dir)
     if m["approach"] != settings.run.approach:
         raise InputError(f"{run_dir}: the policies are {m['approach']!r}, the settings ask "
                          f"for {settings.run.approach!r}")
     if m["uavs"] != settings.world.uavs:
         raise InputError(f"{run_dir}: {m['uavs']} saved policies for {settings.world.uavs} UAVs")
+    return m
+
+
+def load_policies(run_dir: str | Path, settings: Settings) -> list[Agent]:
+    """One agent per UAV for `settings`, each continued from its saved state.
+
+    The settings decide how the agents run (e.g. ``run.learn = False`` for a greedy
+    evaluation); their approach and fleet size must match the saved policies.
+    """
+    m = check_manifest(run_dir, settings)
     agents = []
     for j, name in enumerate(m["files"]):
         p = Path(run_dir) / DIRNAME / str(name)

@@ -4,8 +4,9 @@ Every process of a run holds its own credential file: its private key and the ru
 roster (every node's public key), and the MAC keys it shares (below). Every payload a
 node puts on the mesh (a publication, a query reply) is signed, or for the kinds sent
 every tick to known receivers carries a MAC per receiver, and every receiver checks,
-before it decodes anything, that it is good and that its sender may send on that key. So the rules hold on
-every link, peer to peer included, whatever Zenoh's access control says.
+before it decodes anything, that it is good and that its sender may send on that key.
+So the rules hold on every link, peer to peer included, whatever Zenoh's access control
+says.
 
 Principals
 ----------
