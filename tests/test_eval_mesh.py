@@ -73,7 +73,8 @@ def test_eval_over_the_mesh_refuses_bad_input_before_anything_starts(tmp_path: P
     assert r.exit_code == 2 and "is not a run directory" in r.output
     assert len(r.output.strip().splitlines()) == 1
     train = tmp_path / "train"
-    sim(train, *SMALL[:6], "--set", "scenario.users=50", "--set", "agent.hidden=[8]")
+    sim(train, "--uavs", "2", "--episodes", "1", "--steps", "5", "--scenario", "clusters",
+        "--set", "scenario.users=50", "--set", "agent.hidden=[8]")
     out = tmp_path / "taken"
     out.mkdir()
     (out / "keep.txt").write_text("a finished result")
