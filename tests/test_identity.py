@@ -583,7 +583,10 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
                                                                   up_runs) -> None:
     from meshrun import records, sim, wait_for, wait_matched
 
-    run = up_runs(tmp_path / "up", *TINY)
+    # UAV 3's agent is started by hand once every attack is made: until it joins, the
+    # env does not start the run, so the run cannot end before the attacks reach it
+    # (however slow the machine), while every other node is up and listening.
+    run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0-2")
     run_id = run.run_id()
     keydir = tmp_path / "up" / "keys"
     wait_for(lambda: (keydir / "uav-3.key").exists(), WAIT_S, "the run's credentials")
@@ -591,7 +594,6 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     env = identity.load(keydir / "env.key", principal="env")  # only to forge an absurd Obs
     forged = Settings.from_dict({"run": {"learn": False}}).validate().resolved().to_toml()
     cfg = keys.config(run_id)
-    first_world = threading.Event()
     with _bare(*run.endpoints()) as bare, _bare(*run.endpoints()) as rogue:
         # Answers to the config query, a phantom agent, a forged token of UAV 3.
         q1 = rogue.declare_queryable(cfg, lambda q: q.reply(
@@ -600,8 +602,18 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
         t1 = bare.liveliness().declare_token(keys.alive(run_id, "agent", 5))
         t2 = rogue.liveliness().declare_token(two.token_key(
             keys.alive(run_id, "agent", 2)).replace("/agent/2/", "/agent/3/"))
-        sub = bare.declare_subscriber(keys.world(run_id), lambda s: first_world.set())
-        assert first_world.wait(240), "the run never started"
+
+        def ready() -> set[tuple[str, int | None]]:  # the tokens: env, supervisor, agents
+            got = set()
+            for r in bare.liveliness().get(keys.alive_all(run_id), timeout=2.0):
+                if r.ok is not None:
+                    try:
+                        got.add(keys.parse_alive(str(r.ok.key_expr)))
+                    except ValueError:
+                        pass
+            return got
+        wait_for(lambda: {("env", None), ("supervisor", None), ("agent", 0), ("agent", 1),
+                          ("agent", 2)} <= ready(), 240, "the env and agents 0-2")
         a3, ep, ctl, world = (keys.action(run_id, 3), keys.episode(run_id),
                               keys.control(run_id), keys.world(run_id))
         obs0 = keys.obs(run_id, 0)
@@ -639,8 +651,18 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
             replies = list(session.get(key, payload=payload, timeout=3.0))
             if payload is not asked:
                 assert [r for r in replies if r.ok is not None] == [], key
-        rc, _, err = run.wait(timeout=300)
-        for h in (t1, t2, sub):
+        hand = subprocess.Popen(
+            [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "3",
+             "--key", str(keydir / "uav-3.key"), *run.connect_args()],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            rc, _, err = run.wait(timeout=300)
+            assert hand.wait(timeout=60) == 0
+        finally:
+            if hand.poll() is None:
+                hand.kill()
+                hand.wait(timeout=10)
+        for h in (t1, t2):
             h.undeclare()
     assert rc == 0, err[-3000:]
     meta = json.loads((tmp_path / "up" / "run.json").read_text())
