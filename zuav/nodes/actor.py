@@ -57,7 +57,7 @@ CLOSE_S = 3.0
 SETTINGS_WAIT_S = 60.0
 """How long a node keeps asking the supervisor for the run's settings."""
 SETTINGS_SUPERVISED_S = 600.0
-"""How long it keeps asking while the supervisor's token is up: the supervisor is there,
+"""How long it keeps asking once the supervisor's token has been seen: it is there,
 only slow to answer (a machine starting a hundred processes at once)."""
 SETTINGS_GET_S = 1.0
 """How long each ask may take."""
@@ -350,7 +350,7 @@ class Node:
     def fetch_settings(self, timeout_s: float = SETTINGS_WAIT_S,
                        supervised_s: float = SETTINGS_SUPERVISED_S) -> Settings:
         """The run's settings, from the supervisor's ``config`` queryable (retrying), for
-        up to `timeout_s`, or `supervised_s` while the supervisor's token is up."""
+        up to `timeout_s`, or `supervised_s` once the supervisor's token has been seen."""
         key = keys.config(self.run)
         up, watch = self.watch_supervisor()
         try:
@@ -359,9 +359,11 @@ class Node:
             watch.undeclare()
 
     def watch_supervisor(self) -> tuple[threading.Event, Any]:
-        """An Event set while the supervisor's (proven) liveliness token is up, and the
-        subscriber to undeclare when done: a node that asks the supervisor for
-        something waits longer while it is there, only slow."""
+        """An Event set once the supervisor's (proven) liveliness token has been seen,
+        and the subscriber to undeclare when done: a node that asks the supervisor for
+        something waits longer once it knows there is one, only slow. Not cleared when
+        the token goes: on a loaded machine a slow supervisor's token lapses and comes
+        back (its lease), and an ask that gave up at such an instant lost the run."""
         assert self.session is not None and self.identity is not None
         up = threading.Event()
         check = self.identity.check_token
@@ -371,7 +373,8 @@ class Node:
                 check(str(sample.key_expr))
             except Refused:
                 return
-            (up.set if sample.kind == zenoh.SampleKind.PUT else up.clear)()
+            if sample.kind == zenoh.SampleKind.PUT:
+                up.set()
         return up, self.session.liveliness().declare_subscriber(
             keys.alive_signed(self.run, "supervisor"), on_token, history=True)
 

@@ -61,7 +61,7 @@ log = logging.getLogger("zuav.agent")
 
 CHECKPOINT_GET_S = 10.0
 """How long a restarted agent waits for each of its asks for its checkpoint: 3 asks, or
-more while the supervisor's token is up, up to `SETTINGS_SUPERVISED_S` (a supervisor
+more once the supervisor's token has been seen, up to `SETTINGS_SUPERVISED_S` (a supervisor
 that is there but slow: a resumed run starting on a loaded machine)."""
 LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
