@@ -37,12 +37,13 @@ Links: the env and each agent, a MAC instead of a signature
 The kinds that travel every tick on one of the env's links, each way (`Obs` and
 `Action` between the env and one agent, `WorldState` from the env to the supervisor:
 `LINK_KINDS`) are authenticated by a MAC under a key only that pair holds, not by a
-signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the
-tag a keyed BLAKE2b of ``key || 0x00 || signer || body`` under the link key of the env
-and its peer. A peer's link key is derived from the env's link master (HMAC-SHA256 of
-the run id and the peer's name): the env holds the master, every other node its own key. An
-Ed25519 check costs about 150-300 us of CPU and a keyed BLAKE2b about 3 (issue #15:
-two of every five checks of a greedy tick), and nothing is lost: a MAC under the
+signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the tag a keyed
+BLAKE2b, under the link key of the env and its peer, of the BLAKE2b digest of
+``key || 0x00 || signer || body`` (the same construction as a beacon's, below). A
+peer's link key is derived from the env's link master (HMAC-SHA256 of the run id and the
+peer's name): the env holds the master, every other node its own key. An Ed25519
+check costs about 150-300 us of CPU and a keyed BLAKE2b about 3 (issue #15: two of
+every five checks of a greedy tick), and nothing is lost: a MAC under the
 pair's key is made by one of the two ends only, so UAV 2 still cannot act for UAV 3
 nor a rogue forge an Obs; only the receiver can check it, and on these keys the
 receiver is the only other end. A node without a link key (credentials from before
@@ -270,6 +271,16 @@ def _allowed(rule: str | tuple[str, ...], signer: int, uav: int | None) -> bool:
     return False
 
 
+def _sender(raw_signer: bytes, rule_uav: tuple[str | tuple[str, ...] | None, int | None]
+            ) -> int:
+    """The signer code of a payload, if it may send on its key (`Refused` otherwise)."""
+    signer = int.from_bytes(raw_signer, "big")
+    rule, uav = rule_uav
+    if rule is None or not _allowed(rule, signer, uav):
+        raise Refused("wrong_sender", principal_name(signer))
+    return signer
+
+
 def sender_rule(kind: str) -> str | tuple[str, ...] | None:
     """Who may send on keys of this kind (a message kind or a queryable's)."""
     from zuav.mesh.messages import KINDS
@@ -301,12 +312,9 @@ def _digest(key: bytes, signer: bytes, body: bytes) -> bytes:
     return h.digest()
 
 
-def _tag(link: bytes, key: bytes, signer: bytes, body: bytes) -> bytes:
-    h = hashlib.blake2b(key, key=link, digest_size=TAG_LEN)
-    h.update(b"\0")
-    h.update(signer)
-    h.update(body)
-    return h.digest()
+def _tag(mac_key: bytes, digest: bytes) -> bytes:
+    """The MAC of a payload's `_digest` under a link or pair key."""
+    return hashlib.blake2b(digest, key=mac_key, digest_size=TAG_LEN).digest()
 
 
 class Identity:
@@ -362,7 +370,7 @@ class Identity:
             if rid is None:
                 rid = self._tag_entries[r] = struct.pack(">I", r)
             parts.append(rid)
-            parts.append(hashlib.blake2b(d, key=k, digest_size=TAG_LEN).digest())
+            parts.append(_tag(k, d))
             m += 1
         if m > MAX_RECEIVERS:
             raise ValueError(f"at most {MAX_RECEIVERS} receivers")
@@ -402,7 +410,7 @@ class Identity:
         kb, signer = key.encode(), self._signer
 
         def mac(body: bytes) -> bytes:
-            return b"".join((body, signer, _tag(link, kb, signer, body), LINK_MAGIC))
+            return b"".join((body, signer, _tag(link, _digest(kb, signer, body)), LINK_MAGIC))
         return mac
 
     # -- sending ----------------------------------------------------------------------
@@ -460,10 +468,7 @@ class Identity:
             return self._open_tags(key, payload, rule_uav)
         if n < TRAILER or payload[-2:] != MAGIC:
             raise Refused("unsigned")
-        signer = int.from_bytes(payload[n - TRAILER:n - TRAILER + 4], "big")
-        rule, uav = rule_uav
-        if rule is None or not _allowed(rule, signer, uav):
-            raise Refused("wrong_sender", principal_name(signer))
+        signer = _sender(payload[n - TRAILER:n - TRAILER + 4], rule_uav)
         pub = self.roster.key(signer)
         if pub is None:
             raise Refused("unknown_signer", principal_name(signer))
@@ -480,16 +485,13 @@ class Identity:
                    rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
         n = len(payload)
         raw_signer = payload[n - LINK_TRAILER:n - LINK_TRAILER + 4]
-        signer = int.from_bytes(raw_signer, "big")
-        rule, uav = rule_uav
-        if rule is None or not _allowed(rule, signer, uav):
-            raise Refused("wrong_sender", principal_name(signer))
+        signer = _sender(raw_signer, rule_uav)
         link = self.link_with(signer)
         if link is None:  # no link with the signer: a MAC we cannot check
             raise Refused("not_linked", principal_name(signer))
         body = payload[:n - LINK_TRAILER]
         if not hmac.compare_digest(payload[n - 2 - TAG_LEN:n - 2],
-                                   _tag(link, key.encode(), raw_signer, body)):
+                                   _tag(link, _digest(key.encode(), raw_signer, body))):
             raise Refused("bad_signature", principal_name(signer))
         return body
 
@@ -501,10 +503,7 @@ class Identity:
         if m > MAX_RECEIVERS or start < 4:
             raise Refused("unsigned")
         raw_signer = payload[start - 4:start]
-        signer = int.from_bytes(raw_signer, "big")
-        rule, uav = rule_uav
-        if rule is None or not _allowed(rule, signer, uav):
-            raise Refused("wrong_sender", principal_name(signer))
+        signer = _sender(raw_signer, rule_uav)
         me = self._signer
         tag = None
         for i in range(start, n - 4, 20):
@@ -518,9 +517,7 @@ class Identity:
         if k is None:
             raise Refused("not_linked", principal_name(signer))
         body = payload[:start - 4]
-        want = hashlib.blake2b(_digest(key.encode(), raw_signer, body), key=k,
-                               digest_size=TAG_LEN).digest()
-        if not hmac.compare_digest(tag, want):
+        if not hmac.compare_digest(tag, _tag(k, _digest(key.encode(), raw_signer, body))):
             raise Refused("bad_signature", principal_name(signer))
         return body
 
