@@ -352,9 +352,9 @@ class Node:
         """The run's settings, from the supervisor's ``config`` queryable (retrying), for
         up to `timeout_s`, or `supervised_s` once the supervisor's token has been seen."""
         key = keys.config(self.run)
-        up, watch = self.watch_supervisor()
+        seen, watch = self.watch_supervisor()
         try:
-            return self._ask_settings(key, timeout_s, supervised_s, up)
+            return self._ask_settings(key, timeout_s, supervised_s, seen)
         finally:
             watch.undeclare()
 
@@ -365,7 +365,7 @@ class Node:
         the token goes: on a loaded machine a slow supervisor's token lapses and comes
         back (its lease), and an ask that gave up at such an instant lost the run."""
         assert self.session is not None and self.identity is not None
-        up = threading.Event()
+        seen = threading.Event()
         check = self.identity.check_token
 
         def on_token(sample: Any) -> None:  # Zenoh's thread: an Event is all it touches
@@ -374,16 +374,16 @@ class Node:
             except Refused:
                 return
             if sample.kind == zenoh.SampleKind.PUT:
-                up.set()
-        return up, self.session.liveliness().declare_subscriber(
+                seen.set()
+        return seen, self.session.liveliness().declare_subscriber(
             keys.alive_signed(self.run, "supervisor"), on_token, history=True)
 
     def _ask_settings(self, key: str, timeout_s: float, supervised_s: float,
-                      up: threading.Event) -> Settings:
+                      seen: threading.Event) -> Settings:
         start = time.monotonic()
         while not self.stop_requested.is_set():
             waited = time.monotonic() - start
-            if waited >= (supervised_s if up.is_set() else timeout_s):
+            if waited >= (supervised_s if seen.is_set() else timeout_s):
                 break
             for reply in self.get(key, timeout=SETTINGS_GET_S):
                 body = self.reply_body(reply, key, "config")
@@ -396,7 +396,7 @@ class Node:
                     self.drops.drop("config", "bad_settings", key)
                     log.warning("unusable settings from %s: %s", key, e)
             self.stop_requested.wait(SETTINGS_RETRY_S)
-        if up.is_set():
+        if seen.is_set():
             raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
                             f"on {key} within {supervised_s:.0f} s")
         raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "

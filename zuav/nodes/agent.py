@@ -172,7 +172,6 @@ class AgentNode(Node):
         if self.restore:
             self.restore_checkpoint()
         self.cell_size = cell_size(s)
-        self.own_key_end = f"/{self.uav}"
         self.takeoff = s.takeoff_positions()[self.uav]
         self.action_pub = self.publisher(keys.action(run, self.uav))
         self.stats_pub = self.publisher(keys.agent_stats(run, self.uav))
@@ -221,8 +220,7 @@ class AgentNode(Node):
 
     def on_beacon(self, sample: Any) -> None:
         """On Zenoh's thread."""
-        if str(sample.key_expr).endswith(self.own_key_end):
-            return  # its own beacon (its publisher does not deliver to its own session)
+        # Never its own beacon: its publisher does not deliver to its own session.
         b = self.decode(sample, Beacon, cell_size=self.cell_size)
         if b is None:
             return
@@ -282,17 +280,17 @@ class AgentNode(Node):
         """Continue from the supervisor's latest checkpoint of this UAV, if it has one."""
         assert self.session is not None
         key = keys.checkpoint(self.run, self.uav)
-        up, watch = self.watch_supervisor()
+        seen, watch = self.watch_supervisor()
         try:
-            self._ask_checkpoint(key, up)
+            self._ask_checkpoint(key, seen)
         finally:
             watch.undeclare()
 
-    def _ask_checkpoint(self, key: str, up: Any) -> None:
+    def _ask_checkpoint(self, key: str, seen: Any) -> None:
         start = time.monotonic()
         asks = 0
         while not self.stop_requested.is_set() and (asks < 3 or (
-                up.is_set() and time.monotonic() - start < SETTINGS_SUPERVISED_S)):
+                seen.is_set() and time.monotonic() - start < SETTINGS_SUPERVISED_S)):
             asks += 1
             for reply in self.get(key, timeout=CHECKPOINT_GET_S):
                 data = self.reply_body(reply, key, "checkpoint")  # the supervisor's, signed
@@ -307,7 +305,7 @@ class AgentNode(Node):
                 log.info("uav %d: restored from the checkpoint of episode %d", self.uav,
                          header["episode"])
                 return
-            if up.is_set():
+            if seen.is_set():
                 self.stop_requested.wait(SETTINGS_RETRY_S)  # an ask that found no answer
         if self.stop_requested.is_set():
             return  # stopping anyway: nothing to restore for

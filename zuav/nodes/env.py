@@ -177,7 +177,7 @@ class EnvNode(Node):
         meter = EpisodeMeter(episode)
         tick = self.world.reset(episode)
         self.goals.reset()
-        self.publish_world(tick, [], users=True, applied=False)
+        self.publish_world(tick, [], users=True)
         ended = False  # every UAV reached its goal: this tick is the episode's last
         for t in range(steps + 1):
             last = t == steps or ended
@@ -196,7 +196,7 @@ class EnvNode(Node):
                 meter.count("missed_actions", len(missed))
             if timed_out:
                 meter.count("deadline_ticks")
-            self.publish_world(tick, missed, users=self.users.dynamic)
+            self.publish_world(tick, missed, users=self.users.dynamic, moves=moves)
         meter.count("late_actions", self.late)
         meter.count("bad_messages", self.drops.total - self.drops_before)
         self.late, self.drops_before = 0, self.drops.total
@@ -250,16 +250,15 @@ class EnvNode(Node):
                 expect=expect[j], live=[k for k in live if k != j])))
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool,
-                      applied: bool = True) -> None:
-        """The world after a step, with the actions applied in it (`applied`: the
-        supervisor records those, so it need not receive every agent's action)."""
-        moves = actions = None
+                      moves: np.ndarray | None = None) -> None:
+        """The world after a step, with the actions applied in it: `moves` (from
+        `collect_actions`) and `self.actions`' indices and goals (the supervisor records
+        those, so it need not receive every agent's action); None after a reset."""
+        actions = None
         goals: list[int] = []
-        if applied:
-            moves = np.zeros((self.n, 2))
+        if moves is not None:
             actions = np.full(self.n, -1, dtype=np.int64)
             for j, a in self.actions.items():
-                moves[j] = (a.dx, a.dy)
                 actions[j] = a.action
             goals = sorted(j for j, a in self.actions.items() if a.goal)
         self.world_pub.put(encode(WorldState(
