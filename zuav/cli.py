@@ -267,6 +267,17 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
     return area.validate()
 
 
+def exit_unless_complete(path: Path, rc: int, what: str) -> None:
+    """After a mesh run (`launcher.up`'s exit code `rc`): unless it completed, one line
+    with its status and exit with its code (killed by signal N: 128 + N)."""
+    from zuav.runlog import read_run
+
+    _, meta = read_run(path)
+    if rc != 0 or meta.get("status") != "complete":
+        click.echo(f"{path}: {what} {meta.get('status')} (exit code {rc})", err=True)
+        raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
+
+
 def echo_summary(path: Path, lines: list[dict[str, Any]]) -> None:
     """The line a finished run ends with: its directory, episodes, last CDR and EE."""
     last = lines[-1]
@@ -462,17 +473,6 @@ def new_run(out: str | None, opts: dict[str, Any]) -> tuple[Path, Settings, str]
     return (Path(out) if out else default_run_dir(settings, run_id)), settings, run_id
 
 
-def write_new_run(path: Path, settings: Settings, run_id: str, **meta: Any) -> None:
-    """The run directory (config.toml, run.json with `meta`) and every node's
-    credentials (keys/, 0600); an existing non-empty directory is refused (InputError),
-    never reused."""
-    from zuav.mesh.identity import make_run_credentials
-    from zuav.runlog import prepare
-
-    prepare(path, settings, run_id, **meta)
-    make_run_credentials(path, run_id, settings.world.uavs)
-
-
 @contextlib.contextmanager
 def storage_errors(command: str, path: Path) -> Iterator[None]:
     """A full disk or a refused write: one line naming the path, exit code 1."""
@@ -507,6 +507,7 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
     from zuav.mesh.session import parse_endpoint
     from zuav.nodes.children import agent_torch
     from zuav.nodes.launcher import hand_commands
+    from zuav.runlog import prepare_mesh_run
 
     try:
         endpoint = parse_endpoint(router)
@@ -514,7 +515,7 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
         raise click.BadParameter(str(e), param_hint="--router") from None
     path, settings, run_id = new_run(out, opts)
     with storage_errors("zuav prepare", path):
-        write_new_run(path, settings, run_id)
+        prepare_mesh_run(path, settings, run_id)
     commands = hand_commands(path.resolve(), run_id, settings.world.uavs, str(endpoint),
                              listen_host=listen_host, lease_ms=settings.mesh.lease_ms,
                              agent_flags=tuple(agent_torch(settings)),
@@ -564,7 +565,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     The defaults are the paper's run, hours long (see the README); `--episodes 2
     --steps 60 --scenario clusters` is a one-minute try."""
     from zuav.nodes import launcher
-    from zuav.runlog import read_run
+    from zuav.runlog import prepare_mesh_run
 
     if live is not None:
         from zuav.foxglove_sink import parse_address
@@ -602,7 +603,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                                   zenoh_config=zenoh_config)
     with storage_errors("zuav up", path):
         if resume_dir is None:
-            write_new_run(path, settings, run_id)
+            prepare_mesh_run(path, settings, run_id)
             click.echo(f"run {run_id}: {n} agents, writing {path}", err=True)
         else:  # written only now that the input is checked
             resume.apply()
@@ -625,12 +626,9 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
                      local_agents=local_agents, first_episode=first_episode, live=live,
                      layout=layout)
-    _, meta = read_run(path)
-    if rc != 0 or meta.get("status") != "complete":
-        click.echo(f"{path}: run {meta.get('status')} (exit code {rc})", err=True)
-        raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)  # killed by N: 128 + N
     from zuav.runlog import read_episodes
 
+    exit_unless_complete(path, rc, "run")
     echo_summary(path, read_episodes(path))
 
 
@@ -835,15 +833,12 @@ def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
 
     target = eval_dir(run_dir, out)
     if mesh:
-        from zuav.runlog import read_episodes, read_run
+        from zuav.runlog import read_episodes
 
         with storage_errors("zuav eval", target):
             rc = evaluate_mesh(run_dir, episodes, out, show_progress=not quiet,
                                sumo_cfg=sumo_cfg)
-        _, meta = read_run(target)
-        if rc != 0 or meta.get("status") != "complete":
-            click.echo(f"{target}: evaluation {meta.get('status')} (exit code {rc})", err=True)
-            raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
+        exit_unless_complete(target, rc, "evaluation")
         lines = read_episodes(target)
     else:
         lines = evaluate(run_dir, episodes, out, show_progress=not quiet, sumo_cfg=sumo_cfg)

@@ -71,9 +71,8 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     """`evaluate` over the mesh: a `zuav up` run on this machine (loopback) whose agents
     start from RUN_DIR's policies; its exit code (0: complete). Raises InputError, before
     anything is written, as `evaluate` does."""
-    from zuav.mesh.identity import make_run_credentials
     from zuav.nodes import launcher
-    from zuav.runlog import prepare
+    from zuav.runlog import prepare_mesh_run
 
     run_dir = Path(run_dir)
     settings, _ = read_run(run_dir)
@@ -81,9 +80,9 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     manifest = check_policies(run_dir, s)
     target = eval_dir(run_dir, out_dir)
     run_id = new_run_id()
-    prepare(target, s, run_id, evaluates=manifest["run"],
-            policies=str(run_dir / DIRNAME), start_from=str((run_dir / DIRNAME).resolve()))
-    make_run_credentials(target, run_id, s.world.uavs)
+    prepare_mesh_run(target, s, run_id, evaluates=manifest["run"],
+                     policies=str(run_dir / DIRNAME),
+                     start_from=str((run_dir / DIRNAME).resolve()))
     return launcher.up(target, lease_ms=s.mesh.lease_ms, progress=show_progress)
 
 

@@ -249,6 +249,17 @@ def prepare(path: str | Path, settings: Settings, run_id: str, **meta: Any) -> P
     return p
 
 
+def prepare_mesh_run(path: str | Path, settings: Settings, run_id: str, **meta: Any) -> Path:
+    """`prepare`, and every node's credentials (keys/, 0600): a run directory for the
+    mesh (`zuav up`, `zuav prepare`, `zuav eval --mesh`); an existing non-empty
+    directory is refused (InputError), never reused."""
+    from zuav.mesh.identity import make_run_credentials
+
+    p = prepare(path, settings, run_id, **meta)
+    make_run_credentials(p, run_id, settings.world.uavs)
+    return p
+
+
 def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
     """The settings and run.json of a run directory; InputError if it is not one."""
     p = Path(path)
