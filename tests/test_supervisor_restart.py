@@ -198,7 +198,9 @@ def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(
     checkpoint.decode((caught.parent / previous).read_bytes(), source=previous, uav=uav)
     wait_for(lambda: len(adoptions(out)) == attempt + 1, 60, "the adopting supervisor")
     assert adoptions(out)[-1]["checkpoints"][str(uav)] == before
-    assert not caught.exists()  # the torn write was cleared away, never loaded
+    # The torn write was cleared away, never loaded. (The file may be there again: the
+    # adopting supervisor collects that episode's checkpoint, through the same name.)
+    assert str(caught.relative_to(out)) in adoptions(out)[-1]["torn_writes_removed"]
 
     # The adopting supervisor restarts that UAV's agent (which an earlier supervisor
     # started) from a whole checkpoint: its weights are those of the file.

@@ -55,6 +55,9 @@ class CheckpointStore:
         """Per UAV: the episode being collected, when to ask again, when to give up, and
         the episode it has been owed since (an earlier collection it overtook)."""
         uavs = range(self.settings.world.uavs)
+        self.torn_removed: list[str] = []
+        """The temporary files of writes a crash cut short that `stored` removed (their
+        paths in the run folder): a supervisor that adopts a run names them."""
         # A resumed run continues from the checkpoints of the episode before its first.
         self.latest: dict[int, int] = (
             self.stored() if from_disk
@@ -79,7 +82,8 @@ class CheckpointStore:
         are removed: they were never a checkpoint."""
         found = {}
         for j in range(self.settings.world.uavs):
-            remove_torn_temps(checkpoint_dir(self.run_dir, j))
+            self.torn_removed += [str(p.relative_to(self.run_dir)) for p in
+                                  remove_torn_temps(checkpoint_dir(self.run_dir, j))]
             latest = latest_checkpoint(self.run_dir, j)
             eps = checkpoint_episodes(self.run_dir, j)
             if latest is not None or eps:

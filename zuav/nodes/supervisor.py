@@ -318,7 +318,8 @@ class SupervisorNode(Node):
                  "episodes_fetched": list(self.ledger.fetched),
                  "agents_adopted": self.children.adopted_agents(),
                  "agents_lost": list(self.children.lost),
-                 "checkpoints": {str(j): e for j, e in sorted(self.store.latest.items())}}
+                 "checkpoints": {str(j): e for j, e in sorted(self.store.latest.items())},
+                 "torn_writes_removed": list(self.store.torn_removed)}
         self.adoption = entry
         meta = self.rundir.meta
         self.rundir.update(supervisor_restarts=int(meta.get("supervisor_restarts", 0)) + 1,
@@ -327,7 +328,9 @@ class SupervisorNode(Node):
             "supervisor_restarted", -1,
             f"adopted the env and agents {entry['agents_adopted']}; recording from "
             f"{entry['first_tick']} in {entry['segment']}; episode lines fetched from "
-            f"the env: {self.ledger.fetched}; checkpoints on disk: {entry['checkpoints']}")
+            f"the env: {self.ledger.fetched}; checkpoints on disk: {entry['checkpoints']}"
+            + (f"; torn writes removed: {entry['torn_writes_removed']}"
+               if entry["torn_writes_removed"] else ""))
 
     # -- the mesh, for the parts --------------------------------------------------------
     def agents_alive(self) -> set[int]:
