@@ -56,6 +56,15 @@ def test_a_plugin_that_does_not_import_is_a_one_line_error(tmp_path: Path) -> No
     assert not (tmp_path / "x").exists()
 
 
+def test_a_sharing_agent_registered_as_not_sharing_is_a_one_line_error(
+        tmp_path: Path) -> None:
+    args = [a if a != "run.approach=toy_east" else "run.approach=toy_gossip" for a in TOY]
+    r = CliRunner().invoke(cli, ["sim", "--out", str(tmp_path / "x"), "--quiet", *args])
+    assert r.exit_code == 2, r.output
+    assert "toy_gossip" in r.output and "shares=True" in r.output
+    assert len(r.output.strip().splitlines()) == 1
+
+
 def test_a_plugin_message_kind_is_encoded_and_validated() -> None:
     from zuav_toy_plugin import Ping
 

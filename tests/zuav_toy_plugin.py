@@ -26,6 +26,16 @@ class EastAgent(Agent):
 registry.register_approach("toy_east", "Toy east", EastAgent)
 
 
+class GossipAgent(EastAgent):
+    """Shares with the whole fleet (`Agent.shares`), but is registered as if it did not:
+    a mistake `make_agent` refuses (the env would name no UAV to wait for)."""
+
+    shares = True
+
+
+registry.register_approach("toy_gossip", "Toy gossip", GossipAgent)
+
+
 @message("uav", sender="uav", record=True)
 @dataclass(frozen=True, slots=True)
 class Ping:

@@ -90,7 +90,7 @@ def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = F
                       torch: str = "always", shares: bool = False) -> Approach:
     """Add an approach (ValueError if the name is taken). `torch`: see `Approach.torch`
     (a plugin that says nothing is assumed to need torch); `shares`: `Approach.shares`
-    (an agent that shares where its approach does not say so refuses to start)."""
+    (an agent class that disagrees is refused by `zuav.agents.make_agent`)."""
     if name in APPROACHES:
         raise ValueError(f"approach {name!r} is already registered")
     if torch not in TORCH_USES:

@@ -164,10 +164,6 @@ class AgentNode(Node):
                             f"learning {'on' if s.run.learn else 'off'}): start `zuav agent` "
                             "without --no-torch")
         self.agent = make_agent(s, self.uav)
-        if self.agent.shares and not APPROACHES[s.run.approach].shares:
-            raise ZuavError(f"approach {s.run.approach}'s agents share (Agent.shares) but "
-                            "its registration does not say so: register_approach(..., "
-                            "shares=True), or the env names no UAV to wait for")
         set_torch_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
