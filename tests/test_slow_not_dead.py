@@ -105,3 +105,31 @@ def test_a_fleet_on_a_loaded_machine_ends_as_zuav_sim_with_no_restart(
     assert "died" not in kinds and "restarted" not in kinds, kinds
     assert (out / "episodes.jsonl").read_bytes() == \
         (sim(tmp_path / "sim", *SMALL) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+
+
+def test_an_env_that_ended_is_judged_by_its_episode_lines_not_by_a_clock(
+        tmp_path: Path) -> None:
+    # The env an earlier supervisor started is not our child: when it is gone, whether it
+    # ended the run or died is for its episode lines to say (the supervisor then waits
+    # for them, boundedly), however long a loaded machine took to notice. Ours tells us
+    # by its exit code: 0 ended the run, anything else fails it.
+    from zuav.nodes.procgroup import Adopted
+
+    recorded: list[dict] = []
+    ch, _ = children_of(tmp_path, recorded)
+    p = sleeper()  # in our process group, as an adopted env is
+    try:
+        ch.procs["env"] = Adopted(p.pid)
+        assert ch.check(alive=set()) is None and ch.env_ended() is None
+    finally:
+        p.kill()
+        p.wait()
+    assert ch.env_ended() == "unknown" and ch.check(alive=set()) is None
+    for code, ended, failed in ((0, "cleanly", None),
+                                (3, None, "the env process exited with code 3")):
+        own = subprocess.Popen([sys.executable, "-c", f"raise SystemExit({code})"],
+                               stdin=subprocess.DEVNULL)
+        own.wait(timeout=60)
+        ch.procs["env"] = own
+        assert ch.env_ended() == ended and ch.check(alive=set()) == failed
+    assert recorded == []

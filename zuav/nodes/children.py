@@ -41,8 +41,6 @@ EXIT_WAIT_S = 0.5
 """An agent whose token went and that is going away ends within this (else it is hung)."""
 ADOPTED_DECIDE_S = 0.5
 """How long after an adopted agent's token went it is judged (a `done` may be coming)."""
-ENV_GONE_S = 2.0
-"""How long an adopted env may be gone before the run fails (a clean end follows `done`)."""
 ENV_TOKEN_GONE_S = 3.0
 """How long the env's liveliness token may be gone while the run goes on before the env
 is judged frozen, hung or cut off: it is ended and the run fails (resumable). An env
@@ -120,7 +118,6 @@ class Children:
         self.slow: dict[int, float] = {}
         """Agents whose token went while their process still runs: when to give up
         waiting for them to come back (SLOW_GRACE_S)."""
-        self.env_gone_at: float | None = None
         self.env_token_gone_at: float | None = None
         """When the env's token went (None: it is up, or was never seen)."""
         self.lost: list[int] = []
@@ -203,12 +200,9 @@ class Children:
         now = time.monotonic()
         failed = None
         env = self.procs.get("env")
-        if isinstance(env, Adopted):
-            if env.poll() is not None:  # a clean end follows `done`: wait for it a little
-                self.env_gone_at = self.env_gone_at or now
-                if now - self.env_gone_at > ENV_GONE_S:
-                    failed = "the env process (started by an earlier supervisor) is gone"
-        elif env is not None and env.poll() not in (None, 0):
+        # (An adopted env that is gone may have ended the run: `env_ended` says so, and
+        # the episode lines decide.)
+        if isinstance(env, subprocess.Popen) and env.poll() not in (None, 0):
             failed = f"the env process exited with code {env.returncode}"
         gone = self.env_token_gone_at
         # Stopped (frozen): judged at once; still running: only slow, given much longer.
@@ -269,11 +263,18 @@ class Children:
             self.slow[j] = time.monotonic() + SLOW_GRACE_S
         return False
 
-    def env_ended_cleanly(self) -> bool:
-        """The env we started exited with code 0: it ran every episode and said `done`
-        (a supervisor frozen at that moment never heard it)."""
+    def env_ended(self) -> str | None:
+        """How the env process ended, if it did and `check` does not fail the run for it:
+        ``"cleanly"`` (one we started, exit code 0: it ran every episode and said `done`,
+        which a supervisor frozen at that moment never heard) or ``"unknown"`` (one an
+        earlier supervisor started: its exit code is not ours to see, and whether it
+        ended the run is for its episode lines to say). None while it runs."""
         env = self.procs.get("env")
-        return isinstance(env, subprocess.Popen) and env.poll() == 0
+        if isinstance(env, subprocess.Popen) and env.poll() == 0:
+            return "cleanly"
+        if isinstance(env, Adopted) and env.poll() is not None:
+            return "unknown"
+        return None
 
     def on_env_token(self, up: bool) -> None:
         """The env's token came or went (`check` decides, after ENV_TOKEN_GONE_S)."""

@@ -101,6 +101,8 @@ class SupervisorNode(Node):
         """(episode, tick) of the last world state written."""
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
+        self.env_ended: str | None = None
+        """How the env ended if its `done` never came (`Children.env_ended`)."""
         self.spans = TickSpans(s.mesh.record_every)
         """The ticks our recording segment holds (run.json `segments`)."""
         self.segments: dict[str, Any] = {  # those their supervisor closed are whole
@@ -176,10 +178,17 @@ class SupervisorNode(Node):
                 if self.stop_requested.is_set():
                     return 130
                 self.failed = self.children.check(self.agents_alive()) or self.failed
-                if not self.failed and self.children.env_ended_cleanly():
-                    # Its `done` came while this supervisor could not hear it (frozen):
-                    # finish as after `done`, boundedly (END_WAIT_S).
-                    log.warning("the env has ended the run but its `done` never came")
+                ended = None if self.failed else self.children.env_ended()
+                if ended is not None:
+                    self.env_ended = ended
+                    # Its `done` came while this supervisor could not hear it (frozen, or
+                    # busy adopting the run), or the env died: finish as after `done`,
+                    # boundedly (END_WAIT_S); the episode lines say which it was.
+                    log.warning("the env process has ended (%s) but its `done` never came: "
+                                "waiting up to %.0f s for the run's last episode lines",
+                                "exit code 0" if ended == "cleanly" else
+                                "started by an earlier supervisor, exit code unknown",
+                                END_WAIT_S)
                     self.finished = True
                 self.store.ask_due()
                 if time.monotonic() - self.recorder.flushed_at >= FLUSH_S:
@@ -205,6 +214,13 @@ class SupervisorNode(Node):
             if self.ledger.done < s.run.episodes:
                 self.ledger.fetch()
         if self.ledger.done < s.run.episodes:
+            why = (f"{self.ledger.done} of {s.run.episodes} episode lines came before the "
+                   f"env ended; `zuav up --resume {self.rundir.path}` continues the run")
+            if self.env_ended == "unknown":  # it may have died: the run failed
+                self.failed = self.failed or f"the env process is gone: {why}"
+                log.error("run failed: %s", self.failed)
+            else:  # it ended the run: the lines of the gap are lost (`interrupted`)
+                log.error("run interrupted: %s", why)
             return 1
         self.store.save_policies()
         return 0
