@@ -190,7 +190,6 @@ def test_a_checkpoint_is_missed_only_when_nothing_as_new_comes_in_time(tmp_path:
     asked: list[int] = []
     store = CheckpointStore(rundir, FaultLog(lambda kind, msg: recorded.append(msg)),
                             DropCounter(), asked.append)
-    store.torch_ready.set()
     store.collect(1, {0, 1})
     store.collect(3, {0, 1})  # episode 1's snapshots are still not in
     assert recorded == [] and {j: c[0] for j, c in store.collecting.items()} == {0: 3, 1: 3}

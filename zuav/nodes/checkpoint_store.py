@@ -2,23 +2,20 @@
 (``checkpoints/uav-<j>/ep-<e>.pt`` and ``latest``), serves a restarted agent its latest,
 and saves the run's policies at the end.
 
-Checking a snapshot needs torch (`zuav.checkpoint`), which takes seconds to import: it
-loads on a thread of its own (`load_torch`) while the supervisor starts, and snapshots
-are asked for once it is in. A supervisor that replaces a dead one records and writes
-episode lines from its first second meanwhile. Clean-up of the temporary files of a write
-a crash cut short uses `zuav.files`' naming, which needs no torch.
+Checking a snapshot (`zuav.checkpoint`) needs no torch: checkpoints of schema 2 are
+msgpack and raw arrays. (Until schema 2 it imported torch, on a thread of its own.)
+Clean-up of the temporary files of a write a crash cut short uses `zuav.files`' naming.
 """
 
 from __future__ import annotations
 
-import importlib
 import logging
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from zuav import checkpoint
 from zuav.errors import ZuavError
 from zuav.files import remove_torn_temps, write_atomic
 from zuav.mesh import codec, keys
@@ -50,7 +47,6 @@ class CheckpointStore:
         self.faults, self.drops, self._ask = faults, drops, ask
         """Send UAV j's agent a state query (its reply goes to `on_state_reply`)."""
         self.rundir = rundir
-        self.torch_ready = threading.Event()
         self.collecting: dict[int, tuple[int, float, float, int]] = {}
         """Per UAV: the episode being collected, when to ask again, when to give up, and
         the episode it has been owed since (an earlier collection it overtook)."""
@@ -62,16 +58,6 @@ class CheckpointStore:
         self.latest: dict[int, int] = (
             self.stored() if from_disk
             else {} if first_episode == 0 else dict.fromkeys(uavs, first_episode - 1))
-
-    def load_torch(self) -> None:
-        """Import torch (for checkpoints) on a thread; snapshots are asked for once in."""
-        def load() -> None:
-            try:
-                importlib.import_module("zuav.checkpoint")
-            finally:
-                self.torch_ready.set()
-
-        threading.Thread(target=load, name="import-torch", daemon=True).start()
 
     def path(self, j: int, episode: int) -> Path:
         return checkpoint_file(self.run_dir, j, episode)
@@ -111,8 +97,6 @@ class CheckpointStore:
 
     def ask_due(self) -> None:
         """Ask the agents whose snapshot is due again; give up on those past their time."""
-        if not self.torch_ready.is_set():
-            return  # a reply could not be checked yet: ask once torch is in
         now = time.monotonic()
         for j, (episode, when, give_up, since) in list(self.collecting.items()):
             if now >= give_up:
@@ -138,7 +122,6 @@ class CheckpointStore:
     def on_state_reply(self, key: str, data: bytes) -> None:
         """An agent's snapshot (`data`, its signature checked, from `key`): checked,
         stored, `latest` moved, old ones pruned."""
-        from zuav import checkpoint  # torch: see the module docstring
 
         try:
             j = keys.parse_key(key).uav
@@ -202,7 +185,6 @@ class CheckpointStore:
     def policy_checkpoint(self, policies: Path, j: int) -> bytes:
         """UAV j's saved policy (`zuav.policies`) as a checkpoint of this run, of
         episode -1 (before the first): what an evaluation's agents start from."""
-        from zuav import checkpoint
         from zuav.policies import read_manifest, read_policy
 
         m = read_manifest(policies.parent)
@@ -212,7 +194,6 @@ class CheckpointStore:
 
     def save_policies(self) -> None:
         """The last checkpoint of every UAV as the run's policies (for `zuav eval`)."""
-        from zuav import checkpoint
         from zuav.policies import save_states
 
         s = self.settings

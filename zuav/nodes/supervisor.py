@@ -127,7 +127,6 @@ class SupervisorNode(Node):
     # -- lifecycle ---------------------------------------------------------------------
     def on_start(self) -> None:
         run = self.run
-        self.store.load_torch()  # meanwhile; snapshots are asked for once it is in
         self.recorder = Recorder.for_run(self.rundir.path, run, self.config_toml)
         self.count_earlier_segments()
         if not self.adopt and self.first_episode > 0:  # a resumed run: a new part
