@@ -228,22 +228,24 @@ class EnvNode(Node):
         missed = sorted(set(range(self.n)) - set(self.actions))
         return moves, missed, not answered and not self.stop_requested.is_set()
 
-    def expected_beacons(self, tick: Tick) -> list[list[int]]:
-        """For every UAV, the live UAVs whose beacons of this tick can change its
-        neighbour table: those within range now, and those that were in range at the
-        previous tick (within range + 2 steps now, as both may have moved a step)."""
+    def expected_beacons(self, tick: Tick, awaited: list[int]) -> list[list[int]]:
+        """For every UAV, the UAVs of `awaited` (live, not quiet) whose beacons of this
+        tick can change its neighbour table: those within range now, and those that were
+        in range at the previous tick (within range + 2 steps now, as both may have moved
+        a step)."""
         xy = tick.uav_xy
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
         live = np.zeros(self.n, dtype=bool)
-        live[list(self.live - self.quiet)] = True
+        live[awaited] = True
         near = (d <= self.expect_range) & live[None, :]
         np.fill_diagonal(near, False)
         return [np.flatnonzero(row).tolist() for row in near]
 
     def publish_obs(self, tick: Tick, last: bool) -> None:
-        expect = self.expected_beacons(tick)
+        awaited = sorted(self.live - self.quiet)
+        expect = self.expected_beacons(tick, awaited)
         deadline_ms = self.settings.mesh.deadline_ms
-        live = sorted(self.live - self.quiet) if self.names_live else []
+        live = awaited if self.names_live else []
         for j in range(self.n):
             self.obs_pub[j].put(encode(wire.obs_message(
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
