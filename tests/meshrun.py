@@ -63,6 +63,15 @@ def _read(f: Any) -> str:
         return ""
 
 
+def start_logged(cmd: list[str], err: Path) -> subprocess.Popen:
+    """`cmd` in a new session (its own process group), stdout discarded, stderr to the
+    file `err`: not a pipe, which nobody reads while the test waits on the run, and which
+    fills (64 KiB of warnings) and then blocks the process in a write."""
+    with open(err, "wb") as f:
+        return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=f, start_new_session=True)
+
+
 class ZuavUp:
     """One `zuav up` run in a tmp directory."""
 
@@ -151,6 +160,16 @@ SMALL = ["--uavs", "4", "--episodes", "2", "--steps", "30", "--scenario", "clust
          "--set", "scenario.users=300", "--set", "agent.batch_size=16",
          "--set", "agent.train_every=2", "--set", "agent.target_update=10",
          "--set", "agent.hidden=[32, 16]"]
+
+
+def episode_lines(out: Path) -> list[dict]:
+    """The episode lines of run folder `out` written so far (a line being written is
+    left out)."""
+    try:
+        text = (out / "episodes.jsonl").read_text()
+    except OSError:
+        return []
+    return [json.loads(x) for x in text.splitlines() if x.endswith("}")]
 
 
 def sim(out: Path, *args: str) -> list[dict]:

@@ -8,14 +8,13 @@ import gzip
 import json
 import os
 import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import zenoh
 from click.testing import CliRunner
-from meshrun import records, wait_for, wait_matched
+from meshrun import records, start_logged, wait_for, wait_matched
 
 from zuav import registry
 from zuav.cli import cli
@@ -104,15 +103,13 @@ def test_a_plugin_approach_and_message_kind_run_in_up(tmp_path: Path, up_runs,
         pub.put(one.seal(key, encode(Ping(run_id, 0, 1.0))))  # not the key's UAV: dropped
         pub.put(encode(Ping(run_id, 1, 2.0, "unsigned")))  # refused, counted
         pub.undeclare()
-    hand = subprocess.Popen(
-        [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "1",
-         "--key", str(key_file),
-         *run.connect_args()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, start_new_session=True)
+    hand = start_logged([sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav",
+                         "1", "--key", str(key_file), *run.connect_args()],
+                        tmp_path / "agent-1.err")
     try:
         rc, _, err = run.wait(timeout=240)
         assert rc == 0, err[-3000:]
-        assert hand.wait(timeout=30) == 0, hand.stderr.read().decode()[-2000:]
+        assert hand.wait(timeout=30) == 0, (tmp_path / "agent-1.err").read_text()[-2000:]
     finally:
         if hand.poll() is None:
             os.killpg(hand.pid, signal.SIGKILL)

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from meshrun import records, sim, wait_for
+from meshrun import episode_lines, records, sim, wait_for
 from netns import A_ADDR, B_ADDR, skip_reason, two_hosts
 
 from zuav.nodes.launcher import CONFIG_PLACEHOLDER, HOST_PLACEHOLDER
@@ -52,23 +52,46 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> bytes:
     return (out / "episodes.jsonl").read_bytes()
 
 
-def start_up(hosts, out: Path, local: str, *extra: str, run_args=TINY):
-    """Host A's command of deploy/README.md."""
-    return hosts.start("a", [*ZUAV, "up", "--out", str(out), "--quiet", "--listen-host",
-                             "0.0.0.0", "--port", str(PORT), "--local-agents", local,
-                             *extra, *run_args],
-                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def start_logged(hosts, host: str, cmd: list[str], err: Path) -> subprocess.Popen:
+    """`cmd` on `host`, its stderr to the file `err`: not a pipe, which nobody reads while
+    the run goes on and which fills (64 KiB of warnings in a cut) and blocks the process."""
+    with open(err, "wb") as f:
+        return hosts.start(host, cmd, stdout=subprocess.DEVNULL, stderr=f)
+
+
+def start_up(hosts, out: Path, local: str, *extra: str, run_args=TINY) -> subprocess.Popen:
+    """Host A's command of deploy/README.md; its stderr in `out`'s sibling ``up.err``."""
+    return start_logged(hosts, "a", [*ZUAV, "up", "--out", str(out), "--quiet",
+                                     "--listen-host", "0.0.0.0", "--port", str(PORT),
+                                     "--local-agents", local, *extra, *run_args],
+                        out.parent / "up.err")
 
 
 def printed_command(up: subprocess.Popen, out: Path) -> list[str]:
     """The agent command `zuav up` printed for the other host, as words (the address
     placeholder filled in with host A's)."""
     wait_for(lambda: (out / "run.json").exists(), 60, "run.json")
-    line = ""
-    while "zuav agent" not in line:
-        line = up.stderr.readline()
-        assert line, "zuav up ended without printing the remote command"
-    return line.replace(HOST_PLACEHOLDER, A_ADDR).split()
+
+    def printed() -> str | None:
+        lines = [x for x in (out.parent / "up.err").read_text().splitlines()
+                 if "zuav agent" in x]
+        assert lines or up.poll() is None, "zuav up ended without printing the remote command"
+        return lines[0] if lines else None
+
+    return wait_for(printed, 60, "the remote command").replace(HOST_PLACEHOLDER,
+                                                               A_ADDR).split()
+
+
+def start_agent(hosts, words: list[str], uav: int, run_dir: Path,
+                zenoh_config: str | None = None) -> subprocess.Popen:
+    """UAV `uav`'s agent on host B, by the printed command (`agent_command`); its stderr
+    in ``agent-<uav>.err`` beside the run."""
+    return start_logged(hosts, "b", agent_command(words, uav, run_dir, zenoh_config),
+                        agent_err(run_dir, uav))
+
+
+def agent_err(run_dir: Path, uav: int) -> Path:
+    return run_dir.parent / f"agent-{uav}.err"
 
 
 def agent_command(words: list[str], uav: int, run_dir: Path,
@@ -87,16 +110,16 @@ def agent_command(words: list[str], uav: int, run_dir: Path,
     return [zenoh_config if w == CONFIG_PLACEHOLDER else w for w in cmd]
 
 
-def finish(up: subprocess.Popen, agents: list[subprocess.Popen]) -> str:
+def finish(up: subprocess.Popen, out: Path, agents: dict[int, subprocess.Popen]) -> None:
+    """Wait for `zuav up` and B's agents (by UAV) to end, each with exit code 0."""
     try:
-        _, err = up.communicate(timeout=RUN_S)
+        up.wait(timeout=RUN_S)
     except subprocess.TimeoutExpired:
         raise AssertionError("zuav up did not finish") from None
-    assert up.returncode == 0, err[-3000:]
-    for p in agents:
-        _, b_err = p.communicate(timeout=60)
-        assert p.returncode == 0, b_err[-2000:]
-    return err
+    assert up.returncode == 0, (out.parent / "up.err").read_text()[-3000:]
+    for uav, p in agents.items():
+        p.wait(timeout=60)
+        assert p.returncode == 0, agent_err(out, uav).read_text()[-2000:]
 
 
 def test_two_hosts_plain_with_a_late_agent_equal_sim(tmp_path: Path, reference: bytes) -> None:
@@ -106,9 +129,8 @@ def test_two_hosts_plain_with_a_late_agent_equal_sim(tmp_path: Path, reference: 
         assert "--listen" in words and f"tcp/{A_ADDR}:{PORT}" in words
         # B's agent starts late: well after A's agents joined and the env is waiting.
         time.sleep(5.0)
-        b = hosts.start("b", agent_command(words, 2, tmp_path / "up"), stdout=subprocess.PIPE,
-                        stderr=subprocess.PIPE, text=True)
-        finish(up, [b])
+        b = start_agent(hosts, words, 2, tmp_path / "up")
+        finish(up, tmp_path / "up", {2: b})
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
     meta = json.loads((tmp_path / "up" / "run.json").read_text())
     assert meta["status"] == "complete" and meta["bad_messages"] == {}
@@ -127,10 +149,9 @@ def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
                       str(certs / "hosta.json5"))
         words = printed_command(up, tmp_path / "up")
         assert f"tls/{A_ADDR}:{PORT}" in words and "tls/0.0.0.0:0" in words
-        bs = [hosts.start("b", agent_command(words, u, tmp_path / "up", str(certs / "hostb.json5")),
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-              for u in (1, 2)]
-        finish(up, bs)
+        bs = {u: start_agent(hosts, words, u, tmp_path / "up", str(certs / "hostb.json5"))
+              for u in (1, 2)}
+        finish(up, tmp_path / "up", bs)
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
 
 
@@ -146,21 +167,12 @@ which a loaded machine (the suite on both cores) went over. The deadline here le
 room for both."""
 
 
-def episode_lines(out: Path) -> list[dict]:
-    try:
-        text = (out / "episodes.jsonl").read_text()
-    except OSError:
-        return []
-    return [json.loads(x) for x in text.splitlines() if x.endswith("}")]
-
-
 def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Path) -> None:
     out = tmp_path / "up"
     with two_hosts() as hosts:
         up = start_up(hosts, out, "0-1", run_args=CUT)
         words = printed_command(up, out)
-        b = hosts.start("b", agent_command(words, 2, out), stdout=subprocess.PIPE,
-                        stderr=subprocess.PIPE, text=True)
+        b = start_agent(hosts, words, 2, out)
         wait_for(lambda: episode_lines(out), RUN_S, "the first episode")
         cut_after = len(episode_lines(out))
         hosts.cut("b")
@@ -175,10 +187,11 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
         hosts.cut("b")
         cut_at = time.monotonic()
         try:
-            _, err = b.communicate(timeout=LEAVE_S)
+            b.wait(timeout=LEAVE_S)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"B's agent did not leave within {LEAVE_S:.0f} s") from None
         left_after = time.monotonic() - cut_at
+        err = agent_err(out, 2).read_text()
         assert b.returncode == 1, err[-2000:]
         leaving = [x for x in err.splitlines() if "leaving" in x]
         assert len(leaving) == 1 and "unreachable" in leaving[0], err[-2000:]
@@ -186,7 +199,7 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
         seen = len(episode_lines(out))
         wait_for(lambda: len(episode_lines(out)) > seen, RUN_S, "an episode after B left")
         up.send_signal(signal.SIGINT)  # Ctrl-C: the run stops, the recording is closed
-        up.communicate(timeout=60)
+        up.wait(timeout=60)
     worlds = records(out / "recording.mcap", "/world")
     missed = [(w["episode"], w["tick"], w["missed"]) for w in worlds if w["missed"]]
     # A's agents never missed a tick, whatever happened to B's link.

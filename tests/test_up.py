@@ -15,7 +15,7 @@ import msgpack
 import pytest
 import zenoh
 from mcap.reader import make_reader
-from meshrun import SMALL, records, sim, wait_for, wait_matched
+from meshrun import SMALL, records, sim, start_logged, wait_for, wait_matched
 
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
@@ -215,16 +215,15 @@ def test_agents_started_by_hand_join_the_run(tmp_path: Path, up_runs) -> None:
     # The run waits for them, then is the same run.
     run = up_runs(tmp_path / "up", *SMALL, "--local-agents", "0,1")
     run_id = run.run_id()
-    hand = [subprocess.Popen(
+    hand = [start_logged(
         [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", str(u),
-         "--key", str(tmp_path / "up" / "keys" / f"uav-{u}.key"),
-         *run.connect_args()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, start_new_session=True) for u in (2, 3)]
+         "--key", str(tmp_path / "up" / "keys" / f"uav-{u}.key"), *run.connect_args()],
+        tmp_path / f"agent-{u}.err") for u in (2, 3)]
     try:
         rc, _, err = run.wait(timeout=240)
         assert rc == 0, err[-3000:]
-        for p in hand:
-            assert p.wait(timeout=30) == 0, p.stderr.read().decode()[-2000:]
+        for u, p in zip((2, 3), hand, strict=True):
+            assert p.wait(timeout=30) == 0, (tmp_path / f"agent-{u}.err").read_text()[-2000:]
     finally:
         for p in hand:
             if p.poll() is None:
