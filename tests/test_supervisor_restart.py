@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from click.testing import CliRunner
-from meshrun import SMALL, ZuavUp, records, sim, wait_for
+from meshrun import SMALL, ZuavUp, episode_lines, records, sim, wait_for
 
 from zuav import checkpoint
 from zuav.cli import cli
@@ -160,7 +160,9 @@ def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(
     # its fsync take some milliseconds); the supervisor is killed the moment a
     # checkpoint's temporary file appears, before it is renamed into place.
     out = tmp_path / "up"
-    run = up_runs(out, *SMALL, "--episodes", "10", "--steps", "150",
+    # Longer than the test: it is stopped (Ctrl-C) once the restarted agent is back, so
+    # that however slow that restart is, the run is still going when it comes back.
+    run = up_runs(out, *SMALL, "--episodes", "100000", "--steps", "150",
                   "--set", "mesh.checkpoint_every=1", "--set", "mesh.keep_checkpoints=10",
                   "--set", "agent.hidden=[256, 256]")
     folders = [out / "checkpoints" / f"uav-{j}" for j in range(4)]
@@ -205,12 +207,21 @@ def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(
     # The adopting supervisor restarts that UAV's agent (which an earlier supervisor
     # started) from a whole checkpoint: its weights are those of the file.
     [agent] = node_pids(run.pgid, "agent", uav)
+    killed_in = len(episode_lines(out))  # the episode under way
     os.kill(agent, signal.SIGKILL)
-    rc, _, err = run.wait(timeout=300)
-    assert rc == 0, err[-3000:]
+    # It is back once an episode begun after the kill had no missed action at all; its
+    # statistics of its first episode since the restart (with what it restored) went out
+    # at that episode's end, two episode lines before the run is stopped.
+    back = wait_for(lambda: next((e["episode"] for e in episode_lines(out)[killed_in + 1:]
+                                  if e["missed_actions"] == 0), None),
+                    300, "an episode with the restarted agent in every tick")
+    wait_for(lambda: len(episode_lines(out)) > back + 2, 120, "two episodes more")
+    os.kill(run.proc.pid, signal.SIGINT)
+    rc, _, err = run.wait(timeout=60)
+    assert rc == 130, err[-3000:]
     wait_for(lambda: run.members() == [], 10, "every process of the run to end")
     meta = json.loads((out / "run.json").read_text())
-    assert meta["status"] == "complete" and meta["supervisor_restarts"] == attempt + 1
+    assert meta["status"] == "interrupted" and meta["supervisor_restarts"] == attempt + 1
     assert meta["restarts"] == {str(uav): 1}
     segment = out / adoptions(out)[-1]["segment"]
     # (A snapshot the restarting agent could not give in time is recorded as missed too,
@@ -228,4 +239,3 @@ def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(
         for ck in f.glob("ep-*.pt"):
             checkpoint.decode(ck.read_bytes(), source=str(ck), uav=int(f.name[4:]))
         assert not list(f.glob(".*.tmp"))
-    assert len((out / "episodes.jsonl").read_text().splitlines()) == 10
