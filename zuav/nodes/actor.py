@@ -352,11 +352,55 @@ class Node:
         """The run's settings, from the supervisor's ``config`` queryable (retrying), for
         up to `timeout_s`, or `supervised_s` once the supervisor's token has been seen."""
         key = keys.config(self.run)
+
+        def take(body: bytes) -> Settings | None:
+            try:
+                text = body.decode("utf-8")
+                return Settings.from_dict(tomllib.loads(text), source=key).validate()
+            except (UnicodeDecodeError, tomllib.TOMLDecodeError, ZuavError) as e:
+                self.drops.drop("config", "bad_settings", key)
+                log.warning("unusable settings from %s: %s", key, e)
+                return None
+
+        got = self.ask_supervisor(key, "config", take, timeout_s=timeout_s,
+                                  supervised_s=supervised_s, get_s=SETTINGS_GET_S)
+        if got is None:
+            raise ZuavError(f"stopped before the settings of run {self.run!r} came")
+        return got
+
+    def ask_supervisor(self, key: str, kind: str, take: Callable[[bytes], Any], *,
+                       timeout_s: float, supervised_s: float, get_s: float) -> Any:
+        """Ask the supervisor's queryable `key` (each ask waiting up to `get_s`, a pause
+        between asks) until `take` makes something (not None) of a reply's body, checked
+        as the supervisor's (`reply_body`, counted under `kind` if refused); return it.
+        Gives up after `timeout_s` of asking, or `supervised_s` once the supervisor's
+        token has been seen (`watch_supervisor`), with a one-line ZuavError; None if the
+        node is asked to stop meanwhile. Bounded by time, not by a number of asks: an ask
+        that reaches no queryable yet (a session whose routes are still coming) returns
+        at once."""
         seen, watch = self.watch_supervisor()
         try:
-            return self._ask_settings(key, timeout_s, supervised_s, seen)
+            start = time.monotonic()
+            while not self.stop_requested.is_set():
+                if time.monotonic() - start >= (supervised_s if seen.is_set() else timeout_s):
+                    break
+                for reply in self.get(key, timeout=get_s):
+                    body = self.reply_body(reply, key, kind)
+                    if body is None:
+                        continue
+                    got = take(body)
+                    if got is not None:
+                        return got
+                self.stop_requested.wait(SETTINGS_RETRY_S)
         finally:
             watch.undeclare()
+        if self.stop_requested.is_set():
+            return None
+        if seen.is_set():
+            raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
+                            f"on {key} within {supervised_s:.0f} s")
+        raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
+                        f"within {timeout_s:.0f} s")
 
     def watch_supervisor(self) -> tuple[threading.Event, Any]:
         """An Event set once the supervisor's (proven) liveliness token has been seen,
@@ -377,30 +421,6 @@ class Node:
                 seen.set()
         return seen, self.session.liveliness().declare_subscriber(
             keys.alive_signed(self.run, "supervisor"), on_token, history=True)
-
-    def _ask_settings(self, key: str, timeout_s: float, supervised_s: float,
-                      seen: threading.Event) -> Settings:
-        start = time.monotonic()
-        while not self.stop_requested.is_set():
-            waited = time.monotonic() - start
-            if waited >= (supervised_s if seen.is_set() else timeout_s):
-                break
-            for reply in self.get(key, timeout=SETTINGS_GET_S):
-                body = self.reply_body(reply, key, "config")
-                if body is None:
-                    continue
-                try:
-                    text = body.decode("utf-8")
-                    return Settings.from_dict(tomllib.loads(text), source=key).validate()
-                except (UnicodeDecodeError, tomllib.TOMLDecodeError, ZuavError) as e:
-                    self.drops.drop("config", "bad_settings", key)
-                    log.warning("unusable settings from %s: %s", key, e)
-            self.stop_requested.wait(SETTINGS_RETRY_S)
-        if seen.is_set():
-            raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
-                            f"on {key} within {supervised_s:.0f} s")
-        raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
-                        f"within {timeout_s:.0f} s")
 
     def decode(self, sample: Any, expect: type, **checks: Any) -> Any | None:
         """Check and decode a sample: its size, its signature and signer, the message,

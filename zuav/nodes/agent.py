@@ -54,15 +54,17 @@ from zuav.model.neighbours import Beacon as ModelBeacon
 from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import clip_to_area
 from zuav.nodes import wire
-from zuav.nodes.actor import SETTINGS_RETRY_S, SETTINGS_SUPERVISED_S, Node
+from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.registry import APPROACHES
 
 log = logging.getLogger("zuav.agent")
 
 CHECKPOINT_GET_S = 10.0
-"""How long a restarted agent waits for each of its asks for its checkpoint: 3 asks, or
-more once the supervisor's token has been seen, up to `SETTINGS_SUPERVISED_S` (a supervisor
-that is there but slow: a resumed run starting on a loaded machine)."""
+"""How long a restarted agent waits for each of its asks for its checkpoint (MiBs)."""
+CHECKPOINT_WAIT_S = SETTINGS_WAIT_S
+"""How long it keeps asking while it has not seen the supervisor's token (as for the
+settings: 60 s); once seen, up to `SETTINGS_SUPERVISED_S` (a supervisor that is there but
+slow: a resumed run starting on a loaded machine)."""
 LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
 DONE_GRACE_S = 15.0
@@ -274,38 +276,21 @@ class AgentNode(Node):
 
     def restore_checkpoint(self) -> None:
         """Continue from the supervisor's latest checkpoint of this UAV, if it has one."""
-        assert self.session is not None
         key = keys.checkpoint(self.run, self.uav)
-        seen, watch = self.watch_supervisor()
-        try:
-            self._ask_checkpoint(key, seen)
-        finally:
-            watch.undeclare()
 
-    def _ask_checkpoint(self, key: str, seen: Any) -> None:
-        start = time.monotonic()
-        asks = 0
-        while not self.stop_requested.is_set() and (asks < 3 or (
-                seen.is_set() and time.monotonic() - start < SETTINGS_SUPERVISED_S)):
-            asks += 1
-            for reply in self.get(key, timeout=CHECKPOINT_GET_S):
-                data = self.reply_body(reply, key, "checkpoint")  # the supervisor's, signed
-                if data is None:
-                    continue
-                if not data:
-                    log.info("uav %d: no checkpoint yet, starting afresh", self.uav)
-                    return
-                header, state = checkpoint.decode(data, source=key, run=self.run, uav=self.uav)
-                self.agent.set_state(state)
-                self.restored = (int(header["episode"]), checkpoint.digest(state))
-                log.info("uav %d: restored from the checkpoint of episode %d", self.uav,
-                         header["episode"])
-                return
-            if seen.is_set():
-                self.stop_requested.wait(SETTINGS_RETRY_S)  # an ask that found no answer
-        if self.stop_requested.is_set():
-            return  # stopping anyway: nothing to restore for
-        raise ZuavError(f"the supervisor did not answer on {key}: cannot restore UAV {self.uav}")
+        def take(data: bytes) -> bool:
+            if not data:
+                log.info("uav %d: no checkpoint yet, starting afresh", self.uav)
+                return True
+            header, state = checkpoint.decode(data, source=key, run=self.run, uav=self.uav)
+            self.agent.set_state(state)
+            self.restored = (int(header["episode"]), checkpoint.digest(state))
+            log.info("uav %d: restored from the checkpoint of episode %d", self.uav,
+                     header["episode"])
+            return True
+
+        self.ask_supervisor(key, "checkpoint", take, timeout_s=CHECKPOINT_WAIT_S,
+                            supervised_s=SETTINGS_SUPERVISED_S, get_s=CHECKPOINT_GET_S)
 
     def _keep_beacon(self, b: Beacon) -> None:
         """File a beacon (the lock is held)."""
