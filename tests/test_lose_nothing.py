@@ -131,11 +131,14 @@ def test_a_frozen_env_fails_the_run_clearly_and_resume_continues_it(
     assert meta["status"] == "complete" and "error" not in meta, meta  # no stale error
 
 
-def test_a_supervisor_frozen_over_the_runs_end_does_not_wait_forever(
-        tmp_path: Path, up_runs) -> None:
-    # Freeze the supervisor in the last episode; the env finishes, says `done` (unheard)
-    # and exits, the agents leave. Woken, the supervisor must end the run within its
-    # bounds, with a finished status (not `running` forever), and the run is resumable.
+@pytest.mark.parametrize("then", ["woken", "killed"])
+def test_a_supervisor_frozen_over_the_runs_end_loses_no_episode_line(
+        tmp_path: Path, up_runs, then: str) -> None:
+    # Freeze the supervisor in the last episode; the env finishes and says `done`
+    # (unheard), and the agents leave. The env stays, serving its episode lines, until a
+    # supervisor says it has written them all (`written`). Woken, the supervisor fetches
+    # the lines it missed; killed, the one that adopts the run does. Either way the run
+    # is complete, and equal to `zuav sim`'s, with no resume.
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "2", "--steps", "150", "--set", "mesh.checkpoint_every=1"]
     run = up_runs(out, *args)
@@ -145,18 +148,17 @@ def test_a_supervisor_frozen_over_the_runs_end_does_not_wait_forever(
     [sup] = node_pids(run.pgid, "supervisor")
     os.kill(sup, signal.SIGSTOP)
     try:
-        wait_for(lambda: node_pids(run.pgid, "env") == [], 120, "the env to end the run")
+        wait_for(lambda: node_pids(run.pgid, "agent") == [], 120,
+                 "the env to end the run (its agents leave on `done`)")
+        assert node_pids(run.pgid, "env"), "the env left before its lines were written"
     finally:
-        os.kill(sup, signal.SIGCONT)
-    rc, _, err = run.wait(timeout=120)
+        os.kill(sup, signal.SIGKILL if then == "killed" else signal.SIGCONT)
+    rc, _, err = run.wait(timeout=180)
     meta = json.loads((out / "run.json").read_text())
-    assert meta["status"] in ("complete", "interrupted"), (meta, err[-3000:])
-    assert rc == (0 if meta["status"] == "complete" else 1), err[-3000:]
+    assert rc == 0 and meta["status"] == "complete", (meta, err[-3000:])
+    assert meta.get("supervisor_restarts", 0) == (1 if then == "killed" else 0)
+    assert "resumes" not in meta or not meta["resumes"]
     wait_for(lambda: run.members() == [], 15, "every process of the run to end")
-    if meta["status"] == "interrupted":
-        second = up_runs(out, "--resume", str(out))
-        rc, _, err = second.wait(timeout=300)
-        assert rc == 0, err[-3000:]
     assert (out / "episodes.jsonl").read_bytes() == \
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
 

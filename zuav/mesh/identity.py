@@ -168,6 +168,7 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "checkpoint": "supervisor",  # a stored checkpoint, for a restarted agent
     "config": "supervisor",  # the run's settings
     "episodes": "env",      # every Episode the env published
+    "written": "supervisor",  # how many episode lines it has written
 }
 """Who may answer on the keys that carry no message kind (queryables)."""
 
@@ -177,6 +178,7 @@ QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
     "checkpoint": "uav",  # the UAV's own, when its agent restarts
     "config": ("env", "any_uav"),  # every node but the supervisor, at start
     "episodes": "supervisor",  # the lines a dead supervisor missed
+    "written": "env",  # the env, before it leaves a run it ended
 }
 """Who may ask on each queryable's keys (``uav``: the UAV in the key; ``any_uav``: any
 UAV of the run). A query on any other key is refused."""

@@ -209,6 +209,12 @@ def episodes(run: str) -> str:
     return f"{_base(run)}/episodes"
 
 
+def written(run: str) -> str:
+    """``zuav/<run>/written``: the supervisor's queryable of how many episode lines it has
+    written (the env, having ended the run, waits until that is all of them)."""
+    return f"{_base(run)}/written"
+
+
 # -- liveliness --------------------------------------------------------------------
 
 def alive(run: str, role: Role, uav: int | None = None) -> str:
@@ -259,7 +265,7 @@ class ParsedKey(NamedTuple):
 
 
 _UAV_KINDS = {"obs", "action", "stats", "latest", "state", "share"}
-_RUN_KINDS = {"world", "episode", "control", "config", "episodes"}
+_RUN_KINDS = {"world", "episode", "control", "config", "episodes", "written"}
 _RESERVED = {"uav", "beacon", "checkpoint", "alive"}
 _KIND_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
 _PROOF_RE = re.compile(r"[A-Za-z0-9_-]{86}")

@@ -377,7 +377,8 @@ class Node:
         token has been seen (`watch_supervisor`), with a one-line ZuavError; None if the
         node is asked to stop meanwhile. Bounded by time, not by a number of asks: an ask
         that reaches no queryable yet (a session whose routes are still coming) returns
-        at once."""
+        at once. Between asks the inbox is handled (the env, ending, answers `episodes`
+        while it asks `written`)."""
         seen, watch = self.watch_supervisor()
         try:
             start = time.monotonic()
@@ -391,7 +392,7 @@ class Node:
                     got = take(body)
                     if got is not None:
                         return got
-                self.stop_requested.wait(SETTINGS_RETRY_S)
+                self.pump(timeout=SETTINGS_RETRY_S)  # what comes meanwhile is handled
         finally:
             watch.undeclare()
         if self.stop_requested.is_set():

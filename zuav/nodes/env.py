@@ -32,6 +32,7 @@ import zenoh
 
 from zuav.agents.base import LocalObs
 from zuav.config import Settings
+from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
 from zuav.mesh.messages import Action, Control, Episode, WorldState
@@ -50,6 +51,10 @@ DONE_REPEAT_S = 5.0
 """After the run, the env says `done` until every agent has left, up to this long."""
 DONE_EVERY_S = 0.5
 """How often it says it meanwhile."""
+WRITTEN_WAIT_S = 120.0
+"""Then it stays, up to this long, until a supervisor says it has written every episode
+line (its `written` queryable): the lines of a supervisor that died or froze over the
+run's end are fetched from this env by the one that takes over, not lost."""
 QUIET_AFTER = 3
 """Deadlines in a row a live agent may miss before the env stops waiting for it, until
 an action of its comes (for this episode, at most this many ticks old)."""
@@ -171,6 +176,29 @@ class EnvNode(Node):
             self.control_pub.put(done)
             self.pump(lambda: not self.live, timeout=DONE_EVERY_S)
         self.control_pub.put(done)
+        self.await_lines_written()
+
+    def await_lines_written(self) -> None:
+        """Stay (serving `episodes`) until a supervisor has written every episode line,
+        up to WRITTEN_WAIT_S; past that, say what may be lost."""
+        episodes = self.settings.run.episodes
+        key = keys.written(self.run)
+
+        def take(body: bytes) -> bool | None:
+            try:
+                written = int(body.decode("ascii"))
+            except (UnicodeDecodeError, ValueError):
+                self.drops.drop("written", "bad_reply", key)
+                return None
+            return True if written >= episodes else None  # not all yet: ask again
+
+        try:
+            self.ask_supervisor(key, "written", take, timeout_s=WRITTEN_WAIT_S,
+                                supervised_s=WRITTEN_WAIT_S, get_s=1.0)
+        except ZuavError:
+            log.warning("no supervisor said it had written all %d episode lines within "
+                        "%.0f s: the lines it missed are lost (`zuav up --resume` runs "
+                        "those episodes again)", episodes, WRITTEN_WAIT_S)
 
     def run_episode(self, episode: int) -> bool:
         steps = self.settings.run.steps

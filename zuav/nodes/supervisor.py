@@ -66,6 +66,8 @@ FIRST_TICK_WAIT_S = 2.0
 """How long a supervisor that takes over waits for its first world state."""
 END_WAIT_S = 30.0
 """After `done`: how long to wait for the last episode line, statistics, checkpoints."""
+TELL_ENV_S = 10.0
+"""Then how long to stay for the env's `written` query (it asks within a second or so)."""
 PROGRESS_EVERY = 50
 """The progress bar moves every this many ticks (and at each episode line)."""
 
@@ -102,6 +104,10 @@ class SupervisorNode(Node):
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
         self.env_ended: str | None = None
+        self.told_env = False
+        """The env was told that every episode line is written (it leaves on that)."""
+        self.env_waiting = False
+        """The env asked `written` with lines missing here: it ended the run meanwhile."""
         """How the env ended if its `done` never came (`Children.env_ended`)."""
         self.spans = TickSpans(s.mesh.record_every)
         """The ticks our recording segment holds (run.json `segments`)."""
@@ -138,6 +144,7 @@ class SupervisorNode(Node):
                  "segment": self.recorder.path.name}])
         self.scene = SceneFeed(self.rundir.path, self.settings, self.live)
         self.queryable(keys.config(run), self.on_config_query)
+        self.queryable(keys.written(run), self.on_written_query)
         for j in range(self.settings.world.uavs):
             self.queryable(keys.checkpoint(run, j),
                            lambda q, j=j: self.store.on_checkpoint_query(q, j))
@@ -190,6 +197,8 @@ class SupervisorNode(Node):
                                 END_WAIT_S)
                     self.finished = True
                 self.store.ask_due()
+                if self.env_waiting and self.ledger.done < s.run.episodes:
+                    self.ledger.fetch()  # (at most every FETCH_EVERY_S)
                 if time.monotonic() - self.recorder.flushed_at >= FLUSH_S:
                     self.recorder.flush()  # what a killed supervisor loses: at most this
                 if self.failed:
@@ -222,6 +231,10 @@ class SupervisorNode(Node):
                 log.error("run interrupted: %s", why)
             return 1
         self.store.save_policies()
+        # The env stays until it is told every line is written (`written`): stay to tell
+        # it, boundedly (it asks once its agents have left; one of ours ends with us).
+        self.pump(lambda: self.told_env or ("env", None) not in self.members,
+                  timeout=TELL_ENV_S)
         return 0
 
     def on_failure(self, exc: BaseException) -> None:
@@ -325,8 +338,10 @@ class SupervisorNode(Node):
         if last is not None:
             self.collect(last, only={j for j in range(s.world.uavs)
                                      if self.store.latest.get(j, -1) < last})
-        self.pump(lambda: self.first_tick is not None, timeout=FIRST_TICK_WAIT_S)
-        self.children.replace_lost()
+        over = self.ledger.done >= s.run.episodes  # the env stayed for its lines: no more ticks
+        if not over:
+            self.pump(lambda: self.first_tick is not None, timeout=FIRST_TICK_WAIT_S)
+            self.children.replace_lost()  # (after the run, its agents left on `done`)
         entry = {"time": time.time(), "segment": self.recorder.path.name,
                  "first_tick": list(self.first_tick) if self.first_tick else None,
                  "episodes_written_before": self.first_episode,
@@ -390,6 +405,15 @@ class SupervisorNode(Node):
     # -- handlers ----------------------------------------------------------------------
     def on_config_query(self, query: Any) -> None:
         query.reply(query.key_expr, self.config_toml.encode())
+
+    def on_written_query(self, query: Any) -> None:
+        """How many episode lines are in episodes.jsonl (those of earlier parts too), in
+        decimal: the env leaves a run it ended once that is all of them."""
+        query.reply(query.key_expr, str(self.ledger.done).encode())
+        if self.ledger.done >= self.settings.run.episodes:
+            self.told_env = True
+        else:  # it has ended the run and has the lines we lack: the main loop fetches them
+            self.env_waiting = True
 
     def on_alive(self, sample: Any) -> None:
         try:
