@@ -340,8 +340,9 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         reap_orphans(keep=set())
         os.close(write_end)  # what is left (nothing, normally) stops on its own
         os.close(read_end)
-        for s, h in previous.items():
-            signal.signal(s, h)
+        if not stop:  # after a Ctrl-C the caller is ending: a late one (a third press, as
+            for s, h in previous.items():  # we finish) must not make it die by SIGINT
+                signal.signal(s, h)
 
 
 def _mark(run_dir: Path, status: str, error: str) -> None:
