@@ -122,7 +122,6 @@ class CheckpointStore:
     def on_state_reply(self, key: str, data: bytes) -> None:
         """An agent's snapshot (`data`, its signature checked, from `key`): checked,
         stored, `latest` moved, old ones pruned."""
-
         try:
             j = keys.parse_key(key).uav
             header, _ = checkpoint.decode(data, source=key, run=self.run, uav=j)

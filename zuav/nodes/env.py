@@ -41,7 +41,7 @@ from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import beacon_reach
 from zuav.model.world import Tick, World
 from zuav.nodes import wire
-from zuav.nodes.actor import Node
+from zuav.nodes.actor import SETTINGS_GET_S, Node
 from zuav.registry import APPROACHES
 from zuav.scenarios import build_user_source
 
@@ -194,7 +194,7 @@ class EnvNode(Node):
 
         try:
             self.ask_supervisor(key, "written", take, timeout_s=WRITTEN_WAIT_S,
-                                supervised_s=WRITTEN_WAIT_S, get_s=1.0)
+                                supervised_s=WRITTEN_WAIT_S, get_s=SETTINGS_GET_S)
         except ZuavError:
             log.warning("no supervisor said it had written all %d episode lines within "
                         "%.0f s: the lines it missed are lost (`zuav up --resume` runs "
