@@ -8,7 +8,7 @@ from conftest import make_settings
 from zuav import sim
 from zuav.agents import make_agent
 from zuav.agents.base import LocalObs
-from zuav.model.goal import EpisodeGoals
+from zuav.model.episode import EpisodeEnd
 from zuav.model.world import HOVER
 
 
@@ -76,7 +76,7 @@ def test_only_dacemad_has_a_goal() -> None:
         step(a, obs(0, 500.0, 500.0))
         step(a, obs(1, 500.0, 500.0))
         assert not a.goal_hit
-        assert not EpisodeGoals(s).active
+        assert not EpisodeEnd(s).active
 
 
 def test_the_episode_ends_once_every_uav_reached_its_goal_in_sim() -> None:
@@ -93,17 +93,18 @@ def test_the_episode_ends_once_every_uav_reached_its_goal_in_sim() -> None:
     assert [x["steps"] for x in sim.run(s)] == [40, 40]
 
 
-def test_episode_goals_needs_every_uav() -> None:
-    g = EpisodeGoals(make_settings(world__uavs=3, goal__enabled=True))
-    g.add(0, True)
-    g.add(1, True)
-    g.add(1, True)
-    g.add(2, False)
-    assert not g.done
-    g.add(2, True)
+@pytest.mark.parametrize("end_at", ["next", "hit"])
+def test_the_episode_end_needs_every_uav(end_at: str) -> None:
+    g = EpisodeEnd(make_settings(world__uavs=3, run__steps=50, goal__enabled=True,
+                                 goal__end_at=end_at))
+    assert not g.after_actions([0, 1]) and not g.after_actions([1]) and not g.done
+    assert not g.is_last(3)
+    assert g.after_actions([2]) == (end_at == "hit")
     assert g.done
+    assert g.is_last(4) == (end_at == "next")  # "next": the tick after is the last
+    assert g.is_last(50)  # the cap
     g.reset()
-    assert not g.done
+    assert not g.done and not g.is_last(5)
 
 
 @pytest.mark.parametrize("bests", ["after", "before"])
@@ -146,6 +147,6 @@ def test_a_new_approach_has_the_goal_by_its_registry_entry_alone() -> None:
         s = make_settings(run__approach="cmad_goal", world__uavs=1,
                           world__takeoff=[[500.0, 500.0]], goal__enabled=True)
         a = make_agent(s, 0)
-        assert a.goal is not None and EpisodeGoals(s).active
+        assert a.goal is not None and EpisodeEnd(s).active
     finally:
         del registry.APPROACHES["cmad_goal"]

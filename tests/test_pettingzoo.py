@@ -95,7 +95,7 @@ def test_an_approach_without_state_is_refused():
 
 GOAL = dict(preset="authors", steps=20, overrides=[*SMALL["overrides"], "goal.radius=10"])
 """The dense goal on (the authors' preset), with a goal small enough that the episodes
-end early in some episodes and not in others (steps 8, 19, 20 with seed 3)."""
+end early in some episodes and not in others (the test asserts both)."""
 
 
 def test_api_with_the_goal_on():
@@ -156,7 +156,11 @@ def test_zuav_agents_through_the_env_reproduce_zuav_sim(approach, extra):
             for log in seen:
                 log.clear()
             last = not env.agents
-            sim.lockstep_tick(agents, env.tick, last=last)
+            # An episode the last first goal hit ended (goal.end_at = "hit") ends after
+            # that tick's acts, as in sim: the agents act on it, their moves unmade.
+            hit_end = last and settings.goal.end_at == "hit" and \
+                env.tick.tick < settings.run.steps
+            sim.lockstep_tick(agents, env.tick, last=last and not hit_end)
             for j, name in enumerate(env.possible_agents):
                 got = dict((k, v) for k, v in seen[j][::-1])  # the first of each kind
                 assert np.array_equal(got["s"], obs[name])

@@ -24,7 +24,14 @@ def test_paper_is_the_defaults_written_out() -> None:
 def test_authors_switches_on_the_authors_mechanisms() -> None:
     a = load_preset("authors")
     assert a.run.preset == "authors"
-    assert (a.world.width, a.world.height, a.world.takeoff_layout) == (1000.0, 1000.0, "centre")
+    w = a.world
+    assert (w.width, w.height, w.takeoff_layout) == (1000.0, 1000.0, "authors")
+    assert (w.box, w.border, w.pre_move) == ([0.1, 0.1, 0.99, 0.9], "reflect", True)
+    assert a.uav_box() == (100.0, 100.0, 990.0, 900.0)
+    assert a.run.steps == 2101
+    assert (a.energy.move_j, a.energy.hover_j) == (2603.948, 1.75)
+    assert (a.reward.energy_term, a.reward.start_c) == ("running", 50)
+    assert (a.goal.strict, a.goal.end_at) == (True, "hit")
     assert (a.radio.coverage, a.radio.coverage_radius) == ("disc", 180.0)
     assert a.energy.induced_sign == "plus"
     assert (a.agent.rmsprop_eps, a.agent.greedy_net) == (0.01, "target")

@@ -47,6 +47,14 @@ def __getattr__(name: str) -> tuple[str, ...]:
 PRESETS = ("paper", "authors")
 """What --preset offers: TOML files shipped in zuav/presets/ (`zuav.presets`)."""
 
+TAKEOFF_LAYOUTS = ("spread", "centre", "authors")
+"""The named take-off layouts (`world.takeoff_layout`)."""
+AUTHORS_TAKEOFF = ((436, 251), (398, 562), (407, 333), (332, 787), (252, 709), (614, 361),
+                   (686, 345), (541, 402), (658, 705), (724, 758))
+"""The ten take-off positions of the authors' runs, metres in their 1 km area, the same
+every episode (AUTHORS-CODE.md)."""
+AUTHORS_AREA = 1000.0
+
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
     """A dataclass field with its help text (shown by `zuav config`)."""
@@ -93,9 +101,21 @@ class WorldSettings:
         "empty means a seeded layout drawn from takeoff_seed",
     )
     takeoff_seed: int = _f(7, "seed of the take-off layout when takeoff is empty")
-    takeoff_layout: str = _f("spread", "seeded take-off layout when takeoff is empty: spread "
-                             "(uniform over the inner 80 % of the area) or centre (uniform "
-                             "over the central 20 % x 20 %, the authors' cluster)")
+    takeoff_layout: str = _f("spread", "take-off layout when takeoff is empty: spread "
+                             "(seeded, uniform over the inner 80 % of the area), centre "
+                             "(seeded, uniform over the central 20 % x 20 %) or authors (the "
+                             "ten fixed positions of the authors' runs, scaled from their "
+                             "1 km area to this one; UAVs past the tenth drawn within their "
+                             "bounding box)")
+    box: list = _f([], "[x0, y0, x1, y1]: the box the UAVs are kept within, as shares of "
+                   "width and height (the authors': [0.1, 0.1, 0.99, 0.9], i.e. [100, 990] "
+                   "x [100, 900] m of their 1 km area); empty = the whole area")
+    border: str = _f("clip", "a move that would leave the box: clip (it ends on the border) "
+                     "or reflect (it bounces back off the border by the overshoot, the "
+                     "authors')")
+    pre_move: bool = _f(False, "each episode starts with one random move of every UAV that "
+                        "no agent chooses or stores (seeded by run.seed and the episode; "
+                        "it counts as the episode's first step), as the authors' code does")
 
 
 @dataclass
@@ -134,6 +154,11 @@ class EnergySettings:
     induced_sign: str = _f("minus", "sign before V^2 / (2 v0^2) in the induced-power term: "
                            "minus (Zeng et al., the physical model) or plus (as the paper "
                            "prints eq. 5)")
+    move_j: float = _f(0.0, "fixed energy of a step with a move, J, instead of the power "
+                       "model (the authors' runs: 2603.948); 0 = the power model. Set with "
+                       "hover_j")
+    hover_j: float = _f(0.0, "fixed energy of a step of hovering, J (the authors' runs: "
+                        "1.75); 0 = the power model. Set with move_j")
 
 
 @dataclass
@@ -226,6 +251,12 @@ class RewardSettings:
                             "comm_range; C_o* its best) or nearest (the summed C_z of the K "
                             "nearest others, no C_o*: the cooperative factor is +-the own "
                             "ratio; needs comm_range covering the whole area)")
+    energy_term: str = _f("step", "omega's energies (the DQN approaches): step (the last "
+                          "step's e^{t-1} against this step's e^t, eq. 8) or running (the "
+                          "authors': the episode's first step's energy / (t - 1) against "
+                          "the mean energy of its t steps so far)")
+    start_c: int = _f(-1, "C_j^{t-1} of an episode's first reward (the DQN approaches): -1 = "
+                      "the measured one; the authors' code starts from 50")
 
 
 @dataclass
@@ -235,12 +266,18 @@ class GoalSettings:
     enabled: bool = _f(False, "a DACEMAD-DDQN UAV reaches its goal when it is within radius "
                        "of (x*, y*) on each axis, with energy left, after a step")
     radius: float = _f(40.0, "half side of the goal square around (x*, y*), metres")
+    strict: bool = _f(False, "the square is open: |x - x*| < radius (the authors': 3 x 3 "
+                      "cells of the 20 m lattice at 40 m); false: <= radius (5 x 5)")
     reward: float = _f(150.0, "the reward of a step that reaches the goal")
     terminal: bool = _f(True, "store a goal step as a terminal transition")
     hover_after: int = _f(7, "after this many goal hits in an episode the UAV hovers for the "
                           "rest of it; 0 = never")
     end_episode: bool = _f(True, "end the episode once every UAV has reached its goal (in "
                            "zuav sim and zuav up alike)")
+    end_at: str = _f("next", "where that end falls: hit (the tick at which the last UAV "
+                     "first reaches its goal is the episode's last, its moves are not "
+                     "made: the authors') or next (the world makes one more step with that "
+                     "tick's moves, and the tick after it is the last)")
 
 
 @dataclass
@@ -322,12 +359,26 @@ class Settings:
         if w.takeoff:
             return np.asarray(w.takeoff, dtype=np.float64).reshape(-1, 2)
         rng = np.random.default_rng(w.takeoff_seed)
+        if w.takeoff_layout == "authors":
+            scale = np.array([w.width, w.height]) / AUTHORS_AREA
+            fixed = np.asarray(AUTHORS_TAKEOFF, dtype=np.float64) * scale
+            extra = rng.uniform(fixed.min(axis=0), fixed.max(axis=0),
+                                size=(max(w.uavs - len(fixed), 0), 2))
+            return np.round(np.concatenate([fixed, extra])[:w.uavs], 1)
         # Spread: uniform over the inner 80 % of the area so no UAV starts on the border;
         # centre: uniform over the central 20 % x 20 %.
         margin = 0.4 if w.takeoff_layout == "centre" else 0.1
         lo = np.array([margin * w.width, margin * w.height])
         hi = np.array([(1 - margin) * w.width, (1 - margin) * w.height])
         return np.round(rng.uniform(lo, hi, size=(w.uavs, 2)), 1)
+
+    def uav_box(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1): where the UAVs are kept (`world.box`, or the area)."""
+        w = self.world
+        if w.box:
+            x0, y0, x1, y1 = w.box
+            return (x0 * w.width, y0 * w.height, x1 * w.width, y1 * w.height)
+        return (0.0, 0.0, w.width, w.height)
 
     def is_checkpoint_episode(self, episode: int) -> bool:
         """Whether agents snapshot their state after `episode` (and the supervisor
@@ -369,6 +420,11 @@ class Settings:
                 _check(0 <= x <= w.width and 0 <= y <= w.height, "world.takeoff",
                        f"UAV {j} at ({x:g}, {y:g}) is outside the "
                        f"{w.width:g} x {w.height:g} m area")
+                if w.box and len(w.box) == 4:
+                    x0, y0, x1, y1 = self.uav_box()
+                    _check(x0 <= x <= x1 and y0 <= y <= y1, "world.takeoff",
+                           f"UAV {j} at ({x:g}, {y:g}) is outside world.box ([{x0:g}, "
+                           f"{x1:g}] x [{y0:g}, {y1:g}] m)")
         scenarios = registry.scenario_names()
         _check(s.name in scenarios, "scenario.name",
                f"unknown scenario {s.name!r} (choose from {', '.join(scenarios)})")
@@ -416,11 +472,32 @@ class Settings:
         _check(dd.border_penalty >= 0, "maddpg.border_penalty", "must be >= 0")
         _check(self.radio.coverage_radius >= 0, "radio.coverage_radius",
                "must be >= 0 (0: a fair share of the area per UAV)")
-        _choice(w.takeoff_layout, "world.takeoff_layout", ("spread", "centre"))
+        _choice(w.takeoff_layout, "world.takeoff_layout", TAKEOFF_LAYOUTS)
+        _choice(w.border, "world.border", ("clip", "reflect"))
+        if w.box:
+            b = w.box
+            _check(len(b) == 4 and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                       for v in b) and b[0] < b[2] and b[1] < b[3],
+                   "world.box", f"must be empty or [x0, y0, x1, y1] with x0 < x1 and y0 < y1, "
+                   f"got {b}")
+            _check(all(0 <= v <= 1 for v in b), "world.box",
+                   f"{b} is not within the area: its bounds are shares of width and height, "
+                   "in [0, 1]")
+        if w.takeoff_layout == "authors" and not w.takeoff:
+            x0, y0, x1, y1 = self.uav_box()
+            for j, (x, y) in enumerate(self.takeoff_positions()):
+                _check(x0 <= x <= x1 and y0 <= y <= y1, "world.takeoff_layout",
+                       f"'authors' puts UAV {j} at ({x:g}, {y:g}), outside world.box "
+                       f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}]")
         _choice(self.radio.coverage, "radio.coverage", ("sinr", "disc"))
         _check(self.radio.disc_radius >= 0, "radio.disc_radius",
                "must be >= 0 (0: sqrt((1.8 h)^2 - h^2))")
-        _choice(self.energy.induced_sign, "energy.induced_sign", ("minus", "plus"))
+        en = self.energy
+        _choice(en.induced_sign, "energy.induced_sign", ("minus", "plus"))
+        _check(en.move_j >= 0 and en.hover_j >= 0, "energy.move_j",
+               "and energy.hover_j must be >= 0")
+        _check((en.move_j > 0) == (en.hover_j > 0), "energy.move_j",
+               "and energy.hover_j are set together (both > 0) or not at all (both 0)")
         _check(a.rmsprop_eps > 0, "agent.rmsprop_eps", "must be positive")
         _choice(a.greedy_net, "agent.greedy_net", ("online", "target"))
         rw, g = self.reward, self.goal
@@ -428,6 +505,10 @@ class Settings:
         _choice(rw.own_term, "reward.own_term", ("ratio", "sign"))
         _choice(rw.bests, "reward.bests", ("after", "before"))
         _choice(rw.neighbourhood, "reward.neighbourhood", ("range", "nearest"))
+        _choice(rw.energy_term, "reward.energy_term", ("step", "running"))
+        _check(rw.start_c >= -1, "reward.start_c", f"must be -1 (measured) or >= 0, got "
+               f"{rw.start_c}")
+        _choice(g.end_at, "goal.end_at", ("hit", "next"))
         diagonal = math.hypot(w.width, w.height)
         _check(rw.neighbourhood != "nearest" or n.comm_range >= diagonal,
                "reward.neighbourhood", f"= 'nearest' needs neighbours.comm_range >= the "

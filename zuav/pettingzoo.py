@@ -23,8 +23,10 @@ whose battery is empty is terminated (its UAV stays where it is, serving nobody)
 With DACEMAD-DDQN's dense goal on (`[goal]`, on in the `authors` preset), a step that
 reaches a UAV's goal earns it ``goal.reward`` and, with ``goal.terminal``, is a terminal
 transition (``infos[agent]["terminal"]``; the agent flies on, as in `zuav sim`); with
-``goal.end_episode``, once every UAV has reached its goal the next step is the episode's
-last and terminates every agent, as `zuav sim` ends it early (`zuav.model.goal`).
+``goal.end_episode``, once every UAV has reached its goal the episode ends at that step
+(``goal.end_at = "hit"``) or the next (``"next"``) and terminates every agent, as `zuav
+sim` ends it early (`zuav.model.episode`). With ``world.pre_move`` `reset` makes the
+episode's random first move itself, so the first observation is of tick 1.
 ``goal.hover_after`` is the agent's own policy (zuav's agent hovers), not the env's.
 `reset(seed=S)` starts over at episode 0 with run seed S (the users' layout or traffic,
 the take-off and everything random depend on it); `reset()` starts the next episode (a
@@ -60,7 +62,7 @@ from zuav.config import Settings
 from zuav.errors import ConfigError
 from zuav.foxglove_scene import GREY, PALETTE
 from zuav.model.energy import Energy
-from zuav.model.goal import EpisodeGoals
+from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.users import Users, UserSource
 from zuav.model.world import ACTIONS, Tick, World
@@ -150,7 +152,7 @@ class ZuavParallelEnv(ParallelEnv):
         probe = make_agent(settings, 0)
         if not isinstance(probe, DQNAgent | MaddpgAgent):
             raise ConfigError(f"run.approach: {approach!r} has no state vector; the env "
-                              "takes dacemad, cmad, mad or maddpg")
+                              "takes dacemad, damad, cmad, mad or maddpg")
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode: {render_mode!r} is not one of None, 'rgb_array'")
         self.settings = settings
@@ -173,8 +175,8 @@ class ZuavParallelEnv(ParallelEnv):
         self._observers: list[Any] = []
         self._obs: dict[str, np.ndarray] = {}
         self._meter: EpisodeMeter | None = None
-        self._goals = EpisodeGoals(settings)
-        """Who reached their goal this episode (the early end, as `zuav sim` has it)."""
+        self._end = EpisodeEnd(settings)
+        """Which tick ends the episode (the step cap, the goals), as `zuav sim` has it."""
         self._goal: dict[str, bool] = {}
 
     # -- spaces -------------------------------------------------------------------------
@@ -192,7 +194,7 @@ class ZuavParallelEnv(ParallelEnv):
         w, k = self.settings.world, self.settings.neighbours.k
         energy = Energy.from_settings(self.settings.energy)
         flown = np.linspace(0.0, w.step_size, 401)
-        e_max = float(np.max(energy.step_energy(flown, w.dt))) / (w.dt * energy.hover_power)
+        e_max = float(np.max(energy.step_energy(flown, w.dt))) / energy.hover_step(w.dt)
         e_max = max(e_max, 1.0)
         h = w.altitude / max(w.width, w.height)
         own = [1, 1, h, 1, e_max]
@@ -202,6 +204,8 @@ class ZuavParallelEnv(ParallelEnv):
             high = [1, 1, 1, e_max, 1, 1]
         elif name == "dacemad":
             high = own + [inf, 1, 1] + [1] * k + [1] * k + [inf] + [e_max] * k
+        elif name == "damad":
+            high = own + [inf, 1, 1]
         elif name == "cmad":
             high = own + [1] * k + [1] * k + [e_max] * k
         else:
@@ -223,9 +227,12 @@ class ZuavParallelEnv(ParallelEnv):
             o.begin_episode(self.episode)
         self.agents = list(self.possible_agents)
         self._meter = EpisodeMeter(self.episode)
-        self.tick = self.world.reset(self.episode)
-        self._goals.reset()
-        obs, rewards, terminal = self._observe(last=self.settings.run.steps == 0)
+        self._end.reset()
+        for st in start(self.world, self.episode, self.settings.world.pre_move):
+            self.tick = st.tick
+            if st.moves is not None:
+                self._meter.add(st.tick)
+        obs, rewards, terminal = self._observe(last=self._end.is_last(self.tick.tick))
         return obs, self._infos(obs)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -238,12 +245,15 @@ class ZuavParallelEnv(ParallelEnv):
                 continue  # a finished agent's action is ignored (PettingZoo's rule)
             moves[j] = self._move(a)
         before = self.tick
-        ended = self._goals.done  # every UAV reached its goal by the last tick
+        ended = self._end.pending  # every UAV reached its goal at the last tick ("next")
         self.tick = self.world.step(moves)
         self._meter.add(self.tick)
         timeout = self.tick.tick >= self.settings.run.steps
         last = timeout or ended
         obs, rewards, terminal = self._observe(last, before, moves)
+        if not last and self._end.after_actions(
+                j for j, name in enumerate(self.possible_agents) if self._goal[name]):
+            ended = last = True  # the last UAV reached its goal at this step ("hit")
         live = list(self.agents)
         empty = {a: bool(self.tick.battery[self.possible_agents.index(a)] <= 0.0)
                  for a in live}
@@ -270,8 +280,8 @@ class ZuavParallelEnv(ParallelEnv):
     def _observe(self, last: bool, before: Tick | None = None,
                  moves: np.ndarray | None = None) -> tuple[dict, dict, dict]:
         """Every agent's observation, reward and terminal flag at the current tick (the
-        transition's, as the approach's agent stores it); the goal hits go to the
-        episode's `EpisodeGoals`, as `zuav sim` feeds it."""
+        transition's, as the approach's agent stores it), and which UAVs reached their goal
+        (`self._goal`, which `step` hands the episode's `EpisodeEnd`, as `zuav sim` does)."""
         from zuav.sim import lockstep_tick  # sim imports torch-heavy modules lazily too
 
         tick = self.tick
@@ -300,9 +310,7 @@ class ZuavParallelEnv(ParallelEnv):
                 obs[name] = self._obs.get(name) if tap.state is None else tap.state
                 rewards[name] = tap.reward if before is not None else 0.0
                 terminal[name] = tap.terminal or bool(tick.battery[j] <= 0.0)
-        for j, (name, o) in enumerate(zip(self.possible_agents, self._observers,
-                                          strict=True)):
-            self._goals.add(j, o.goal_hit)
+        for name, o in zip(self.possible_agents, self._observers, strict=True):
             self._goal[name] = bool(o.goal_hit)
         self._obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
         return dict(self._obs), rewards, terminal

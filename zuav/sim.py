@@ -20,7 +20,7 @@ from zuav import scenarios
 from zuav.agents import Agent, LocalObs, make_agent
 from zuav.config import Settings
 from zuav.learning import learning_line
-from zuav.model.goal import EpisodeGoals
+from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import link_drops
 from zuav.model.users import UserSource
@@ -72,7 +72,8 @@ def run(settings: Settings, out: RunDir | None = None,
     steps = settings.run.steps
     drop = (settings.chaos.seed, settings.chaos.drop_beacon)
     lines: list[dict[str, Any]] = []
-    goals = EpisodeGoals(settings)
+    end = EpisodeEnd(settings)
+    pre_move = settings.world.pre_move
     done_ticks = 0
     last_line: dict[str, Any] | None = None
     try:
@@ -80,23 +81,23 @@ def run(settings: Settings, out: RunDir | None = None,
             for a in agents:
                 a.begin_episode(episode)
             meter = EpisodeMeter(episode)
-            tick = world.reset(episode)
-            goals.reset()
-            if out:
-                out.write_tick(tick)
-            if watch:
-                watch(tick, world)
-            ended = False  # every UAV reached its goal: this tick is the episode's last
-            for t in range(steps + 1):
-                last = t == steps or ended
+            end.reset()
+            for st in start(world, episode, pre_move):
+                tick = st.tick
+                if st.moves is not None:
+                    meter.add(tick)
+                    done_ticks += 1
+                if out:
+                    out.write_tick(tick)
+                if watch:
+                    watch(tick, world)
+            while True:
+                last = end.is_last(tick.tick)
                 moves = lockstep_tick(agents, tick, last=last, drop=drop)
                 for a in agents:
                     a.learn()
-                if last:
+                if last or end.after_actions(j for j, a in enumerate(agents) if a.goal_hit):
                     break
-                for j, a in enumerate(agents):
-                    goals.add(j, a.goal_hit)
-                ended = goals.done
                 tick = world.step(np.array([np.zeros(2) if m is None else m for m in moves]))
                 meter.add(tick)
                 if out:

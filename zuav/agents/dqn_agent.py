@@ -20,7 +20,7 @@ approach registered with ``goal=True``: DACEMAD-DDQN) is checked against the upd
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -89,7 +89,7 @@ class DQNAgent(Agent):
         w = settings.world
         self.scale_xy = np.array([w.width, w.height])
         self.scale_h = max(w.width, w.height)
-        self.scale_energy = w.dt * Energy.from_settings(settings.energy).hover_power
+        self.scale_energy = Energy.from_settings(settings.energy).hover_step(w.dt)
         self.scale_range = settings.neighbours.comm_range
         self.n_uavs = max(w.uavs, 1)
         self.k = settings.neighbours.k
@@ -111,6 +111,10 @@ class DQNAgent(Agent):
         self.takeoff = tuple(float(v) for v in settings.takeoff_positions()[uav])
         self.bests = Bests(x=self.takeoff[0], y=self.takeoff[1])
         self.eps = 0.0
+        self.running_energy = settings.reward.energy_term == "running"
+        self.start_c = settings.reward.start_c
+        self._energy = [0, 0.0, 0.0]  # this episode's steps, first step's J, all steps' J
+        self._first_reward = True
         self._prev: tuple[np.ndarray, int, Measures] | None = None
         self._added = False
         self._stats: dict[str, float] = {}
@@ -146,6 +150,8 @@ class DQNAgent(Agent):
     def begin_episode(self, episode: int) -> None:
         super().begin_episode(episode)
         self._prev = None
+        self._energy = [0, 0.0, 0.0]
+        self._first_reward = True
         self.eps = epsilon(episode, self.settings.agent, self.settings.run.episodes) \
             if self.learning else 0.0
         self._stats = {"reward_sum": 0.0, "loss_sum": 0.0, "q_sum": 0.0, "updates": 0,
@@ -166,8 +172,27 @@ class DQNAgent(Agent):
             return int(self.neighbours.nearest(self._own_xy, self.k).connected.sum())
         return super().neighbourhood_total(own_connected)
 
+    def reward_measures(self, prev: Measures, now: Measures) -> tuple[Measures, Measures]:
+        """The pair the reward compares, in the `[reward]` readings: the measured one
+        (``energy_term = "step"``, ``start_c = -1``), or with omega's energies from the
+        episode's running figures (``"running"``: its first step's energy / (t - 1)
+        against the mean of its t steps) and, at the episode's first reward, C_j^{t-1} =
+        ``start_c``."""
+        if self.running_energy:
+            n, first, total = self._energy
+            prev = replace(prev, energy=first / max(n - 1, 1))
+            now = replace(now, energy=total / max(n, 1))
+        if self._first_reward and self.start_c >= 0:
+            prev = replace(prev, connected=self.start_c)
+        return prev, now
+
     def act(self, obs: LocalObs) -> np.ndarray | None:
         self.neighbours.expire(self._own_xy, obs.tick)
+        if obs.tick > 0:  # a step was made to this tick: the running energy figures
+            e = self._energy
+            e[0] += 1
+            e[1] = obs.energy if e[0] == 1 else e[1]
+            e[2] += obs.energy
         m = self.measure(obs)
         ties = self.readings.bests_first
         if ties:
@@ -177,7 +202,8 @@ class DQNAgent(Agent):
         self.goal_hit = False
         if self._prev is not None:
             s0, a0, m0 = self._prev
-            r = self.reward(m0, m)
+            r = self.reward(*self.reward_measures(m0, m))
+            self._first_reward = False
             terminal = obs.terminal
             if not ties:
                 self.bests.update(obs, m)

@@ -4,15 +4,16 @@ The paper never defines the goal; the authors' code does (AUTHORS-CODE.md), and 
 this module, as a setting that is off in the `paper` preset:
 
 - a UAV reaches its goal at a tick (after a step, so tick >= 1) when it is within
-  ``goal.radius`` of (x*, y*) on each axis (a square, not a disc) and its battery is not
-  empty; (x*, y*) are the bests as they stand after the tick's update, so with
-  ``reward.bests = "before"`` every new or equal best is a hit;
+  ``goal.radius`` of (x*, y*) on each axis (a square, not a disc; with ``goal.strict``
+  an open one, ``< radius``) and its battery is not empty; (x*, y*) are the bests as
+  they stand after the tick's update, so with ``reward.bests = "before"`` every new or
+  equal best is a hit;
 - that step's reward is ``goal.reward`` and, with ``goal.terminal``, its transition is
   stored as terminal;
 - after ``goal.hover_after`` hits in one episode the UAV hovers for the rest of it;
 - with ``goal.end_episode`` the episode ends once every UAV has hit its goal at least
-  once (`zuav.model.goal.EpisodeGoals`, shared by `zuav sim` and the env process; an
-  agent tells the env with the `Action`'s ``goal`` field).
+  once (`zuav.model.episode.EpisodeEnd`, shared by `zuav sim`, the env process and the
+  PettingZoo env; an agent tells the env with the `Action`'s ``goal`` field).
 """
 
 from __future__ import annotations
@@ -35,7 +36,10 @@ class Goal:
         """Whether (x, y) is within the goal square around (best_x, best_y), with energy
         left; counts the hit."""
         r = self.settings.radius
-        hit = battery > 0.0 and abs(x - best_x) <= r and abs(y - best_y) <= r
+        if self.settings.strict:  # the open square: 3 x 3 cells of the 20 m lattice at 40 m
+            hit = battery > 0.0 and abs(x - best_x) < r and abs(y - best_y) < r
+        else:
+            hit = battery > 0.0 and abs(x - best_x) <= r and abs(y - best_y) <= r
         self.hits += hit
         return hit
 

@@ -54,7 +54,7 @@ from zuav.agents.learner import as_tensors, linear_schedule, mlp
 from zuav.agents.replay import Ring
 from zuav.config import Settings
 from zuav.model.energy import Energy
-from zuav.model.world import clip_to_area
+from zuav.model.world import Border
 
 OBS_DIM = 6
 """Length of a UAV's own observation vector."""
@@ -98,7 +98,8 @@ class MaddpgAgent(Agent):
         w, m, a = settings.world, settings.maddpg, settings.agent
         self.n = w.uavs
         self.width, self.height, self.step_size = w.width, w.height, w.step_size
-        self.scale_energy = w.dt * Energy.from_settings(settings.energy).hover_power
+        self.border = Border.from_settings(settings)
+        self.scale_energy = Energy.from_settings(settings.energy).hover_step(w.dt)
         self.battery_full = Energy.from_settings(settings.energy).battery_j
         self.learning = settings.run.learn
         self.rng = np.random.default_rng([settings.run.seed, uav, 0xDD])
@@ -143,7 +144,7 @@ class MaddpgAgent(Agent):
 
     def leaves_area(self, obs: LocalObs, move: np.ndarray) -> bool:
         xy = np.array([obs.x + move[0], obs.y + move[1]])
-        return bool((clip_to_area(xy, self.width, self.height) != xy).any())
+        return bool((self.border(xy) != xy).any())
 
     # -- the tick loop ------------------------------------------------------------------
     def begin_episode(self, episode: int) -> None:

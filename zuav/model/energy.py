@@ -30,12 +30,16 @@ class Energy:
     """Usable battery energy in joules (capacity x voltage)."""
     induced_sign: float = -1.0
     """-1: Zeng's "- V^2 / (2 v0^2)"; +1: the paper's printed "+"."""
+    fixed: tuple[float, float] | None = None
+    """(J of a step with a move, J of a step of hovering) instead of the power model
+    (`energy.move_j`, `hover_j`: the authors' runs), or None."""
 
     @classmethod
     def from_settings(cls, s: EnergySettings) -> Energy:
         return cls(s.k0, s.k1, s.k2, s.u_tip, s.v0,
                    battery_j=s.battery_mah / 1000.0 * 3600.0 * s.battery_volts,
-                   induced_sign=1.0 if s.induced_sign == "plus" else -1.0)
+                   induced_sign=1.0 if s.induced_sign == "plus" else -1.0,
+                   fixed=(s.move_j, s.hover_j) if s.move_j > 0 else None)
 
     def power(self, speed: np.ndarray | float) -> np.ndarray:
         """Propulsion power in watts at horizontal speed `speed` m/s (vectorised)."""
@@ -52,5 +56,13 @@ class Energy:
         return float(self.power(0.0))
 
     def step_energy(self, distance: np.ndarray, dt: float) -> np.ndarray:
-        """Energy in joules of flying `distance` metres in one step of dt (V = s / dt)."""
-        return dt * self.power(np.asarray(distance, dtype=np.float64) / dt)
+        """Energy in joules of flying `distance` metres in one step of dt (V = s / dt);
+        with `fixed` constants, the move's or the hover's."""
+        d = np.asarray(distance, dtype=np.float64)
+        if self.fixed is not None:
+            return np.where(d > 0.0, self.fixed[0], self.fixed[1])
+        return dt * self.power(d / dt)
+
+    def hover_step(self, dt: float) -> float:
+        """J of one step of hovering (the scale of the agents' energies)."""
+        return self.fixed[1] if self.fixed is not None else dt * self.hover_power

@@ -6,10 +6,12 @@ advances the users by dt, and serves them. Both return a `Tick`: what every UAV 
 measure about itself, and the step's metrics.
 
 A move is a displacement (dx, dy) of at most the step size: the five discrete actions
-and a continuous (heading, distance) action are the same thing here. A move that would
-leave the area is clipped to the border, and the energy model prices the distance the
-UAV actually flew. A UAV whose battery is empty stops: it neither moves, nor transmits,
-nor spends energy.
+and a continuous (heading, distance) action are the same thing here. The UAVs are kept
+within a box (`world.box`, by default the area): a move that would leave it is clipped to
+its border or reflected off it (`world.border`, `Border`), and the energy model prices
+the distance the UAV actually flew. A UAV whose battery is empty stops: it neither moves,
+nor transmits, nor spends energy. `World.pre_move_actions` draws the random move with
+which an episode may start (`world.pre_move`; `zuav.model.episode`).
 """
 
 from __future__ import annotations
@@ -73,11 +75,27 @@ class Tick:
         return self.battery > 0.0
 
 
-def clip_to_area(xy: np.ndarray | tuple[float, float], width: float,
-                 height: float) -> np.ndarray:
-    """Positions (..., 2) moved onto the area [0, width] x [0, height]: where a move
-    that would leave it ends (the world's step, the agent node, MADDPG's border test)."""
-    return np.clip(xy, 0.0, (width, height))
+class Border:
+    """Where a move that would leave the UAVs' box ends (the world's step, the agent
+    node's look-ahead, MADDPG's border test): on its border (clip), or bounced back off
+    it by the overshoot (reflect; a bounce past the far side too is clipped)."""
+
+    def __init__(self, box: tuple[float, float, float, float], reflect: bool = False) -> None:
+        self.lo = np.array(box[:2], dtype=np.float64)
+        self.hi = np.array(box[2:], dtype=np.float64)
+        self.reflect = reflect
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> Border:
+        return cls(settings.uav_box(), settings.world.border == "reflect")
+
+    def __call__(self, xy: np.ndarray | tuple[float, float]) -> np.ndarray:
+        """Positions (..., 2) moved into the box."""
+        xy = np.asarray(xy, dtype=np.float64)
+        if self.reflect:
+            xy = np.where(xy < self.lo, 2.0 * self.lo - xy, xy)
+            xy = np.where(xy > self.hi, 2.0 * self.hi - xy, xy)
+        return np.clip(xy, self.lo, self.hi)
 
 
 class World:
@@ -89,6 +107,8 @@ class World:
         self.altitude, self.dt, self.step_size = w.altitude, w.dt, w.step_size
         self.takeoff = settings.takeoff_positions()
         self.n = len(self.takeoff)
+        self.border = Border.from_settings(settings)
+        self.seed = settings.run.seed
         self.radio = Radio.from_settings(settings.radio)
         self.disc = (disc_radius(w.altitude, settings.radio.disc_radius)
                      if settings.radio.coverage == "disc" else None)
@@ -116,7 +136,7 @@ class World:
         self._battery[:] = self.energy.battery_j
         self._coverage.reset()
         users = self.users.reset(episode)
-        hover = np.full(self.n, self.dt * self.energy.hover_power)
+        hover = np.full(self.n, self.energy.hover_step(self.dt))
         return self._serve(users, hover, np.zeros(self.n))
 
     def step(self, moves: np.ndarray) -> Tick:
@@ -127,10 +147,13 @@ class World:
         scale = np.where(length > self.step_size, self.step_size / np.maximum(length, 1e-300), 1.0)
         moves = moves * scale[:, None] * alive[:, None]
         old = self._xyz[:, :2].copy()
-        self._xyz[:, :2] = clip_to_area(old + moves, self.width, self.height)
+        self._xyz[:, :2] = self.border(old + moves)
         flown = np.hypot(*(self._xyz[:, :2] - old).T)
-        spent = np.where(alive, np.minimum(self.energy.step_energy(flown, self.dt), self._battery),
-                         0.0)
+        # Fixed constants price the action (a move bounced back to where it began is
+        # still a move); the power model, the distance flown.
+        priced = flown if self.energy.fixed is None else np.hypot(*moves.T)
+        spent = np.where(alive, np.minimum(self.energy.step_energy(priced, self.dt),
+                                           self._battery), 0.0)
         self._battery -= spent
         self.tick += 1
         return self._serve(self.users.step(), spent, flown)
@@ -159,6 +182,13 @@ class World:
             covered=near.sum(axis=1, dtype=np.int64),
             fairness=fairness,
         )
+
+    def pre_move_actions(self) -> np.ndarray:
+        """(uavs,) int64: the actions of the current episode's random first move
+        (`world.pre_move`), seeded by the run's seed and the episode, so that every runner
+        draws the same."""
+        rng = np.random.default_rng([self.seed, self.episode, 0x9E])
+        return rng.integers(len(ACTIONS), size=self.n)
 
     def action_moves(self, actions: np.ndarray) -> np.ndarray:
         """Displacements (uavs, 2) of discrete action indices (0-4)."""

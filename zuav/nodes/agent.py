@@ -52,7 +52,7 @@ from zuav.mesh.codec import encode
 from zuav.mesh.messages import Action, AgentStats, Beacon, Control, Obs, Share
 from zuav.model.neighbours import Beacon as ModelBeacon
 from zuav.model.neighbours import beacon_reach, link_drops
-from zuav.model.world import clip_to_area
+from zuav.model.world import Border
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.registry import APPROACHES
@@ -171,6 +171,7 @@ class AgentNode(Node):
             self.restore_checkpoint()
         self.cell_size = cell_size(s)
         self.takeoff = s.takeoff_positions()[self.uav]
+        self.border = Border.from_settings(s)
         self.action_pub = self.publisher(keys.action(run, self.uav))
         self.stats_pub = self.publisher(keys.agent_stats(run, self.uav))
         self.subscribe(keys.obs(run, self.uav), self.on_obs)
@@ -459,7 +460,10 @@ class AgentNode(Node):
     def step(self, obs: Obs) -> None:
         agent = self.agent
         if (obs.episode, obs.tick) <= self.processed[:2]:
-            self.stale += 1  # a duplicate, or older than what was already answered
+            if obs.last and (obs.episode, obs.tick, False) == self.processed:
+                self.ended_after_acting(obs)
+            else:
+                self.stale += 1  # a duplicate, or older than what was already answered
             return
         if obs.episode != self.episode:  # normally at tick 0; later if we joined late
             self.finish_learning()
@@ -489,9 +493,7 @@ class AgentNode(Node):
             if obs.last:
                 self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
             elif move is not None:
-                w = self.settings.world
-                self.follow((obs.x, obs.y), clip_to_area(
-                    (obs.x + move[0], obs.y + move[1]), w.width, w.height))
+                self.follow((obs.x, obs.y), self.border((obs.x + move[0], obs.y + move[1])))
         if move is not None:
             payload = encode(Action(self.run, obs.episode, obs.tick, self.uav,
                                     float(move[0]), float(move[1]), agent.last_action,
@@ -503,6 +505,15 @@ class AgentNode(Node):
             self.learning = self.learner_thread.submit(agent.learn)
         if obs.last:
             self.finish_episode(obs.episode)
+
+    def ended_after_acting(self, obs: Obs) -> None:
+        """The tick we answered is the episode's last after all (``goal.end_at = "hit"``:
+        every UAV has reached its goal, and our move is not made): the episode ends here,
+        as `zuav sim`'s does after that tick's actions."""
+        self.processed = (obs.episode, obs.tick, True)
+        if self.agent.communicates:
+            self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
+        self.finish_episode(obs.episode)
 
     def finish_episode(self, episode: int) -> None:
         """After an episode's last tick: its statistics, and a snapshot if it is a

@@ -36,7 +36,7 @@ from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
 from zuav.mesh.messages import Action, Control, Episode, WorldState
-from zuav.model.goal import EpisodeGoals
+from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import beacon_reach
 from zuav.model.world import Tick, World
@@ -90,7 +90,7 @@ class EnvNode(Node):
         self.names_live = APPROACHES[s.run.approach].shares  # Obs.live: sharing agents
         self.users = build_user_source(self.settings)
         self.world = World(self.settings, self.users)
-        self.goals = EpisodeGoals(self.settings)
+        self.end = EpisodeEnd(self.settings)
         self.obs_pub = [self.publisher(keys.obs(run, j)) for j in range(self.n)]
         self.world_pub = self.publisher(keys.world(run))
         self.episode_pub = self.publisher(keys.episode(run))
@@ -201,29 +201,35 @@ class EnvNode(Node):
                         "those episodes again)", episodes, WRITTEN_WAIT_S)
 
     def run_episode(self, episode: int) -> bool:
-        steps = self.settings.run.steps
         meter = EpisodeMeter(episode)
-        tick = self.world.reset(episode)
-        self.goals.reset()
-        self.publish_world(tick, [], users=True)
-        ended = False  # every UAV reached its goal: this tick is the episode's last
-        for t in range(steps + 1):
-            last = t == steps or ended
+        self.end.reset()
+        for st in start(self.world, episode, self.settings.world.pre_move):
+            tick = st.tick
+            if st.moves is None:
+                self.publish_world(tick, [], users=True)
+            else:  # the pre-move: no agent's, the world's own
+                meter.add(tick)
+                self.publish_world(tick, [], users=self.users.dynamic, moves=st.moves,
+                                   actions=st.actions)
+        while True:
+            last = self.end.is_last(tick.tick)
             self.publish_obs(tick, last)
             if last:
                 break
-            moves, missed, timed_out = self.collect_actions(episode, t)
-            for j, a in self.actions.items():
-                self.goals.add(j, a.goal)
-            ended = self.goals.done
+            moves, missed, timed_out = self.collect_actions(episode, tick.tick)
             if self.stop_requested.is_set():
                 return False
-            tick = self.world.step(moves)
-            meter.add(tick)
             if missed:
                 meter.count("missed_actions", len(missed))
             if timed_out:
                 meter.count("deadline_ticks")
+            if self.end.after_actions(j for j, a in self.actions.items() if a.goal):
+                # The episode ended at this tick, after its actions, which are not made:
+                # the same tick again, marked last, tells the agents so.
+                self.publish_obs(tick, True)
+                break
+            tick = self.world.step(moves)
+            meter.add(tick)
             self.publish_world(tick, missed, users=self.users.dynamic, moves=moves)
         meter.count("late_actions", self.late)
         meter.count("bad_messages", self.drops.total - self.drops_before)
@@ -280,13 +286,14 @@ class EnvNode(Node):
                 expect=expect[j], live=[k for k in live if k != j])))
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool,
-                      moves: np.ndarray | None = None) -> None:
+                      moves: np.ndarray | None = None,
+                      actions: np.ndarray | None = None) -> None:
         """The world after a step, with the actions applied in it: `moves` (from
         `collect_actions`) and `self.actions`' indices and goals (the supervisor records
-        those, so it need not receive every agent's action); None after a reset."""
-        actions = None
+        those, so it need not receive every agent's action), or the pre-move's `actions`;
+        None after a reset."""
         goals: list[int] = []
-        if moves is not None:
+        if moves is not None and actions is None:
             actions = np.full(self.n, -1, dtype=np.int64)
             for j, a in self.actions.items():
                 actions[j] = a.action
