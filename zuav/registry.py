@@ -151,6 +151,8 @@ def load_plugins(modules: Iterable[str], key: str = "run.plugins") -> None:
 # A new approach: its module in zuav/agents/ and one line here (docs/architecture.md).
 register_approach("dacemad", "DACEMAD-DDQN", "zuav.agents.dacemad:DacemadAgent", goal=True,
                   torch="learning")
+register_approach("damad", "DAMAD-DDQN", "zuav.agents.damad:DamadAgent", goal=True,
+                  torch="learning")
 register_approach("cmad", "CMAD-DDQN", "zuav.agents.cmad:CmadAgent", torch="learning")
 register_approach("mad", "MAD-DDQN", "zuav.agents.mad:MadAgent", torch="learning")
 register_approach("maddpg", "MADDPG", "zuav.agents.maddpg:MaddpgAgent", shares=True)
