@@ -1,4 +1,4 @@
-"""The ablation of issue #11: which mechanism makes DACEMAD-DDQN win or lose.
+"""The ablation: which mechanism makes DACEMAD-DDQN win or lose.
 
     python scripts/ablation.py --out results/ablation --jobs 2          # the study
     python scripts/ablation.py --scale smoke --out /tmp/abl --jobs 2    # every code path
@@ -62,11 +62,15 @@ from pathlib import Path
 from zuav import study
 from zuav.study import RunSpec
 
-APPROACHES = ("dacemad", "cmad", "mad", "maddpg")
+APPROACHES = ("dacemad", "damad", "cmad", "mad", "maddpg")
 PRESET_ONLY = ("maddpg",)
 """Approaches trained under the two presets only, not under each single-mechanism variant."""
 SCENARIOS = ("city", "clusters")
-DQN = ("dacemad", "cmad", "mad")
+DQN = ("dacemad", "damad", "cmad", "mad")
+GOAL = ("dacemad", "damad")
+"""The approaches with the dense goal (DAMAD-DDQN: DACEMAD-DDQN without communication)."""
+BASELINES = ("cmad", "mad", "maddpg")
+"""The paper's baselines: DACEMAD-DDQN's lead is over the best of these."""
 
 
 @dataclass(frozen=True)
@@ -84,10 +88,10 @@ MECHANISMS: dict[str, Mechanism] = {
         "an unchanged neighbourhood total gives 0, not -C_o/C_o*", ("dacemad", "cmad"),
         {"reward.coop_unchanged": '"negative"'}, {"reward.coop_unchanged": '"zero"'}),
     "own_sign": Mechanism(
-        "the own term is +1/0/-1, not +-C_j/C_j*", ("dacemad",),
+        "the own term is +1/0/-1, not +-C_j/C_j*", GOAL,
         {"reward.own_term": '"ratio"'}, {"reward.own_term": '"sign"'}),
     "bests_before": Mechanism(
-        "bests updated before the reward, ratios (C+1)/(C*+1)", ("dacemad",),
+        "bests updated before the reward, ratios (C+1)/(C*+1)", GOAL,
         {"reward.bests": '"after"'}, {"reward.bests": '"before"'}),
     "nearest": Mechanism(
         "C_o is the K nearest others, no range, no C_o*", ("dacemad", "cmad"),
@@ -95,8 +99,35 @@ MECHANISMS: dict[str, Mechanism] = {
         {"reward.neighbourhood": '"nearest"', "neighbours.comm_range": "4300.0"}),
     "goal": Mechanism(
         "the dense goal: 150 and terminal within 40 m of (x*, y*), hover after 7 hits, "
-        "the episode ends once all reached it", ("dacemad",),
+        "the episode ends once all reached it", GOAL,
         {"goal.enabled": "false"}, {"goal.enabled": "true"}),
+    "strict": Mechanism(
+        "the goal square is open, |x - x*| < 40 (3 x 3 lattice cells, not 5 x 5)", GOAL,
+        {"goal.strict": "false"}, {"goal.strict": "true"}),
+    "end_at_hit": Mechanism(
+        "the episode ends at the step of the last first hit, not one step later", GOAL,
+        {"goal.end_at": '"next"'}, {"goal.end_at": '"hit"'}),
+    "lock": Mechanism(
+        "the hover lock: a UAV hovers for the rest of the episode after 7 goal hits", GOAL,
+        {"goal.hover_after": "0"}, {"goal.hover_after": "7"}),
+    "pre_move": Mechanism(
+        "an unstored random move starts every episode", APPROACHES,
+        {"world.pre_move": "false"}, {"world.pre_move": "true"}),
+    "box_reflect": Mechanism(
+        "the UAVs kept within [100, 990] x [100, 900] m, reflecting off its border", APPROACHES,
+        {"world.box": "[]", "world.border": '"clip"'},
+        {"world.box": "[0.1, 0.1, 0.99, 0.9]", "world.border": '"reflect"'}),
+    "energy_fixed": Mechanism(
+        "their runs' energy constants (a move 2603.948 J, a hover 1.75 J)", APPROACHES,
+        {"energy.move_j": "0.0", "energy.hover_j": "0.0", "energy.battery_mah": "16000.0"},
+        {"energy.move_j": "2603.948", "energy.hover_j": "1.75",
+         "energy.battery_mah": "100000.0"}),
+    "energy_running": Mechanism(
+        "omega from the episode's running energy figures", DQN,
+        {"reward.energy_term": '"step"'}, {"reward.energy_term": '"running"'}),
+    "start_c": Mechanism(
+        "the first reward of an episode compares C_j with an old C of 50", DQN,
+        {"reward.start_c": "-1"}, {"reward.start_c": "50"}),
     "area_disc": Mechanism(
         "1 km area and the 180 m coverage disc (MADDPG's too)", APPROACHES,
         {"world.width": "3000.0", "world.height": "3000.0", "radio.coverage": '"sinr"',
@@ -106,9 +137,9 @@ MECHANISMS: dict[str, Mechanism] = {
     "trace_replay": Mechanism(
         "the same SUMO trace replayed every episode", APPROACHES,
         {"scenario.traffic": '"fresh"'}, {"scenario.traffic": '"replay"'}),
-    "takeoff_centre": Mechanism(
-        "take-off clustered at the centre", APPROACHES,
-        {"world.takeoff_layout": '"spread"'}, {"world.takeoff_layout": '"centre"'}),
+    "takeoff": Mechanism(
+        "their ten fixed take-off positions (470 m x 540 m of the 1 km area)", APPROACHES,
+        {"world.takeoff_layout": '"spread"'}, {"world.takeoff_layout": '"authors"'}),
     "energy_plus": Mechanism(
         "the induced-power term with the printed '+'", APPROACHES,
         {"energy.induced_sign": '"minus"'}, {"energy.induced_sign": '"plus"'}),
@@ -130,11 +161,15 @@ class Scale:
     train_every: int
     sumo_warmup: float
     seeds: int
+    extra: tuple[str, ...] = ()
+    """More settings of the scale."""
+    window: tuple[int, int] | None = None
+    """The episodes (from 1) a run's numbers are read from; None: the last 20 %."""
 
     def sets(self) -> list[str]:
         return [f"agent.batch_size={self.batch}", f"agent.target_update={self.target_update}",
                 f"agent.train_every={self.train_every}",
-                f"scenario.sumo_warmup={self.sumo_warmup}"]
+                f"scenario.sumo_warmup={self.sumo_warmup}", *self.extra]
 
 
 SCALES = {
@@ -142,6 +177,11 @@ SCALES = {
     "ablation": Scale(100, 50, 64, 100, 4, 120.0, 3),
     "paper": Scale(250, 1500, 1024, 1000, 1, 600.0, 3),
     "smoke": Scale(2, 8, 8, 10, 1, 5.0, 1),
+    # Before learning: the first 10 of 250 episodes at the authors' cap (2101 steps),
+    # epsilon as in a 250-episode run (1 -> 0.96), and no update (a batch no buffer of
+    # 10 episodes fills): what the authors' files show for episodes 1-10.
+    "before": Scale(10, 2101, 100000, 1000, 1, 600.0, 3,
+                    ("agent.buffer_size=100000", "agent.eps_episodes=250"), (1, 10)),
 }
 SMOKE_SETS = ["world.uavs=3", "scenario.users=60", "agent.hidden=[16]",
               "agent.buffer_size=64"]
@@ -168,23 +208,32 @@ class Job:
                 if self.alias else self.name)
 
 
-def variants(mechanisms: list[str]) -> list[tuple[str, str, dict[str, str], str | None]]:
-    """(name, preset, sets, mechanism) of every variant."""
+def variants(mechanisms: list[str], sides: str = "both"
+             ) -> list[tuple[str, str, dict[str, str], str | None]]:
+    """(name, preset, sets, mechanism) of every variant: the two presets, and each
+    mechanism switched on in paper (`sides` "on" or "both") and off in authors ("off" or
+    "both")."""
     out: list[tuple[str, str, dict[str, str], str | None]] = [
         ("paper", "paper", {}, None), ("authors", "authors", {}, None)]
-    out += [(f"paper+{m}", "paper", MECHANISMS[m].authors, m) for m in mechanisms]
-    out += [(f"authors-{m}", "authors", MECHANISMS[m].paper, m) for m in mechanisms]
+    if sides in ("on", "both"):
+        out += [(f"paper+{m}", "paper", MECHANISMS[m].authors, m) for m in mechanisms]
+    if sides in ("off", "both"):
+        out += [(f"authors-{m}", "authors", MECHANISMS[m].paper, m) for m in mechanisms]
     return out
 
 
 def plan(scenarios: list[str], approaches: list[str], mechanisms: list[str],
-         seeds: range) -> list[Job]:
+         seeds: range, sides: str = "both",
+         variant_approaches: tuple[str, ...] | None = None) -> list[Job]:
+    """Every run; `variant_approaches` (default: all but MADDPG) are the approaches trained
+    under the single-mechanism variants, the others under the two presets only."""
     jobs = []
     for seed in seeds:
         for sc in scenarios:
-            for name, preset, sets, mech in variants(mechanisms):
+            for name, preset, sets, mech in variants(mechanisms, sides):
                 for ap in approaches:
-                    if mech is not None and ap in PRESET_ONLY:
+                    if mech is not None and (ap in PRESET_ONLY or (
+                            variant_approaches is not None and ap not in variant_approaches)):
                         continue
                     alias = None
                     if mech is not None and ap not in MECHANISMS[mech].affects:
@@ -314,7 +363,7 @@ def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale,
     and OUT/ablation.md."""
     from zuav.report import approach_name, load_run, make_report
 
-    rng = after_range(scale.episodes)
+    rng = scale.window or after_range(scale.episodes)
     cell: dict[tuple[str, str, str], dict[str, tuple[float, float, int]]] = {}
     for sc in dict.fromkeys(j.scenario for j in jobs):
         for var in dict.fromkeys(j.variant for j in jobs):
@@ -364,13 +413,17 @@ def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale,
                     f"{_pm(st['cdr_first'], '.3f')} | {st['cdr'][2]} | "
                     f"{'= ' + j.alias if j.alias else 'trained'} |")
             own = cell.get((sc, var, "dacemad"))
-            others = [cell[(sc, var, j.approach)] for j in aps if j.approach != "dacemad"]
-            if own and others:
+            others = [cell[(sc, var, j.approach)] for j in aps if j.approach in BASELINES]
+            damad = cell.get((sc, var, "damad"))
+            if own and (others or damad):
                 leads.append((var, *[100 * (own[m][0] - max(o[m][0] for o in others))
-                                     for m in ("cdr", "cdr_last")]))
-        lines += ["", "| variant | DACEMAD-DDQN lead, CDR (points) | lead, CDR last step "
-                  "(points) |", "|---|---|---|"]
-        lines += [f"| {v} | {a:+.1f} | {b:+.1f} |" for v, a, b in leads]
+                                     if others else math.nan for m in ("cdr", "cdr_last")],
+                              100 * (own["cdr_last"][0] - damad["cdr_last"][0])
+                              if damad else math.nan))
+        lines += ["", "| variant | DACEMAD-DDQN lead over the best baseline, CDR (points) | "
+                  "lead, CDR last step (points) | DACEMAD - DAMAD, CDR last step (points) |",
+                  "|---|---|---|---|"]
+        lines += [f"| {v} | {a:+.1f} | {b:+.1f} | {c:+.1f} |" for v, a, b, c in leads]
         lines.append("")
     path = out / "ablation.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -454,6 +507,12 @@ def main() -> int:
     p.add_argument("--approaches", default=",".join(APPROACHES))
     p.add_argument("--scenarios", default=",".join(SCENARIOS))
     p.add_argument("--mechanisms", default=",".join(MECHANISMS))
+    p.add_argument("--sides", choices=("both", "off", "on"), default="both",
+                   help="the single-mechanism variants: each switched off in authors "
+                        "(off), on in paper (on), or both")
+    p.add_argument("--variant-approaches", default="",
+                   help="approaches trained under the single-mechanism variants (default: "
+                        "all but MADDPG); the others run under the two presets only")
     p.add_argument("--live-sumo", action="store_true",
                    help="run SUMO in every city run instead of replaying one trace per seed "
                         "and traffic (implied by --ray-collect: the workers share no traces)")
@@ -485,7 +544,8 @@ def main() -> int:
     seeds = range(a.seeds if a.seeds is not None else scale.seeds)
     out = a.out or Path("results") / f"ablation-{a.scale}"
     runs = out / "runs"
-    jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds)
+    va = tuple(x for x in a.variant_approaches.split(",") if x) or None
+    jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds, a.sides, va)
     if a.report_only:
         done = [j for j in jobs if study.complete(runs / j.run_name())]
         if not done:
