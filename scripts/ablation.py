@@ -36,7 +36,10 @@ the same positions (float64, bit for bit), so the same episodes.jsonl as a live 
 
 Scales (`--scale`): ``ablation`` (100 episodes x 50 steps, batch 64, an update every 4
 steps: 8,906 CPU s measured, 74 minutes on 2 cores, docs/performance.md section 4),
-``paper`` (MODEL.md's 250 x 1500, for bigger machines) and ``smoke`` (a few ticks).
+``before`` (the first 10 of 250 episodes at the authors' cap of 2101 steps, no update:
+their files' episodes 1-10), ``learn`` (20 episodes at that cap, batch 128, an update
+every 4 steps), ``paper`` (MODEL.md's 250 x 1500, for bigger machines) and ``smoke`` (a
+few ticks).
 
 Every recording and every run is a plain `zuav` command executed by zuav.study, as
 scripts/reproduce.py's are: `--jobs` at a time in a local pool, or one Ray task each on
@@ -58,6 +61,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from zuav import study
 from zuav.study import RunSpec
@@ -182,6 +187,9 @@ SCALES = {
     # 10 episodes fills): what the authors' files show for episodes 1-10.
     "before": Scale(10, 2101, 100000, 1000, 1, 600.0, 3,
                     ("agent.buffer_size=100000", "agent.eps_episodes=250"), (1, 10)),
+    # Learning at the authors' cap, as much as 2 cores hold in an hour: 20 episodes of
+    # up to 2101 steps, epsilon over the 20, batch 128, an update every 4 steps.
+    "learn": Scale(20, 2101, 128, 250, 4, 600.0, 2),
 }
 SMOKE_SETS = ["world.uavs=3", "scenario.users=60", "agent.hidden=[16]",
               "agent.buffer_size=64"]
@@ -208,13 +216,13 @@ class Job:
                 if self.alias else self.name)
 
 
-def variants(mechanisms: list[str], sides: str = "both"
+def variants(mechanisms: list[str], sides: str = "both",
+             presets: tuple[str, ...] = ("paper", "authors"),
              ) -> list[tuple[str, str, dict[str, str], str | None]]:
-    """(name, preset, sets, mechanism) of every variant: the two presets, and each
-    mechanism switched on in paper (`sides` "on" or "both") and off in authors ("off" or
-    "both")."""
+    """(name, preset, sets, mechanism) of every variant: the presets, and each mechanism
+    switched on in paper (`sides` "on" or "both") and off in authors ("off" or "both")."""
     out: list[tuple[str, str, dict[str, str], str | None]] = [
-        ("paper", "paper", {}, None), ("authors", "authors", {}, None)]
+        (p, p, {}, None) for p in presets]
     if sides in ("on", "both"):
         out += [(f"paper+{m}", "paper", MECHANISMS[m].authors, m) for m in mechanisms]
     if sides in ("off", "both"):
@@ -224,20 +232,25 @@ def variants(mechanisms: list[str], sides: str = "both"
 
 def plan(scenarios: list[str], approaches: list[str], mechanisms: list[str],
          seeds: range, sides: str = "both",
-         variant_approaches: tuple[str, ...] | None = None) -> list[Job]:
+         variant_approaches: tuple[str, ...] | None = None,
+         presets: tuple[str, ...] = ("paper", "authors")) -> list[Job]:
     """Every run; `variant_approaches` (default: all but MADDPG) are the approaches trained
-    under the single-mechanism variants, the others under the two presets only."""
+    under the single-mechanism variants that change them, the others under the presets
+    only (a variant that does not change an approach's settings reuses the preset's run,
+    whichever approach)."""
     jobs = []
     for seed in seeds:
         for sc in scenarios:
-            for name, preset, sets, mech in variants(mechanisms, sides):
+            for name, preset, sets, mech in variants(mechanisms, sides, presets):
                 for ap in approaches:
-                    if mech is not None and (ap in PRESET_ONLY or (
-                            variant_approaches is not None and ap not in variant_approaches)):
+                    if mech is not None and ap in PRESET_ONLY:
                         continue
                     alias = None
                     if mech is not None and ap not in MECHANISMS[mech].affects:
-                        alias = preset
+                        alias = preset  # the same settings in effect: the preset's run
+                    elif mech is not None and variant_approaches is not None \
+                            and ap not in variant_approaches:
+                        continue
                     jobs.append(Job(sc, name, ap, seed, preset, dict(sets), alias))
     return jobs
 
@@ -384,9 +397,11 @@ def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale,
                 v = [r.value("cdr") for r in first]
                 stats["cdr_first"] = (sum(v) / len(v), float(_std(v)), len(v))
                 cell[(sc, var, ap)] = stats
+    read = ("before learning: no update is made" if scale.window
+            else "after training: the last 20 %")
     lines = ["# Ablation: which mechanism carries DACEMAD-DDQN's lead", "",
-             f"Scale: {scale}. After training: training episodes {rng[0]}-{rng[1]} "
-             "(the last 20 %). Mean ± std over seeds. \"lead\" is DACEMAD-DDQN's CDR minus "
+             f"Scale: {scale}. The numbers are of training episodes {rng[0]}-{rng[1]} "
+             f"({read}). Mean ± std over seeds. \"lead\" is DACEMAD-DDQN's CDR minus "
              "the best other approach's, in points (the authors' way of computing 21/33/18 "
              "%), for the mean-over-steps CDR and the last-step CDR. \"steps\" is the mean "
              "episode length (the dense goal can end an episode early); \"CDR, episodes "
@@ -425,9 +440,88 @@ def summarise(jobs: list[Job], runs: Path, out: Path, scale: Scale,
                   "|---|---|---|---|"]
         lines += [f"| {v} | {a:+.1f} | {b:+.1f} | {c:+.1f} |" for v, a, b, c in leads]
         lines.append("")
+    lines += lead_spread(jobs, runs, out, rng)
     path = out / "ablation.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def lead_spread(jobs: list[Job], runs: Path, out: Path, rng: tuple[int, int]) -> list[str]:
+    """Per scenario and variant, DACEMAD-DDQN's lead (last-step CDR) over the best
+    baseline and over DAMAD-DDQN seed by seed, its mean and spread, and the figures:
+    the leads as bars (OUT/<scenario>-leads.png), and, under the authors preset, the
+    episode length and the last-step CDR over episodes per approach
+    (OUT/<scenario>-authors-steps.png, -cdr_last.png)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from zuav.report import approach_name, load_run
+
+    lines = ["## The leads seed by seed (last-step CDR, points; mean ± std over seeds)", "",
+             "| scenario | variant | over the best baseline | over DAMAD-DDQN | seeds |",
+             "|---|---|---|---|---|"]
+    for sc in dict.fromkeys(j.scenario for j in jobs):
+        bars: list[tuple[str, float, float, float, float]] = []
+        for var in dict.fromkeys(j.variant for j in jobs):
+            group = [j for j in jobs if j.scenario == sc and j.variant == var]
+            over_base, over_damad = [], []
+            for seed in sorted({j.seed for j in group}):
+                got = {j.approach: load_run(runs / j.run_name(), rng).value("cdr_last")
+                       for j in group if j.seed == seed}
+                if "dacemad" not in got:
+                    continue
+                base = [got[a] for a in BASELINES if a in got]
+                if base:
+                    over_base.append(100 * (got["dacemad"] - max(base)))
+                if "damad" in got:
+                    over_damad.append(100 * (got["dacemad"] - got["damad"]))
+            if not (over_base or over_damad):
+                continue
+            mb, sb = _mean(over_base), _std(over_base)
+            md, sd = _mean(over_damad), _std(over_damad)
+            bars.append((var, mb, sb, md, sd))
+            lines.append(f"| {sc} | {var} | {_pm((mb, sb, 0), '+.1f')} | "
+                         f"{_pm((md, sd, 0), '+.1f')} | {max(len(over_base), len(over_damad))} |")
+        if bars:
+            fig, ax = plt.subplots(figsize=(8, 0.45 * len(bars) + 1.5))
+            y = np.arange(len(bars))
+            ax.barh(y - 0.2, [b[1] for b in bars], 0.4, xerr=[b[2] for b in bars],
+                    label="over the best baseline")
+            ax.barh(y + 0.2, [0 if math.isnan(b[3]) else b[3] for b in bars], 0.4,
+                    xerr=[0 if math.isnan(b[4]) else b[4] for b in bars],
+                    label="over DAMAD-DDQN")
+            ax.set_yticks(y, [b[0] for b in bars])
+            ax.axvline(0, color="k", lw=0.8)
+            ax.set_xlabel("DACEMAD-DDQN's lead, last-step CDR (points)")
+            ax.set_title(f"{sc}: the lead per variant (episodes {rng[0]}-{rng[1]})")
+            ax.legend(loc="lower right", fontsize=8)
+            fig.tight_layout()
+            fig.savefig(out / f"{sc}-leads.png", dpi=110)
+            plt.close(fig)
+        authors = [j for j in jobs if j.scenario == sc and j.variant == "authors"]
+        for metric, label in (("steps", "episode length (steps)"),
+                              ("cdr_last", "last-step CDR")):
+            fig, ax = plt.subplots(figsize=(7, 4))
+            for ap in dict.fromkeys(j.approach for j in authors):
+                curves = [load_run(runs / j.run_name()).curve(metric) for j in authors
+                          if j.approach == ap]
+                n = min(len(c[0]) for c in curves)
+                ax.plot(curves[0][0][:n], np.mean([c[1][:n] for c in curves], axis=0),
+                        marker="o", label=approach_name(ap))
+            ax.set_xlabel("episode")
+            ax.set_ylabel(label)
+            ax.set_title(f"{sc}, authors preset: {label} (mean over seeds)")
+            ax.legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(out / f"{sc}-authors-{metric}.png", dpi=110)
+            plt.close(fig)
+    return lines + [""]
+
+
+def _mean(v: list[float]) -> float:
+    return sum(v) / len(v) if v else math.nan
 
 
 def _std(v: list[float]) -> float:
@@ -510,6 +604,8 @@ def main() -> int:
     p.add_argument("--sides", choices=("both", "off", "on"), default="both",
                    help="the single-mechanism variants: each switched off in authors "
                         "(off), on in paper (on), or both")
+    p.add_argument("--presets", default="paper,authors",
+                   help="the presets whose runs are trained, each with every approach")
     p.add_argument("--variant-approaches", default="",
                    help="approaches trained under the single-mechanism variants (default: "
                         "all but MADDPG); the others run under the two presets only")
@@ -545,7 +641,15 @@ def main() -> int:
     out = a.out or Path("results") / f"ablation-{a.scale}"
     runs = out / "runs"
     va = tuple(x for x in a.variant_approaches.split(",") if x) or None
-    jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds, a.sides, va)
+    presets = tuple(x for x in a.presets.split(",") if x)
+    if not presets or set(presets) - {"paper", "authors"}:
+        p.error(f"--presets {a.presets!r}: choose paper, authors or both")
+    if "authors" not in presets and a.sides != "on" and chosen["mechanism"]:
+        p.error("--sides off/both needs the authors preset (the variants alias its runs)")
+    if "paper" not in presets and a.sides != "off" and chosen["mechanism"]:
+        p.error("--sides on/both needs the paper preset (the variants alias its runs)")
+    jobs = plan(chosen["scenario"], chosen["approach"], chosen["mechanism"], seeds, a.sides,
+                va, presets)
     if a.report_only:
         done = [j for j in jobs if study.complete(runs / j.run_name())]
         if not done:

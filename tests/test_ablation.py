@@ -45,6 +45,26 @@ def test_plan_has_both_presets_and_one_mechanism_on_and_off_each() -> None:
     assert goal_dac.alias is None and goal_dac.sets == {"goal.enabled": "false"}
 
 
+def test_plan_of_one_side_and_preset_trains_only_what_differs() -> None:
+    ab = load_script()
+    jobs = ab.plan(["clusters"], list(ab.APPROACHES), ["lock", "pre_move"], range(1),
+                   sides="off", variant_approaches=("dacemad", "cmad"), presets=("authors",))
+    assert {j.variant for j in jobs} == {"authors", "authors-lock", "authors-pre_move"}
+    by = {(j.variant, j.approach): j for j in jobs}
+    # the lock is DACEMAD's and DAMAD's: CMAD-DDQN's run under it is the preset's
+    assert by[("authors-lock", "cmad")].alias == "authors"
+    assert by[("authors-lock", "dacemad")].alias is None
+    # the pre-move changes every approach's world: CMAD-DDQN trains again, DAMAD-DDQN
+    # (not a variant approach here) is not run; the lock changes DAMAD-DDQN too
+    assert by[("authors-pre_move", "cmad")].alias is None
+    assert ("authors-pre_move", "damad") not in by and ("authors-lock", "damad") not in by
+    assert by[("authors-lock", "mad")].alias == "authors"
+    # the before-learning scale: the authors' cap, epsilon of a 250-episode run, no update
+    before = ab.SCALES["before"]
+    assert (before.episodes, before.steps, before.window) == (10, 2101, (1, 10))
+    assert "agent.eps_episodes=250" in before.sets()
+
+
 @pytest.mark.parametrize("scenario", ["clusters", "city"])
 def test_every_variant_is_valid_settings(scenario: str) -> None:
     ab = load_script()
