@@ -482,8 +482,8 @@ def lead_spread(jobs: list[Job], runs: Path, out: Path, rng: tuple[int, int]) ->
             mb, sb = _mean(over_base), _std(over_base)
             md, sd = _mean(over_damad), _std(over_damad)
             bars.append((var, mb, sb, md, sd))
-            lines.append(f"| {sc} | {var} | {_pm((mb, sb, 0), '+.1f')} | "
-                         f"{_pm((md, sd, 0), '+.1f')} | {max(len(over_base), len(over_damad))} |")
+            lines.append(f"| {sc} | {var} | {_signed(mb, sb)} | {_signed(md, sd)} | "
+                         f"{max(len(over_base), len(over_damad))} |")
         if bars:
             fig, ax = plt.subplots(figsize=(8, 0.45 * len(bars) + 1.5))
             y = np.arange(len(bars))
@@ -518,6 +518,10 @@ def lead_spread(jobs: list[Job], runs: Path, out: Path, rng: tuple[int, int]) ->
             fig.savefig(out / f"{sc}-authors-{metric}.png", dpi=110)
             plt.close(fig)
     return lines + [""]
+
+
+def _signed(mean: float, sd: float) -> str:
+    return "n/a" if math.isnan(mean) else f"{mean:+.1f} ± {sd:.1f}"
 
 
 def _mean(v: list[float]) -> float:

@@ -44,10 +44,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from zuav import study
+from zuav import registry, study
 from zuav.study import RunSpec
 
 APPROACHES = ("dacemad", "cmad", "mad", "maddpg")
+"""The paper's four, the default; any registered approach may be asked for (damad, ...)."""
 SCENARIOS = ("clusters", "cross", "edge", "city")
 
 
@@ -121,7 +122,8 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=None,
                    help="seeds 0..N-1 (None: the scale's)")
     p.add_argument("--approaches", default=",".join(APPROACHES),
-                   help="comma-separated learning approaches to train")
+                   help="comma-separated approaches to train (default: the paper's four; "
+                        "any registered one, e.g. damad, DACEMAD-DDQN without communication)")
     p.add_argument("--scenarios", default=",".join(SCENARIOS),
                    help="comma-separated scenarios to train in")
     study.add_arguments(p)
@@ -130,7 +132,7 @@ def main() -> int:
     scale = SCALES[a.scale]
     approaches = [x for x in a.approaches.split(",") if x]
     scenarios = [x for x in a.scenarios.split(",") if x]
-    for name, given, known in (("approach", approaches, APPROACHES),
+    for name, given, known in (("approach", approaches, registry.approach_names()),
                                ("scenario", scenarios, SCENARIOS)):
         bad = sorted(set(given) - set(known))
         if bad or not given:

@@ -176,7 +176,8 @@ def test_mad_sends_and_reads_no_beacons() -> None:
     assert m.neighbourhood == m.connected  # C_o is its own C_j
 
 
-@pytest.mark.parametrize("approach, hears", [("mad", False), ("cmad", True)])
+@pytest.mark.parametrize("approach, hears", [("mad", False), ("damad", False),
+                                             ("cmad", True)])
 def test_mad_neighbour_tables_stay_empty_in_a_run(approach: str, hears: bool) -> None:
     # Close UAVs in a big range, so a communicating approach would hear everyone.
     s = make_settings(run__approach=approach, run__steps=6, world__uavs=3,
@@ -206,6 +207,22 @@ def test_mad_neighbour_tables_stay_empty_in_a_run(approach: str, hears: bool) ->
     else:
         assert beacons and all(b is None for b in beacons)
         assert max(sizes) == 0 and all(a.neighbours.heard == 0 for a in agents)
+
+
+def test_damad_is_dacemads_goal_and_bests_without_communication() -> None:
+    s = make_settings(run__approach="damad", world__uavs=1, world__takeoff=[[500.0, 500.0]],
+                      goal__enabled=True, reward__own_term="sign")
+    a = make_agent(s, 0)
+    assert not a.communicates and a.goal is not None and a.obs_dim == 8
+    a.begin_episode(0)
+    a.act(LocalObs(0, 0, 0, 500.0, 500.0, 120.0, 10, 100.0, 100, 1e5))
+    o = LocalObs(0, 1, 0, 600.0, 500.0, 120.0, 8, 300.0, 100, 1e5)  # worse, 100 m away
+    a.act(o)
+    assert not a.goal_hit
+    # the own sign (-1) and omega, no cooperative factor: -1 + (100 - 300) / 400
+    assert a.learner.buffer.rewards[0] == pytest.approx(-1.5)
+    # C/C*, x*, y* (the best at the take-off: 10 users at (500, 500) of the 1 km area)
+    assert a.state(o, a.measure(o))[5:8].tolist() == pytest.approx([0.8, 0.5, 0.5])
 
 
 def test_cmad_stores_its_reward_through_the_tick_loop() -> None:

@@ -90,7 +90,8 @@ TINY = ["--uavs", "4", "--steps", "30", "--scenario", "clusters",
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset,approach", [("authors", "dacemad"), ("authors", "maddpg")])
+@pytest.mark.parametrize("preset,approach", [("authors", "dacemad"), ("authors", "damad"),
+                                             ("authors", "maddpg")])
 # paper (the defaults): test_up.py's first test (dacemad) and test_maddpg.py's
 # test_up_equals_sim_for_every_baseline (the three others). Under authors, dacemad goes
 # over the mesh as cmad and mad do (beacons; mad none), with the goal besides, and
@@ -108,6 +109,6 @@ def test_up_writes_the_same_episodes_as_sim_under_each_preset(
         (tmp_path / "sim" / "episodes.jsonl").read_bytes()
     got = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
     assert got == expected and all("cdr_last" in x for x in got)
-    if (preset, approach) == ("authors", "dacemad"):
+    if approach in ("dacemad", "damad"):
         # The goal ended episode 0 early, in both runners alike.
         assert expected[0]["steps"] < 30
