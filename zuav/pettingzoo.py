@@ -61,7 +61,6 @@ from zuav.agents.maddpg import ACT_DIM, OBS_DIM, MaddpgAgent, to_move
 from zuav.config import Settings
 from zuav.errors import ConfigError
 from zuav.foxglove_scene import GREY, PALETTE
-from zuav.model.energy import Energy
 from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.users import Users, UserSource
@@ -152,7 +151,7 @@ class ZuavParallelEnv(ParallelEnv):
         probe = make_agent(settings, 0)
         if not isinstance(probe, DQNAgent | MaddpgAgent):
             raise ConfigError(f"run.approach: {approach!r} has no state vector; the env "
-                              "takes dacemad, damad, cmad, mad or maddpg")
+                              "takes an approach whose agent builds one (the DQN approaches, maddpg)")
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode: {render_mode!r} is not one of None, 'rgb_array'")
         self.settings = settings
@@ -187,32 +186,12 @@ class ZuavParallelEnv(ParallelEnv):
         return self._spaces[agent][1]
 
     def _bounds(self, probe: Any) -> tuple[np.ndarray, np.ndarray]:
-        """The true range of every input of the approach's state (its docstring's layout):
-        shares of the area, the users or the range lie in [0, 1]; an energy in [0, the
-        most a step can cost / one step of hovering]; a ratio to a best, which can pass 1
-        before the best is updated, in [0, inf)."""
-        w, k = self.settings.world, self.settings.neighbours.k
-        energy = Energy.from_settings(self.settings.energy)
-        flown = np.linspace(0.0, w.step_size, 401)
-        e_max = float(np.max(energy.step_energy(flown, w.dt))) / energy.hover_step(w.dt)
-        e_max = max(e_max, 1.0)
-        h = w.altitude / max(w.width, w.height)
-        own = [1, 1, h, 1, e_max]
-        inf = np.inf
-        name = self.settings.run.approach
-        if name == "maddpg":
-            high = [1, 1, 1, e_max, 1, 1]
-        elif name == "dacemad":
-            high = own + [inf, 1, 1] + [1] * k + [1] * k + [inf] + [e_max] * k
-        elif name == "damad":
-            high = own + [inf, 1, 1]
-        elif name == "cmad":
-            high = own + [1] * k + [1] * k + [e_max] * k
-        else:
-            high = own
+        """The true range of every input of the approach's state: [0, the agent's
+        `state_high`] (an approach that does not know its own: unbounded)."""
         dim = probe.obs_dim if isinstance(probe, DQNAgent) else OBS_DIM
-        if len(high) != dim:  # an approach whose layout is not known here: no bounds
-            return np.full(dim, -inf, np.float32), np.full(dim, inf, np.float32)
+        high = probe.state_high()
+        if high is None or len(high) != dim:
+            return np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
         return np.zeros(dim, np.float32), np.asarray(high, np.float32)
 
     # -- the episode --------------------------------------------------------------------

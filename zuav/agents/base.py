@@ -84,6 +84,17 @@ class Shared:
     bootstrap at the previous tick's transition)."""
 
 
+def energy_high(settings: Settings) -> float:
+    """The most a step can cost, in steps of hovering (the scale of the agents'
+    energies), and at least 1."""
+    from zuav.model.energy import Energy
+
+    w = settings.world
+    energy = Energy.from_settings(settings.energy)
+    flown = np.linspace(0.0, w.step_size, 401)
+    return max(float(np.max(energy.step_energy(flown, w.dt))) / energy.hover_step(w.dt), 1.0)
+
+
 class Agent(ABC):
     """One UAV's policy and learner."""
 
@@ -106,6 +117,12 @@ class Agent(ABC):
         self.episode = 0
         self._own_xy = (0.0, 0.0)
         self._tick = 0
+
+    def state_high(self) -> list[float] | None:
+        """The largest value of every input of the state vector the approach builds (its
+        docstring's layout; the smallest is 0), or None if unknown: the PettingZoo env's
+        observation space."""
+        return None
 
     def begin_episode(self, episode: int) -> None:
         """Called before the episode's tick 0."""

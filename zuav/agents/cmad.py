@@ -60,5 +60,8 @@ class CmadAgent(DQNAgent):
         s[5 + 2 * k:] = energy
         return s
 
+    def state_high(self) -> list[float]:
+        return self.own_high() + self.neighbour_high()
+
     def reward(self, prev: Measures, now: Measures) -> float:
         return cmad_reward(prev, now, self.readings)

@@ -65,6 +65,11 @@ class DacemadAgent(DQNAgent):
         s[9 + 2 * k:] = energy
         return s
 
+    def state_high(self) -> list[float]:
+        k, inf = self.k, np.inf  # ratios to a best may pass 1 before the best moves
+        nb = self.neighbour_high()
+        return self.own_high() + [inf, 1.0, 1.0] + nb[:2 * k] + [inf] + nb[2 * k:]
+
     def reward(self, prev: Measures, now: Measures) -> float:
         return dacemad_reward(prev, now, self.bests.connected, self.bests.neighbourhood,
                               self.readings)

@@ -41,6 +41,9 @@ class DamadAgent(DQNAgent):
             self.readings.ratio(m.connected, b.connected),
             b.x / self.scale_xy[0], b.y / self.scale_xy[1]], dtype=np.float32)
 
+    def state_high(self) -> list[float]:
+        return self.own_high() + [np.inf, 1.0, 1.0]  # C/C* may pass 1 (bests after)
+
     def reward(self, prev: Measures, now: Measures) -> float:
         r_c = self.readings.ratio(now.connected, self.bests.connected)
         return energy_term(prev.energy, now.energy) + self.readings.own(

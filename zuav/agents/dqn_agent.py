@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from zuav.agents.base import Agent, LocalObs
+from zuav.agents.base import Agent, LocalObs, energy_high
 from zuav.agents.goal import Goal
 from zuav.agents.greedy import GreedyQ, epsilon
 from zuav.agents.rewards import Readings, ratio  # noqa: F401 - ratio: re-exported
@@ -137,6 +137,17 @@ class DQNAgent(Agent):
         e_j / (dt P(0))."""
         return [obs.x / self.scale_xy[0], obs.y / self.scale_xy[1], obs.h / self.scale_h,
                 m.connected / self.score_scale(obs), m.energy / self.scale_energy]
+
+    def own_high(self) -> list[float]:
+        """The largest values of `own_inputs`: shares of the area and the users in [0, 1],
+        h by the larger side, an energy up to `energy_high`."""
+        w = self.settings.world
+        return [1.0, 1.0, w.altitude / self.scale_h, 1.0, energy_high(self.settings)]
+
+    def neighbour_high(self) -> list[float]:
+        """The largest values of `neighbour_inputs`, flattened: K distances, K scores, K
+        energies."""
+        return [1.0] * self.k * 2 + [energy_high(self.settings)] * self.k
 
     def neighbour_inputs(self, obs: LocalObs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The K nearest neighbours' N_d / range, C_z / (users / UAVs), e_z / (dt P(0)),

@@ -40,3 +40,6 @@ class MadAgent(DQNAgent):
 
     def reward(self, prev: Measures, now: Measures) -> float:
         return mad_reward(prev, now)
+
+    def state_high(self) -> list[float]:
+        return self.own_high()

@@ -49,7 +49,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from zuav.agents.base import Agent, LocalObs, Shared
+from zuav.agents.base import Agent, LocalObs, Shared, energy_high
 from zuav.agents.learner import as_tensors, linear_schedule, mlp
 from zuav.agents.replay import Ring
 from zuav.config import Settings
@@ -134,6 +134,10 @@ class MaddpgAgent(Agent):
         return np.array([obs.x / self.width, obs.y / self.height, obs.covered / users,
                          obs.energy / self.scale_energy, obs.battery / self.battery_full,
                          obs.fairness], dtype=np.float32)
+
+    def state_high(self) -> list[float]:
+        """x, y, covered share, energy, battery, fairness (`observe`)."""
+        return [1.0, 1.0, 1.0, energy_high(self.settings), 1.0, 1.0]
 
     def reward(self, obs: LocalObs, hit: bool) -> float:
         """f_t x (covered / users) / (e / (dt P(0))) - border_penalty x hit."""
