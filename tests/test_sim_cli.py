@@ -345,3 +345,18 @@ def test_gzip_files_are_complete_streams(run_dir: Path) -> None:
     for name in ("steps.csv.gz", "trajectory.csv.gz"):
         data = gzip.decompress((run_dir / name).read_bytes()).decode()
         assert list(csv.reader(io.StringIO(data)))[-1][0] == str(EPISODES - 1)
+
+
+def test_a_run_whose_learning_can_never_start_says_so_with_the_setting(tmp_path: Path) -> None:
+    args = ["sim", "--uavs", "2", "--episodes", "2", "--steps", "10", "--scenario", "clusters",
+            "--set", "scenario.users=40"]
+    r = CliRunner().invoke(cli, [*args, "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    said = [x for x in r.stderr.splitlines() if x.startswith("learning never starts")]
+    assert len(said) == 1 and "at most 20 transitions" in said[0]
+    assert "agent.batch_size = 1024" in said[0] and "--set agent.batch_size=10" in said[0]
+    r = CliRunner().invoke(cli, [*args, "--set", "agent.batch_size=16",
+                                 "--out", str(tmp_path / "b")])
+    assert r.exit_code == 0 and "learning never starts" not in r.stderr
+    r = CliRunner().invoke(cli, [*args, "--greedy", "--out", str(tmp_path / "c")])
+    assert "learning never starts" not in r.stderr  # nothing to learn

@@ -25,7 +25,7 @@ import click
 from zuav import __version__, registry
 from zuav.config import PRESETS, Settings
 from zuav.errors import ZuavError
-from zuav.progress import phase, plural, what_runs
+from zuav.progress import learning_note, phase, plural, what_runs
 
 _D = Settings()  # the defaults, shown in --help
 
@@ -562,8 +562,9 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     process per UAV, talking over Zenoh. Takes every option `zuav sim` takes and
     writes the same run directory, plus recording.mcap.
 
-    The defaults are the paper's run, hours long (see the README); `--episodes 2
-    --steps 60 --scenario clusters` is a one-minute try."""
+    The defaults are the paper's run, hours long (see the README); `--episodes 3
+    --steps 100 --scenario clusters --set agent.batch_size=64` is a one-minute try
+    that learns (the README's)."""
     from zuav.nodes import launcher
     from zuav.runlog import prepare_mesh_run
 
@@ -613,6 +614,9 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
           f"continues it from its last checkpoint (every {settings.mesh.checkpoint_every} "
           "episodes)", quiet)
+    if first_episode == 0:
+        note = learning_note(settings)
+        phase(note or "", quiet or not note)
     remote = sorted(set(range(n)) - set(range(n) if local_agents is None else local_agents))
     if remote:
         host = layout.listen_host if layout.listen_host not in ("0.0.0.0", "::") \

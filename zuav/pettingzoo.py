@@ -151,7 +151,8 @@ class ZuavParallelEnv(ParallelEnv):
         probe = make_agent(settings, 0)
         if not isinstance(probe, DQNAgent | MaddpgAgent):
             raise ConfigError(f"run.approach: {approach!r} has no state vector; the env "
-                              "takes an approach whose agent builds one (the DQN approaches, maddpg)")
+                              "takes an approach whose agent builds one (the DQN "
+                              "approaches, maddpg)")
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode: {render_mode!r} is not one of None, 'rgb_array'")
         self.settings = settings

@@ -94,6 +94,24 @@ def what_runs(settings: Settings, first_episode: int = 0) -> str:
             f"{plural(eps, 'episode')} x {s.run.steps} steps{rest}, {what}")
 
 
+def learning_note(settings: Settings) -> str | None:
+    """A run whose learning can never start, said with the setting to change: each UAV
+    stores at most a transition a step, and learns once it holds agent.batch_size."""
+    from zuav.registry import APPROACHES
+
+    s = settings
+    entry = APPROACHES.get(s.run.approach)
+    if not s.run.learn or entry is None or entry.torch == "never":
+        return None  # greedy, or an approach that has no learner
+    most = s.run.episodes * s.run.steps
+    if most >= s.agent.batch_size:
+        return None
+    return (f"learning never starts: each UAV stores at most {most} transitions "
+            f"({plural(s.run.episodes, 'episode')} x {s.run.steps} steps) and learns once it "
+            f"holds agent.batch_size = {s.agent.batch_size}; give --set agent.batch_size="
+            f"{max(most // 2, 1)} or more episodes or steps")
+
+
 def warmup_note(settings: Settings) -> str | None:
     """What the first tick of each episode waits for, in a vehicular scenario."""
     sc = settings.scenario

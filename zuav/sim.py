@@ -25,7 +25,7 @@ from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import link_drops
 from zuav.model.users import UserSource
 from zuav.model.world import Tick, World
-from zuav.progress import Bar, Progress, phase, plural, warmup_note, what_runs
+from zuav.progress import Bar, Progress, learning_note, phase, plural, warmup_note, what_runs
 from zuav.runlog import RunDir, default_run_dir, new_run_id
 
 
@@ -147,8 +147,8 @@ def train(settings: Settings, out: str | Path | None = None, show_progress: bool
             agents = [make_agent(settings, j) for j in range(settings.world.uavs)]
             phase(f"run {run_id}: {what_runs(settings)}, in one process, writing {path}")
             phase("Ctrl-C stops it; the episodes done so far stay in the run directory", quiet)
-            note = warmup_note(settings)
-            phase(note or "", quiet or not note)
+            for note in (learning_note(settings), warmup_note(settings)):
+                phase(note or "", quiet or not note)
             try:
                 with Bar(settings, quiet=quiet) as bar:
                     lines = run(settings, out=rundir, progress=bar, users=users,
