@@ -360,3 +360,19 @@ def test_a_run_whose_learning_can_never_start_says_so_with_the_setting(tmp_path:
     assert r.exit_code == 0 and "learning never starts" not in r.stderr
     r = CliRunner().invoke(cli, [*args, "--greedy", "--out", str(tmp_path / "c")])
     assert "learning never starts" not in r.stderr  # nothing to learn
+
+
+def test_a_second_eval_goes_to_a_free_directory_and_leaves_the_first(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["sim", "--uavs", "2", "--episodes", "1", "--steps", "5",
+                                 "--scenario", "clusters", "--set", "scenario.users=40",
+                                 "--quiet", "--out", str(run)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["eval", str(run), "--episodes", "1", "--quiet"])
+    assert r.exit_code == 0, r.output
+    first = (run / "eval" / "episodes.jsonl").read_bytes()
+    r = CliRunner().invoke(cli, ["eval", str(run), "--episodes", "2"])
+    assert r.exit_code == 0, r.output
+    assert f"writing {run / 'eval-2'}" in r.stderr and "--out DIR" in r.stderr
+    assert (run / "eval" / "episodes.jsonl").read_bytes() == first  # untouched
+    assert len((run / "eval-2" / "episodes.jsonl").read_text().splitlines()) == 2

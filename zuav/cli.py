@@ -818,7 +818,8 @@ def config_cmd(out: str | None, no_comments: bool, **opts: Any) -> None:
 @click.option("--episodes", type=int, callback=positive, default=10, show_default=True,
               help="Greedy episodes to run (numbered from 0, like the training's).")
 @click.option("--out", type=click.Path(file_okay=False),
-              help="Run directory to create (default: RUN_DIR/eval).")
+              help="Run directory to create (default: RUN_DIR/eval, or RUN_DIR/eval-2, -3, "
+             "... once that holds an evaluation).")
 @click.option("--sumo-cfg", type=click.Path(dir_okay=False), metavar="FILE.sumocfg",
               help="Fly the policies over this SUMO scenario instead of the run's "
                    "(its area; a seeded take-off layout).")
@@ -836,6 +837,10 @@ def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
     from zuav.evaluate import eval_dir, evaluate, evaluate_mesh
 
     target = eval_dir(run_dir, out)
+    if out is None and target.name != "eval":
+        phase(f"{Path(run_dir) / 'eval'} holds an earlier evaluation: writing {target} "
+              "(--out DIR picks another)", quiet)
+    out = str(target)
     if mesh:
         from zuav.runlog import read_episodes
 

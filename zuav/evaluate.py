@@ -52,8 +52,16 @@ def eval_settings(settings: Settings, episodes: int, sumo_cfg: str | None = None
 
 
 def eval_dir(run_dir: str | Path, out_dir: str | Path | None = None) -> Path:
-    """Where the evaluation of RUN_DIR goes: `out_dir`, default RUN_DIR/eval."""
-    return Path(out_dir) if out_dir is not None else Path(run_dir) / EVAL_DIRNAME
+    """Where the evaluation of RUN_DIR goes: `out_dir`, default RUN_DIR/eval, or the
+    first of RUN_DIR/eval-2, eval-3, ... that is free if an evaluation is there already
+    (a finished result is never written over)."""
+    if out_dir is not None:
+        return Path(out_dir)
+    base = Path(run_dir) / EVAL_DIRNAME
+    target, k = base, 2
+    while target.exists() and (not target.is_dir() or any(target.iterdir())):
+        target, k = base.with_name(f"{EVAL_DIRNAME}-{k}"), k + 1
+    return target
 
 
 def check_policies(run_dir: Path, settings: Settings) -> dict[str, Any]:
