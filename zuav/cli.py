@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import shlex
+import signal
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -299,6 +300,10 @@ live_option = click.option(
          "machine only). See docs/foxglove.md.")
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 @cli.command()
 @run_options
 @live_option
@@ -315,6 +320,9 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     """
     settings = resolve_settings(**opts)
     sink, watch = start_live(live, settings)  # a busy port is bad input too: one line
+    # SIGTERM (a timeout, a job scheduler, `docker stop`) stops the run as Ctrl-C does:
+    # run.json says interrupted, and the last line says where it stopped.
+    term = signal.signal(signal.SIGTERM, _interrupt)
     try:
         phase("loading torch and the scenario", quiet)
         from zuav.sim import RunInterrupted, train
@@ -323,6 +331,7 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     except RunInterrupted:  # it said where it stopped; before the run: one line (cli)
         raise SystemExit(130) from None
     finally:
+        signal.signal(signal.SIGTERM, term)
         if sink:
             sink.close()
     echo_summary(path, lines)
