@@ -411,3 +411,21 @@ def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "interrupted" and meta["episodes_done"] >= 1
     assert "interrupted after" in said and "Traceback" not in said
+
+
+def test_inspect_prints_a_failed_runs_error(tmp_path: Path) -> None:
+    from zuav.runlog import set_status
+
+    run = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["sim", "--uavs", "2", "--episodes", "1", "--steps", "3",
+                                 "--scenario", "clusters", "--set", "scenario.users=40",
+                                 "--quiet", "--out", str(run)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["inspect", str(run)])
+    assert r.exit_code == 0 and "error:" not in r.output
+    set_status(run, "failed", "the env stopped the run: agents missing")
+    r = CliRunner().invoke(cli, ["inspect", str(run)])
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert lines[0].startswith("run ") and ": failed" in lines[0]
+    assert lines[1] == "error: the env stopped the run: agents missing"

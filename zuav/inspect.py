@@ -141,6 +141,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "checkpoints": latest,
         "policies": (path / "policies" / "manifest.json").exists(),
         "last": lines[-1] if lines else None,
+        "error": meta.get("error"),
     }
 
 
@@ -167,7 +168,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"run {s['run']}: {s['status']}"
         + (" (but no process of it is left on this machine: it was killed; "
            "`zuav up --resume` continues it)" if s.get("gone") else "")
-        + f", {s['approach']} on {s['scenario']}, {s['uavs']} UAVs",
+        + f", {s['approach']} on {s['scenario']}, {s['uavs']} UAVs"
+        + (f"\nerror: {s['error']}" if s.get("error") else ""),
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done",
         f"ticks recorded: {sum(per_ep.values())} in {len(per_ep)} episodes"
         + (f", every episode all {steps}" if per_ep and not short and every == 1 else "")
