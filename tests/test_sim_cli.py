@@ -383,30 +383,26 @@ def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
     interrupted (not running), the finished episodes stay, the last line says so."""
     import os
     import signal
-    import time
 
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes", "100000",
-           "--steps", "5", "--scenario", "clusters", "--set", "scenario.users=40",
-           "--greedy", "--out", str(out)]
-    with open(tmp_path / "err", "wb") as err:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=err, start_new_session=True)
+    from meshrun import start_logged, wait_for
+
+    out, err = tmp_path / "run", tmp_path / "err"
+    proc = start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
+                         "100000", "--steps", "5", "--scenario", "clusters", "--set",
+                         "scenario.users=40", "--greedy", "--out", str(out)], err)
+    try:
+        lines = out / "episodes.jsonl"
+        wait_for(lambda: proc.poll() is not None or (lines.exists() and lines.stat().st_size),
+                 120, "the first episode")
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+    finally:
         try:
-            end = time.monotonic() + 120
-            lines = out / "episodes.jsonl"
-            while not (lines.exists() and lines.stat().st_size > 0):
-                assert proc.poll() is None and time.monotonic() < end, "no episode came"
-                time.sleep(0.1)
-            proc.send_signal(signal.SIGTERM)
-            rc = proc.wait(timeout=60)
-        finally:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait(timeout=10)
-    said = (tmp_path / "err").read_text()
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=10)
+    said = err.read_text()
     assert rc == 130, said[-2000:]
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "interrupted" and meta["episodes_done"] >= 1
