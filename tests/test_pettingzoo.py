@@ -21,14 +21,15 @@ SMALL = dict(uavs=3, steps=12, scenario="clusters", seed=3, overrides=[
 CITY = dict(uavs=2, steps=4, scenario="city", seed=1, overrides=["scenario.sumo_warmup=20"])
 
 
-@pytest.mark.parametrize("approach", ["dacemad", "cmad", "mad", "maddpg"])
+@pytest.mark.parametrize("approach", ["dacemad", "damad", "cmad", "mad", "maddpg"])
 def test_api_static_users(approach):
     env = parallel_env(approach=approach, **SMALL)
     parallel_api_test(env, num_cycles=20)
     obs, infos = env.reset(seed=0)
     assert env.agents == ["uav_0", "uav_1", "uav_2"]
     space = env.observation_space("uav_0")
-    assert space.shape == {"dacemad": (27,), "cmad": (23,), "mad": (5,), "maddpg": (6,)}[approach]
+    assert space.shape == {"dacemad": (27,), "damad": (8,), "cmad": (23,), "mad": (5,),
+                           "maddpg": (6,)}[approach]
     assert all(space.contains(o) for o in obs.values())
     assert set(infos["uav_0"]) >= {"connected", "energy_j", "bits", "cdr", "ee_bits_per_joule"}
     env.close()
