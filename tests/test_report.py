@@ -184,9 +184,14 @@ def test_unsafe_or_broken_policy_files_are_refused(runs: dict[str, Path], tmp_pa
 
 def test_eval_bad_input(tmp_path: Path, runs: dict[str, Path]) -> None:
     assert_one_line_error(invoke("eval", str(tmp_path), "--episodes", "1"))
-    r = invoke("eval", str(runs["mad-s0"]), "--episodes", "1", "--quiet")  # eval/ exists
+    # --out naming a finished evaluation: refused, nothing written over (without --out a
+    # second evaluation goes to eval-2: test_sim_cli)
+    taken = runs["mad-s0"] / "eval"
+    before = (taken / "episodes.jsonl").read_bytes()
+    r = invoke("eval", str(runs["mad-s0"]), "--episodes", "1", "--quiet", "--out", str(taken))
     assert_one_line_error(r)
     assert "already exists" in r.stderr
+    assert (taken / "episodes.jsonl").read_bytes() == before
 
 
 # -- report ----------------------------------------------------------------------------
