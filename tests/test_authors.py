@@ -32,8 +32,11 @@ def authors(**set_: object):
 
 @pytest.fixture(scope="module")
 def seeded_run():
-    """Six episodes of 400 steps, every tick's positions and goal hits, as they happen."""
-    s = authors(run__episodes=6, run__steps=400, run__seed=3)
+    """Six episodes of 400 steps, every tick's positions and goal hits, as they happen:
+    before learning, as the authors' first episodes (epsilon of a 250-episode run, a
+    batch no buffer of these episodes fills, so no update)."""
+    s = authors(run__episodes=6, run__steps=400, run__seed=3, agent__eps_episodes=250,
+                agent__buffer_size=3000, agent__batch_size=3000)
     agents = [make_agent(s, j) for j in range(s.world.uavs)]
     seen: list[tuple[int, int, np.ndarray, list[int]]] = []
 
