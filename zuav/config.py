@@ -420,11 +420,6 @@ class Settings:
                 _check(0 <= x <= w.width and 0 <= y <= w.height, "world.takeoff",
                        f"UAV {j} at ({x:g}, {y:g}) is outside the "
                        f"{w.width:g} x {w.height:g} m area")
-                if w.box and len(w.box) == 4:
-                    x0, y0, x1, y1 = self.uav_box()
-                    _check(x0 <= x <= x1 and y0 <= y <= y1, "world.takeoff",
-                           f"UAV {j} at ({x:g}, {y:g}) is outside world.box ([{x0:g}, "
-                           f"{x1:g}] x [{y0:g}, {y1:g}] m)")
         scenarios = registry.scenario_names()
         _check(s.name in scenarios, "scenario.name",
                f"unknown scenario {s.name!r} (choose from {', '.join(scenarios)})")
@@ -483,12 +478,12 @@ class Settings:
             _check(all(0 <= v <= 1 for v in b), "world.box",
                    f"{b} is not within the area: its bounds are shares of width and height, "
                    "in [0, 1]")
-        if w.takeoff_layout == "authors" and not w.takeoff:
             x0, y0, x1, y1 = self.uav_box()
+            key = "world.takeoff" if w.takeoff else "world.takeoff_layout"
             for j, (x, y) in enumerate(self.takeoff_positions()):
-                _check(x0 <= x <= x1 and y0 <= y <= y1, "world.takeoff_layout",
-                       f"'authors' puts UAV {j} at ({x:g}, {y:g}), outside world.box "
-                       f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}]")
+                _check(x0 <= x <= x1 and y0 <= y <= y1, key,
+                       f"puts UAV {j} at ({x:g}, {y:g}), outside world.box ([{x0:g}, "
+                       f"{x1:g}] x [{y0:g}, {y1:g}] m)")
         _choice(self.radio.coverage, "radio.coverage", ("sinr", "disc"))
         _check(self.radio.disc_radius >= 0, "radio.disc_radius",
                "must be >= 0 (0: sqrt((1.8 h)^2 - h^2))")
