@@ -72,6 +72,16 @@ def start_logged(cmd: list[str], err: Path) -> subprocess.Popen:
                                 stderr=f, start_new_session=True)
 
 
+def end_group(proc: subprocess.Popen) -> None:
+    """SIGKILL whatever is left of `proc`'s process group (started in a new session),
+    and reap `proc`."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=10)
+
+
 class ZuavUp:
     """One `zuav up` run in a tmp directory."""
 

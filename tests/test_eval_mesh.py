@@ -7,15 +7,13 @@ Loopback only (the launcher's), a free port, bounded waits; every process ended.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 from click.testing import CliRunner
-from meshrun import SMALL, records, sim
+from meshrun import SMALL, end_group, records, sim
 
 from zuav import checkpoint
 from zuav.cli import cli
@@ -31,11 +29,7 @@ def _eval_mesh(train: Path, out: Path, timeout: float = 300.0) -> tuple[int, str
         try:
             rc = proc.wait(timeout=timeout)
         finally:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait(timeout=10)
+            end_group(proc)
         err.seek(0)
         return rc, err.read().decode(errors="replace")
 

@@ -381,10 +381,9 @@ def test_a_second_eval_goes_to_a_free_directory_and_leaves_the_first(tmp_path: P
 def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
     """A timeout, a job scheduler or `docker stop` sends SIGTERM: run.json says
     interrupted (not running), the finished episodes stay, the last line says so."""
-    import os
     import signal
 
-    from meshrun import start_logged, wait_for
+    from meshrun import end_group, start_logged, wait_for
 
     out, err = tmp_path / "run", tmp_path / "err"
     proc = start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
@@ -397,11 +396,7 @@ def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=60)
     finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait(timeout=10)
+        end_group(proc)
     said = err.read_text()
     assert rc == 130, said[-2000:]
     meta = json.loads((out / "run.json").read_text())
