@@ -390,9 +390,14 @@ def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
                          "100000", "--steps", "5", "--scenario", "clusters", "--set",
                          "scenario.users=40", "--greedy", "--out", str(out)], err)
     try:
-        lines = out / "episodes.jsonl"
-        wait_for(lambda: proc.poll() is not None or (lines.exists() and lines.stat().st_size),
-                 120, "the first episode")
+        def episodes_done() -> int:  # run.json's count, written after each episode line
+            try:
+                return int(json.loads((out / "run.json").read_text()).get("episodes_done", 0))
+            except (OSError, ValueError):
+                return 0
+
+        wait_for(lambda: proc.poll() is not None or episodes_done() >= 1, 120,
+                 "the first episode in run.json")
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=60)
     finally:
