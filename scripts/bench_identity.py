@@ -1,11 +1,13 @@
-"""CPU cost of signing and checking zuav's mesh messages (zuav.mesh.identity, issue #18).
+"""CPU cost of sealing and checking zuav's mesh messages (zuav.mesh.identity).
 
     nice -n 10 python scripts/bench_identity.py [--n 2000]
 
-For each message, CPU time (time.process_time) per `Identity.seal` (sender) and per
-`Identity.open` (receiver: the rule lookup, the Ed25519 check), the median of 5 rounds
-of `--n` calls; and what that adds per tick for a 10-UAV fleet in which each agent hears
-3 neighbours' beacons. Prints a Markdown table (docs/performance.md).
+For each message, CPU time (time.process_time) per seal as its publisher makes it
+(`Identity.sealer`; a beacon `seal_to` 3 receivers) and per `Identity.open` at one
+receiver (the rule lookup, its tag, the Ed25519 check where the kind is signed), the
+median of 5 rounds of `--n` calls; and what that adds per tick for a 10-UAV fleet in
+which each agent hears 3 neighbours' beacons. Prints a Markdown table
+(docs/performance.md).
 """
 
 from __future__ import annotations
@@ -57,14 +59,20 @@ def main() -> None:
         ("WorldState, 1000 moving users", keys.world(RUN), encode(world(1000)), env,
          creds["supervisor"], WorldState),
     ]
-    print("| message | bytes | sign (us) | check (us) | decode alone (us) |")
+    print("| message | bytes | seal (us) | check (us) | decode alone (us) |")
     print("|---|---:|---:|---:|---:|")
     cost = {}
+    def fresh_open(receiver: identity.Identity, key: str, payload: bytes) -> None:
+        receiver._taken.clear()  # a node takes a payload once: forget it, to time it again
+        receiver.open(key, payload)
+
     for name, key, body, sender, receiver, cls in cases:
-        payload = sender.seal(key, body)
+        seal = (sender.sealer(key) if cls is not Beacon else
+                lambda b, k=key, s=sender: s.seal_to(k, b, [2, 4, 5]))
+        payload = seal(body)
         assert receiver.open(key, payload) == body
-        s = per_call(lambda: sender.seal(key, body), n)  # noqa: B023 - called at once, in this iteration
-        c = per_call(lambda: receiver.open(key, payload), n)  # noqa: B023 - called at once, in this iteration
+        s = per_call(lambda: seal(body), n)  # noqa: B023 - called at once, in this iteration
+        c = per_call(lambda: fresh_open(receiver, key, payload), n)  # noqa: B023 - called at once, in this iteration
         d = per_call(lambda: decode(body, cls, key, run=RUN), n)  # noqa: B023 - called at once, in this iteration
         cost[name] = (s, c)
         print(f"| {name} | {len(payload)} | {s:.0f} | {c:.0f} | {d:.0f} |")

@@ -1,5 +1,6 @@
-"""Only UAV N can speak for UAV N (issue #18): signed payloads, who may send what,
-credential files, the bounded inbox, and a real run with rogues on its mesh.
+"""Only UAV N can speak for UAV N: addressed and signed payloads, who may send what,
+sealed replies, the refusal budget, credential files, the bounded inbox, and a real run
+with rogues on its mesh.
 
 Loopback only, multicast scouting off, a free port each, bounded waits on events."""
 
@@ -57,133 +58,196 @@ def _reason(ident: identity.Identity, key: str, payload: bytes) -> str:
     return e.value.reason
 
 
-# -- signatures and rules ----------------------------------------------------------------
+# -- envelopes and rules ------------------------------------------------------------------
 
-def test_a_payload_opens_only_on_its_key_signed_by_its_sender() -> None:
-    env, two = CREDS["env"], CREDS["uav/2"]
-    a2, a3 = keys.action(RUN, 2), keys.action(RUN, 3)
-    p = two.seal(a2, _action(2))
-    assert env.open(a2, p) == _action(2)
-    assert len(p) == len(_action(2)) + identity.TRAILER
-    assert _reason(env, a3, two.seal(a3, _action(3))) == "wrong_sender"  # acts for UAV 3
-    assert _reason(env, a3, p) == "wrong_sender"  # UAV 2's own payload, replayed on 3's key
-    assert _reason(env, keys.agent_stats(RUN, 2), p) == "bad_signature"  # signed for a2 only
-    assert _reason(env, a2, _action(2)) == "unsigned"
-    tampered = bytearray(p)
-    tampered[10] ^= 1
-    assert _reason(env, a2, bytes(tampered)) == "bad_signature"
+ENV, SUP = identity.ENV, identity.SUPERVISOR
+
+
+def _flip(p: bytes, i: int) -> bytes:
+    b = bytearray(p)
+    b[i] ^= 1
+    return bytes(b)
+
+
+def test_a_payload_opens_only_for_its_receivers_on_its_key_from_its_sender() -> None:
+    creds = identity.generate(RUN, 4)  # its own: what a node took is remembered
+    sup, env, two = creds["supervisor"], creds["env"], creds["uav/2"]
+    s2, s3 = keys.agent_stats(RUN, 2), keys.agent_stats(RUN, 3)
+    body = b"stats of 2"
+    p = two.sealer(s2)(body)  # a kind for the supervisor alone: signed, one tag
+    assert p.endswith(identity.SIGNED) and len(p) == len(body) + 4 + 64 + 20 + 4
+    assert sup.open(s2, p) == body
+    assert _reason(sup, s2, p) == identity.DUPLICATE  # taken once: its copies are not
+    assert _reason(env, s2, p) == identity.NOT_ADDRESSED  # not sealed for the env
+    assert _reason(sup, s3, two.sealer(s3)(body)) == "wrong_sender"  # speaks for UAV 3
+    assert _reason(sup, keys.share(RUN, 2), p) == "bad_tag"  # made for s2 only
+    assert _reason(sup, s2, body) == "unsigned"
+    assert _reason(sup, s2, _flip(p, 3)) == "bad_tag"  # the body: the cheap check fails
+    p2 = two.sealer(s2)(b"other stats")
+    assert _reason(sup, s2, _flip(p2, 11 + 4 + 10)) == "bad_signature"  # the signature
     other_run = identity.generate(RUN, 4)["uav/2"]  # same run id, another run's keys
-    assert _reason(env, a2, other_run.seal(a2, _action(2))) == "bad_signature"
+    assert _reason(sup, s2, other_run.sealer(s2)(body)) == "bad_tag"
     ghost = identity.generate(RUN, 9)["uav/7"]  # no UAV 7 in this run
-    a7 = keys.action(RUN, 7)
-    assert _reason(env, a7, ghost.seal(a7, _action(7))) == "unknown_signer"
+    s7 = keys.agent_stats(RUN, 7)
+    assert _reason(sup, s7, ghost.seal(s7, body, [SUP])) == "unknown_signer"
+    assert identity.unverified_body(p) == body
 
 
-def test_obs_and_actions_are_authenticated_by_their_link_and_no_one_else() -> None:
-    env, two, three, sup = CREDS["env"], CREDS["uav/2"], CREDS["uav/3"], CREDS["supervisor"]
-    a2, o2 = keys.action(RUN, 2), keys.obs(RUN, 2)
+def test_actions_and_beacons_carry_tags_and_kinds_of_the_env_need_its_signature() -> None:
+    creds = identity.generate(RUN, 4)
+    env, two, three, sup = creds["env"], creds["uav/2"], creds["uav/3"], creds["supervisor"]
+    a2, o2, w = keys.action(RUN, 2), keys.obs(RUN, 2), keys.world(RUN)
     p = two.sealer(a2)(_action(2))
-    assert p.endswith(identity.LINK_MAGIC)  # a MAC, not a signature: cheap to check
-    assert len(p) == len(_action(2)) + identity.LINK_TRAILER
+    assert p.endswith(identity.TAGGED)  # a tag, no signature: cheap to make and check
+    assert len(p) == len(_action(2)) + 4 + 20 + 4
     assert env.open(a2, p) == _action(2)
-    obs = env.sealer(o2)(b"obs of 2")
-    assert two.open(o2, obs) == b"obs of 2"
-    # Only the two ends of the link hold its key: a third node can check neither way
-    # (UAV 3 checks with its own link to the env, which is not 2's).
-    assert _reason(three, o2, obs) == "bad_signature"
-    assert _reason(sup, a2, p) == "not_linked"  # the supervisor links with the env only
-    # The world state: the env's link with the supervisor; no agent can check it, and
-    # no agent can make one (only the env may send on that key).
-    w = keys.world(RUN)
-    world = env.sealer(w)(b"world")
-    assert world.endswith(identity.LINK_MAGIC) and sup.open(w, world) == b"world"
-    assert _reason(two, w, world) == "bad_signature"
-    assert _reason(sup, w, two.sealer(w)(b"world")) == "wrong_sender"
-    assert _reason(CREDS["uav/0"], a2, p) == "not_linked"  # UAVs link with the env only
-    assert _reason(identity.generate(RUN, 4)["supervisor"], w, world) == "bad_signature"
-    # UAV 3 cannot act for UAV 2 with its own link, nor replay 2's action on its key.
+    assert _reason(three, a2, p) == identity.NOT_ADDRESSED
     forged = three.sealer(keys.action(RUN, 3))(_action(2))
-    assert _reason(env, a2, forged) == "wrong_sender"
-    assert _reason(env, keys.action(RUN, 3), p) == "wrong_sender"
-    # A MAC made with UAV 3's key but naming UAV 2 as its sender: the env checks it
-    # with 2's link key, and it fails.
-    n = len(forged)
-    renamed = forged[:n - identity.LINK_TRAILER] + (2).to_bytes(4, "big") + \
-        forged[n - identity.LINK_TRAILER + 4:]
-    assert _reason(env, a2, renamed) == "bad_signature"
-    tampered = bytearray(p)
-    tampered[10] ^= 1
-    assert _reason(env, a2, bytes(tampered)) == "bad_signature"
-    assert _reason(env, keys.agent_stats(RUN, 2), p) == "bad_signature"  # made for a2 only
-    assert _reason(env, keys.action(RUN, 2).replace(RUN, "other"), p) in (
-        "bad_signature", "wrong_key")
-    other_run = identity.generate(RUN, 4)  # same run id and UAV, another run's keys
-    assert _reason(env, a2, other_run["uav/2"].sealer(a2)(_action(2))) == "bad_signature"
-    # Every other key is signed; a signature is still good on a link key (credentials
-    # without links), and so is one read back from its credential file.
-    assert not two.sealer(keys.agent_stats(RUN, 2))(b"x").endswith(identity.LINK_MAGIC)
-    assert env.open(a2, two.seal(a2, _action(2))) == _action(2)
-    assert identity.unverified_body(p) == _action(2)
+    assert _reason(env, a2, forged) == "wrong_sender"  # UAV 3 acting for UAV 2
+    renamed = forged[:len(_action(2))] + (2).to_bytes(4, "big") + forged[len(_action(2)) + 4:]
+    assert _reason(env, a2, renamed) == "bad_tag"  # 3's tag checked as 2's: it fails
+    # The env's kinds are signed: UAV 2's credentials (its pair key with the env
+    # included) make no Obs that agent 2 takes, and no world state or stop.
+    obs = env.sealer(o2)(b"obs of 2")
+    assert obs.endswith(identity.SIGNED) and two.open(o2, obs) == b"obs of 2"
+    k = identity.directed(two.pair_with(ENV), ENV, 2)  # what a thief of 2's file can make
+    body = b"forged obs"
+    d = identity._digest(o2.encode(), (ENV).to_bytes(4, "big"), body)
+    tagged = body + (ENV).to_bytes(4, "big") + (2).to_bytes(4, "big") + identity._tag(k, d) \
+        + (1).to_bytes(2, "big") + identity.TAGGED
+    assert _reason(two, o2, tagged) == "needs_signature"
+    signed = body + (ENV).to_bytes(4, "big") + os.urandom(64) + (2).to_bytes(4, "big") + \
+        identity._tag(k, d) + (1).to_bytes(2, "big") + identity.SIGNED
+    assert _reason(two, o2, signed) == "bad_signature"
+    assert _reason(three, o2, obs) == identity.NOT_ADDRESSED
+    world = env.sealer(w)(b"world")
+    assert world.endswith(identity.SIGNED) and sup.open(w, world) == b"world"
+    assert _reason(two, w, world) == identity.NOT_ADDRESSED
+    assert _reason(sup, w, two.seal(w, b"world", [SUP])) == "wrong_sender"
+    stop = env.sealer(keys.control(RUN))(b"stop")  # every agent and the supervisor
+    assert all(creds[n].open(keys.control(RUN), stop) == b"stop"
+               for n in ("uav/0", "uav/1", "uav/2", "uav/3", "supervisor"))
+    # A tag one way is not the other's: the key of 2 toward the env is not the env's
+    # toward 2.
+    assert identity.directed(two.pair_with(ENV), 2, ENV) != k
 
 
-def test_a_beacon_carries_a_mac_for_each_uav_that_waits_for_it_only() -> None:
-    one, two, three, env = CREDS["uav/1"], CREDS["uav/2"], CREDS["uav/3"], CREDS["env"]
+def test_a_beacon_carries_a_tag_for_each_uav_that_waits_for_it_only() -> None:
+    creds = identity.generate(RUN, 4)
+    one, two, three, env = creds["uav/1"], creds["uav/2"], creds["uav/3"], creds["env"]
     b1 = keys.beacon(RUN, 0, 0, 1)
     body = b"beacon of 1"
     p = one.seal_to(b1, body, [2, 3])
-    assert p.endswith(identity.TAGS_MAGIC)
+    assert p.endswith(identity.TAGGED)
     assert len(p) == len(body) + 4 + 2 * 20 + 4
     assert two.open(b1, p) == body and three.open(b1, p) == body
     assert identity.unverified_body(p) == body
     # Not among the receivers: cannot check it, and says so (nodes ignore it).
-    assert _reason(CREDS["uav/0"], b1, one.seal_to(b1, body, [2])) == identity.NOT_ADDRESSED
+    assert _reason(creds["uav/0"], b1, one.seal_to(b1, body, [2])) == identity.NOT_ADDRESSED
     assert _reason(env, b1, p) == identity.NOT_ADDRESSED
     # UAV 2 holds its pair key with 1, but cannot make 1's beacon for UAV 3 (the 1-3 key
-    # is theirs), nor sign as 1 (its MACs name 2, and 2 may not send on 1's key).
+    # is theirs), nor sign as 1 (its tags name 2, and 2 may not send on 1's key).
     forged = two.seal_to(b1, body, [3])
     assert _reason(three, b1, forged) == "wrong_sender"
     n = len(forged)
     renamed = forged[:n - 28] + (1).to_bytes(4, "big") + forged[n - 24:]
-    assert _reason(three, b1, renamed) == "bad_signature"
-    tampered = bytearray(p)
-    tampered[3] ^= 1
-    assert _reason(two, b1, bytes(tampered)) == "bad_signature"
-    assert _reason(two, keys.beacon(RUN, 0, 1, 1), p) == "bad_signature"  # made for b1
-    assert _reason(two, b1, b"x" * 6 + (500).to_bytes(2, "big") + identity.TAGS_MAGIC) \
+    assert _reason(three, b1, renamed) == "bad_tag"
+    assert _reason(creds["uav/0"], b1, _flip(one.seal_to(b1, body, [0]), 3)) == "bad_tag"
+    assert _reason(two, keys.beacon(RUN, 0, 1, 1), one.seal_to(b1, body, [2])) == "bad_tag"
+    assert _reason(two, b1, b"x" * 6 + (500).to_bytes(2, "big") + identity.TAGGED) \
         == "unsigned"  # more entries than bytes
-    # No pair keys (credentials of before): signed, and understood by everyone.
-    legacy = identity.Identity(RUN, "uav/1", one._sk, one.roster)
-    signed = legacy.seal_to(b1, body, [2])
-    assert signed.endswith(identity.MAGIC) and CREDS["uav/0"].open(b1, signed) == body
 
 
-def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path: Path) -> None:
+def test_a_reply_is_readable_by_its_asker_only() -> None:
+    sup, two, three = CREDS["supervisor"], CREDS["uav/2"], CREDS["uav/3"]
+    ck = keys.checkpoint(RUN, 2)
+    secret = b"UAV 2's policy weights"
+    reply = sup.seal_reply(ck, secret, 2)
+    assert secret not in reply  # what a relay, or anyone on the link, sees
+    assert two.open_reply(ck, reply) == secret
+    assert _reason(three, ck, reply) == identity.NOT_ADDRESSED
+    # Sealed for 2 and re-addressed: the signature holds, the seal does not open for 3.
+    for_three = sup.seal(ck, identity.unverified_body(sup.seal_reply(ck, secret, 2)), [3])
+    with pytest.raises(Refused) as e:
+        three.open_reply(ck, for_three)
+    assert e.value.reason == "bad_seal"
+    cfg = keys.config(RUN)  # the env asks for the settings: sealed for the env too
+    assert CREDS["env"].open_reply(cfg, sup.seal_reply(cfg, b"toml", ENV)) == b"toml"
+
+
+class _CountingKey:
+    """A public key that counts its signature checks."""
+
+    def __init__(self, key: Any) -> None:
+        self.key, self.calls = key, 0
+
+    def verify(self, sig: bytes, data: bytes) -> None:
+        self.calls += 1
+        self.key.verify(sig, data)
+
+
+def test_a_flood_costs_a_tag_each_and_a_key_holder_at_most_its_budget() -> None:
+    run_creds = identity.generate(RUN, 4)
+    agent = run_creds["uav/1"]
+    counting = _CountingKey(agent.roster.key(ENV))
+    agent.roster._keys[ENV] = counting  # type: ignore[attr-defined]
+    ctl = keys.control(RUN)
+    body = encode(Control(RUN, "stop", reason="forged"))
+    # No credentials: random signature bytes, no tag that can be right.
+    for _ in range(500):
+        junk = body + (ENV).to_bytes(4, "big") + os.urandom(64) + (1).to_bytes(4, "big") + \
+            os.urandom(16) + (1).to_bytes(2, "big") + identity.SIGNED
+        with pytest.raises(Refused) as e:
+            agent.admit(ctl, junk)
+        assert e.value.reason == "bad_tag"
+    assert counting.calls == 0
+    # Agent 1's own file (a thief of it) makes good tags as the env toward agent 1, but
+    # no signature: the env's signature checks here stop at the budget.
+    k = identity.directed(agent.pair_with(ENV), ENV, 1)
+    d = identity._digest(ctl.encode(), (ENV).to_bytes(4, "big"), body)
+    forged = [body + (ENV).to_bytes(4, "big") + os.urandom(64) + (1).to_bytes(4, "big") +
+              identity._tag(k, d) + (1).to_bytes(2, "big") + identity.SIGNED
+              for _ in range(500)]
+    reasons = []
+    for f in forged:
+        with pytest.raises(Refused) as e:
+            agent.open(ctl, f)
+        reasons.append(e.value.reason)
+    assert counting.calls <= identity.REFUSALS_PER_S + 5
+    assert reasons.count("bad_signature") == counting.calls
+    assert reasons.count("over_budget") >= 500 - identity.REFUSALS_PER_S - 5
+    # Another UAV's file makes no tag toward agent 1 as the env at all.
+    two = run_creds["uav/2"]
+    assert _reason(agent, ctl, two.seal(ctl, body, [1])) == "wrong_sender"
+
+
+def test_credentials_survive_their_files_and_old_files_are_refused(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     identity.make_run_credentials(run_dir, RUN, 3)
-    env = identity.load(identity.credential_path(run_dir, "env"), run=RUN)
-    one = identity.load(identity.credential_path(run_dir, "uav/1"), run=RUN)
-    sup = identity.load(identity.credential_path(run_dir, "supervisor"), run=RUN)
+    got = {n: identity.load(identity.credential_path(run_dir, n), run=RUN)
+           for n in identity.principals(3)}
+    for a, x in got.items():  # every two nodes share a pair key, read back from files
+        for b, y in got.items():
+            if a != b:
+                assert x.pair_with(y.code) == y.pair_with(x.code) is not None, (a, b)
     a1 = keys.action(RUN, 1)
-    assert env.open(a1, one.sealer(a1)(b"a")) == b"a"
-    w = keys.world(RUN)
-    assert sup.open(w, env.sealer(w)(b"world")) == b"world"  # the env-supervisor link
-    assert not sup.sealer(keys.config(RUN))(b"x").endswith(identity.LINK_MAGIC)
-    # A credential file of before links: no link_key; it signs, and is understood.
-    old = json.loads(identity.credential_path(run_dir, "uav/1").read_text())
-    del old["link_key"]
+    assert got["env"].open(a1, got["uav/1"].sealer(a1)(b"a")) == b"a"
+    one = json.loads(identity.credential_path(run_dir, "uav/1").read_text())
+    assert set(one["pairs"]) == {"env", "supervisor", "uav/0", "uav/2"}
+    old = dict(one, zuav_credentials=1)
     (tmp_path / "old.key").write_text(json.dumps(old))
-    legacy = identity.load(tmp_path / "old.key", run=RUN)
-    p = legacy.sealer(a1)(b"a")
-    assert p.endswith(identity.MAGIC) and env.open(a1, p) == b"a"
-    assert len(old["pair_keys"]) == 3 and old["pair_keys"][1] is None
-    two = identity.load(identity.credential_path(run_dir, "uav/2"), run=RUN)
-    b1 = keys.beacon(RUN, 0, 0, 1)
-    assert two.open(b1, one.seal_to(b1, b"b", [0, 2])) == b"b"  # pair keys read back
-    bad = dict(old, link_key="AAAA")
+    with pytest.raises(InputError, match="older zuav"):
+        identity.load(tmp_path / "old.key")
+    bad = dict(one, pairs={**one["pairs"], "env": "AAAA"})
     (tmp_path / "bad.key").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match="link_key"):
+    with pytest.raises(InputError, match="pairs"):
         identity.load(tmp_path / "bad.key")
+    # A run directory whose files are of the older format gets new ones.
+    path = identity.credential_path(run_dir, "uav/1")
+    path.write_text(json.dumps(old))
+    identity.make_run_credentials(run_dir, RUN, 3)
+    assert identity.load(path).principal == "uav/1"
 
 
 @pytest.mark.parametrize("key, allowed", [
@@ -202,13 +266,14 @@ def test_link_keys_survive_the_credential_file_and_old_files_still_load(tmp_path
     (keys.beacon(RUN, 0, 1, 3), {"uav/3"}),
 ])
 def test_who_may_send_on_each_key(key: str, allowed: set[str]) -> None:
-    checker = CREDS["uav/0"]
     for who, ident in CREDS.items():
-        payload = ident.seal(key, b"x")
+        target = "uav/0" if who != "uav/0" else "uav/1"
+        rx = CREDS[target]
+        payload = ident.seal(key, b"x" + who.encode(), [rx.code])
         if who in allowed:
-            assert checker.open(key, payload) == b"x"
+            assert rx.open(key, payload) == b"x" + who.encode()
         else:
-            assert _reason(checker, key, payload) == "wrong_sender", who
+            assert _reason(rx, key, payload) == "wrong_sender", who
 
 
 @pytest.mark.parametrize("key, askers", [
@@ -221,7 +286,11 @@ def test_who_may_send_on_each_key(key: str, allowed: set[str]) -> None:
 ])
 def test_who_may_ask_on_each_queryable(key: str, askers: set[str]) -> None:
     for who, ident in CREDS.items():
-        check = identity.QueryCheck(CREDS["supervisor"])
+        to = ident.receivers(key)[0] or [SUP]
+        if not ident.receivers(key)[0] and who != "supervisor":
+            continue  # a UAV asking its own queryable: nobody to seal the query for
+        owner = next(n for n, c in CREDS.items() if c.code == to[0])
+        check = identity.QueryCheck(CREDS[owner])
         if who in askers:
             check(key, ident.seal_query(key))
         else:
@@ -232,10 +301,11 @@ def test_who_may_ask_on_each_queryable(key: str, askers: set[str]) -> None:
 
 def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
     now = [10**18]
-    check = identity.QueryCheck(CREDS["supervisor"], window_s=60.0, cap=4,
+    sup = identity.generate(RUN, 4)
+    check = identity.QueryCheck(sup["supervisor"], window_s=60.0, cap=4,
                                 clock=lambda: now[0])
     key, other = keys.checkpoint(RUN, 2), keys.checkpoint(RUN, 3)
-    two = CREDS["uav/2"]
+    two = sup["uav/2"]
 
     def reason(k: str, payload: bytes | None) -> str:
         with pytest.raises(Refused) as e:
@@ -247,9 +317,9 @@ def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
         return two.seal(key, body)
 
     q = at(now[0])
-    check(key, q)
+    assert check(key, q) == 2  # the asker, whom the reply is sealed for
     assert reason(key, q) == "replayed"  # seen on the mesh, asked again
-    assert reason(key, two.seal_query(keys.config(RUN))) == "bad_signature"  # another key's
+    assert reason(key, two.seal_query(keys.config(RUN))) == "bad_tag"  # another key's
     assert reason(other, two.seal_query(other)) == "wrong_sender"  # UAV 3's checkpoint
     assert reason(key, None) == "unsigned" and reason(key, b"x" * 100) == "unsigned"
     assert reason(key, at(now[0] - 61 * 10**9)) == "stale"
@@ -260,11 +330,15 @@ def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
     for x in qs:
         check(key, x)
     assert len(check.seen) <= 4
-    assert reason(key, q) == "stale"  # evicted, yet not answerable again
+    assert reason(key, q) == "replayed"  # the payload itself: taken before
+    old = two.seal(key, (now[0] - 1).to_bytes(8, "big") + q[8:24])  # as old, q's nonce
+    assert reason(key, old) == "stale"  # evicted, yet nothing as old is answerable again
     # Past the window a nonce is forgotten: its query is stale by then.
     now[0] += 120 * 10**9
     check(key, at(now[0]))
-    assert reason(key, qs[-1]) == "stale" and len(check.seen) == 1
+    assert reason(key, qs[-1]) == "replayed" and len(check.seen) == 1
+    t_last = int.from_bytes(qs[-1][:8], "big")  # its nonce, a moment later: stale now
+    assert reason(key, two.seal(key, (t_last + 1).to_bytes(8, "big") + qs[-1][8:24])) == "stale"
 
 
 def test_every_kind_states_its_sender_where_it_is_registered() -> None:
@@ -436,7 +510,7 @@ def test_only_the_supervisors_signed_settings_are_taken(router: str) -> None:
             assert node.drops.count("config", "wrong_sender") >= 1
             assert node.drops.count("config", "unsigned") >= 1
             with s.declare_queryable(key, lambda q: q.reply(
-                    q.key_expr, CREDS["supervisor"].seal(key, good.encode()))):
+                    q.key_expr, CREDS["supervisor"].seal_reply(key, good.encode(), identity.ENV))):
                 got = node.fetch_settings(timeout_s=WAIT_S)
     assert got.run.learn is True
 
@@ -451,7 +525,7 @@ def test_a_node_waits_longer_for_the_settings_while_the_supervisor_is_up(
         def run() -> None:
             time.sleep(delay)  # a supervisor busy starting processes
             out.append(s.declare_queryable(key, lambda q: q.reply(
-                q.key_expr, CREDS["supervisor"].seal(key, good.encode()))))
+                q.key_expr, CREDS["supervisor"].seal_reply(key, good.encode(), 1))))
         t = threading.Thread(target=run)
         t.start()
         return t
@@ -477,6 +551,7 @@ def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> 
     key = keys.world(RUN)
     mib = 1024 * 1024
     handled: list[Any] = []
+    seal = CREDS["env"].sealer(key)  # the env's: past the cheap checks, into the inbox
     with _bare(router) as s, Probe("supervisor", router) as node:
         node.inbox = Inbox(max_bytes=8 * mib, on_drop=node._inbox_dropped)
         node.subscribe(key, handled.append)
@@ -487,8 +562,8 @@ def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> 
         rss = psutil.Process().memory_info().rss
         for _ in range(10):
             pub.put(b"\0" * (6 * mib))  # over the 4 MiB limit: refused on arrival
-        for _ in range(120):
-            pub.put(b"\0" * mib)  # the node reads nothing meanwhile: its inbox fills
+        for i in range(120):  # the node reads nothing meanwhile: its inbox fills
+            pub.put(seal(i.to_bytes(2, "big") + b"\0" * (mib - 200)))
 
         def arrived() -> bool:
             return node.drops.count("world", "too_large") + node.inbox.dropped \
@@ -507,11 +582,13 @@ def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> 
 def test_a_message_absurd_for_the_run_is_dropped_and_counted(router: str) -> None:
     s = Settings.from_dict({"run": {"episodes": 3, "steps": 10}}).validate()
     with Probe("uav/0", router, settings=s) as node:
+        fresh = identity.generate(RUN, 4)  # what a node took, it refuses again: its own
+        node.identity = fresh["uav/0"]
         key = keys.obs(RUN, 0)
 
         class Sample:  # what the node reads of a zenoh sample
             def __init__(self, m: Any) -> None:
-                self.key_expr, self.payload = key, zenoh.ZBytes(CREDS["env"].seal(key, encode(m)))
+                self.key_expr, self.payload = key, zenoh.ZBytes(fresh["env"].seal(key, encode(m)))
 
         def obs(episode: int, tick: int) -> Obs:
             return Obs(RUN, episode, tick, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False,
@@ -530,21 +607,22 @@ def test_an_obs_episodes_ahead_is_dropped_unless_the_agent_was_away(router: str)
     s = Settings.from_dict({"run": {"episodes": 5, "steps": 10}}).validate()
     node = AgentNode(RUN, 0, make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[router],
                                          scouting_delay_ms=0), settings=s)
-    node.identity = CREDS["uav/0"]
+    fresh = identity.generate(RUN, 4)
+    node.identity = fresh["uav/0"]
     key = keys.obs(RUN, 0)
 
     class Sample:
-        def __init__(self, episode: int) -> None:
+        def __init__(self, episode: int, tick: int = 0) -> None:
             self.key_expr = key
-            self.payload = zenoh.ZBytes(CREDS["env"].seal(key, encode(Obs(
-                RUN, episode, 0, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0))))
+            self.payload = zenoh.ZBytes(fresh["env"].seal(key, encode(Obs(
+                RUN, episode, tick, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0))))
     try:
         for episode in (0, 3, 1, 999):
             node.on_obs(Sample(episode))
         assert [o.episode for o in node.pending] == [0, 1]
         assert node.drops.as_dict() == {"obs:absurd_episode": 2}
         node.heard = (1, time.monotonic() - 2 * s.mesh.lease_ms / 1000)  # away a while
-        node.on_obs(Sample(3))
+        node.on_obs(Sample(3, tick=1))  # a copy of the first would be refused unread
         assert [o.episode for o in node.pending] == [0, 1, 3]
     finally:
         node.learner_thread.shutdown()
@@ -596,8 +674,13 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
     cfg = keys.config(run_id)
     with _bare(*run.endpoints()) as bare, _bare(*run.endpoints()) as rogue:
         # Answers to the config query, a phantom agent, a forged token of UAV 3.
-        q1 = rogue.declare_queryable(cfg, lambda q: q.reply(
-            q.key_expr, two.seal(cfg, forged.encode())))
+        caught: list[bytes] = []  # the agents' config queries, to relay to the supervisor
+
+        def catch(q: Any) -> None:
+            if q.payload is not None:
+                caught.append(q.payload.to_bytes())
+            q.reply(q.key_expr, two.seal(cfg, forged.encode()))
+        q1 = rogue.declare_queryable(cfg, catch)
         q2 = bare.declare_queryable(cfg, lambda q: q.reply(q.key_expr, forged.encode()))
         t1 = bare.liveliness().declare_token(keys.alive(run_id, "agent", 5))
         t2 = rogue.liveliness().declare_token(two.token_key(
@@ -639,7 +722,6 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
             if wait_matched(pub, 10.0):
                 pub.put(payload)
             pub.undeclare()
-        q1.undeclare()
         q2.undeclare()
         # Queries: unsigned, for another UAV's checkpoint, and one replayed.
         ck2, ck3 = keys.checkpoint(run_id, 2), keys.checkpoint(run_id, 3)
@@ -649,13 +731,25 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
                                       (rogue, ck2, two.seal_query(cfg)),
                                       (rogue, ck2, asked), (rogue, ck2, asked)]:
             replies = list(session.get(key, payload=payload, timeout=3.0))
-            if payload is not asked:
+            if payload is not asked and key != cfg:  # the rogue answers on cfg itself
                 assert [r for r in replies if r.ok is not None] == [], key
         hand = subprocess.Popen(
             [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "3",
              "--key", str(keydir / "uav-3.key"), *run.connect_args()],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
+            # Agent 3 asks for the settings: the rogue catches its query and relays it
+            # to the supervisor. A reply is sealed for agent 3 (the settings are not in
+            # it); the relay of a query the supervisor answered is refused as replayed.
+            wait_for(lambda: caught, 240, "agent 3's config query at the rogue")
+            wait_for(lambda: ("agent", 3) in ready(), 240, "agent 3")
+            q1.undeclare()
+            relayed = 0
+            for p in list(caught):
+                for r in rogue.get(cfg, payload=p, timeout=3.0):
+                    if r.ok is not None:
+                        assert b"[run]" not in r.ok.payload.to_bytes()
+                        relayed += 1
             rc, _, err = run.wait(timeout=300)
             assert hand.wait(timeout=60) == 0
         finally:
@@ -672,9 +766,10 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
                  "episode:unsigned", "control:wrong_sender", "control:unsigned",
                  "world:wrong_sender", "stats:wrong_sender", "alive:unsigned",
                  "alive:bad_signature", "config_query:unsigned", "checkpoint_query:unsigned",
-                 "checkpoint_query:wrong_sender", "checkpoint_query:bad_signature",
+                 "checkpoint_query:wrong_sender", "checkpoint_query:bad_tag",
                  "checkpoint_query:replayed"):
         assert bad.get(what, 0) >= 1, (what, bad)
+    assert relayed + bad.get("config_query:replayed", 0) >= len(caught) >= 1, (relayed, bad)
     lines = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
     # The env's refusals, counted too: the two forged actions (the supervisor no longer
     # receives actions: it records those the world state says were applied) and the two
@@ -737,3 +832,17 @@ def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_a_few_deadlines_on
     assert sum(x["missed_actions"] for x in lines) > steps  # UAV 3 hovered from the kill on
     # Held by a few deadlines in all, not one per tick of the ~70 left.
     assert sum(x["deadline_ticks"] for x in lines) <= QUIET_AFTER + 2, lines
+
+
+@pytest.mark.slow
+def test_an_agent_stopped_before_the_runs_end_says_why_and_fails(tmp_path: Path,
+                                                                 up_runs) -> None:
+    # UAV 2 never joins: the env gives up after the start timeout and says `stop`.
+    run = up_runs(tmp_path / "up", "--uavs", "3", "--local-agents", "0-1", "--episodes", "1",
+                  "--steps", "10", "--set", "mesh.start_timeout_s=6", "--quiet")
+    rc, _, err = run.wait(timeout=240)
+    assert rc == 1
+    for j in (0, 1):
+        said = [x for x in err.splitlines() if x.startswith(f"zuav agent {j}:")]
+        assert said == [f"zuav agent {j}: the env stopped the run (agents missing); "
+                        "leaving"], err[-3000:]

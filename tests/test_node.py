@@ -26,12 +26,13 @@ CREDENTIALS = identity.generate("lifecycle", 2)
 
 class Probe(Node):
     role = "probe"
-    principal = "env"  # whose credentials it holds: it may publish Control
+    principal = "supervisor"  # whose credentials it holds: it receives the env's Control
 
     def __init__(self, fail: bool = False) -> None:
         super().__init__("lifecycle", make_config(
             "peer", listen=["tcp/127.0.0.1:0"], connect=[], scouting_delay_ms=0))
-        self.identity = CREDENTIALS["env"]
+        self.creds = identity.generate("lifecycle", 2)  # its own: a node refuses copies
+        self.identity = self.creds["supervisor"]
         self.fail = fail
         self.calls: list[str] = []
         self.received: list[Control] = []
@@ -40,7 +41,9 @@ class Probe(Node):
 
     def on_start(self) -> None:
         self.calls.append("start")
-        self.pub = self.publisher(keys.control(self.run))
+        assert self.session is not None  # the env's publisher, on our session
+        self.pub = self.session.declare_publisher(keys.control(self.run))
+        self.env_seal = self.creds["env"].sealer(keys.control(self.run))
         self.subscribe(keys.control(self.run), self.on_control)
         self.subscribe(keys.world(self.run), lambda s: None)
 
@@ -52,8 +55,8 @@ class Probe(Node):
 
     def main(self) -> int:
         self.calls.append("main")
-        self.pub.put(b"not msgpack")  # dropped and counted, never handled as a message
-        self.pub.put(encode(Control(self.run, "done", 4)))
+        self.pub.put(self.env_seal(b"not msgpack"))  # dropped and counted, never handled
+        self.pub.put(self.env_seal(encode(Control(self.run, "done", 4))))
         assert self.pump(lambda: bool(self.received), timeout=WAIT_S)
         self.in_main.set()
         if self.fail:
@@ -119,7 +122,7 @@ def test_a_node_without_its_own_credentials_does_not_start() -> None:
     with pytest.raises(ZuavError, match="no credentials"):
         node.serve()
     node.identity = CREDENTIALS["uav/1"]
-    with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not env's"):
+    with pytest.raises(ZuavError, match="uav/1's of run 'lifecycle', not supervisor's"):
         node.serve()
     assert node.session is None and node.calls == []
 

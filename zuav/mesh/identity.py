@@ -1,94 +1,90 @@
-"""Who sent a message: per-node Ed25519 keys, signed payloads, and who may send what.
+"""Who sent a message: per-node keys, addressed envelopes, and who may send what.
 
-Every process of a run holds its own credential file: its private key and the run's
-roster (every node's public key), and the MAC keys it shares (below). Every payload a
-node puts on the mesh (a publication, a query reply) is signed, or for the kinds sent
-every tick to known receivers carries a MAC per receiver, and every receiver checks,
-before it decodes anything, that it is good and that its sender may send on that key.
-So the rules hold on every link, peer to peer included, whatever Zenoh's access control
-says.
+Every process of a run holds its own credential file: its Ed25519 private key, the run's
+roster (every node's public key), and the pair keys it shares with the nodes it talks to
+(below). Every payload a node puts on the mesh (a publication, a query, a query reply)
+is sealed for the nodes meant to receive it, and every receiver checks, before it
+decodes anything, that the payload is meant for it, that it is good and that its sender
+may send on that key. So the rules hold on every link, peer to peer included, whatever
+Zenoh's access control says.
 
 Principals
 ----------
 ``env``, ``supervisor`` and ``uav/<j>`` (the agent of UAV j, j in 0..n-1). The router
 runs no zuav logic and has none.
 
-Signed payload
---------------
-``body || signer (4 bytes, big endian) || signature (64 bytes) || b"z1"`` where `body`
-is the payload as before (a msgpack message, TOML text, a checkpoint), signer is the
-UAV id, or `ENV` / `SUPERVISOR`, and the Ed25519 signature covers
-``key || 0x00 || signer || body``, `key` being the concrete key the payload travels on
-(a reply's: the query's key). The key holds the run id, so a payload signed for one key
-or run is refused on any other; the message inside holds its episode and tick, and the
-nodes refuse what is stale or out of order, which makes a replayed payload harmless.
-Keys are made per run, so a credential of one run is worth nothing in another.
+Pair keys
+---------
+Every two nodes of a run share a 32-byte pair key: the env and each other node (derived
+from the env's master, which only the env holds), the supervisor and each UAV (from the
+supervisor's master), and each two UAVs (dealt from a master used once and kept
+nowhere). A node's file holds its masters and its pair keys; no node holds another
+pair's key. Each pair key gives two directional keys (HMAC-SHA256 of the pair key over
+``a>b``), so a tag one end makes toward the other is never the other end's.
 
-Who may send what
------------------
-A message kind declares its sender where it is registered
-(``@message(scope, sender=...)`` in `zuav.mesh.messages`): ``"uav"`` (the UAV whose id
-is in the key), ``"env"``, ``"supervisor"``, or a tuple of those. Keys that carry no
-message kind (the queryables') have their rule in `KEY_SENDERS`. A liveliness token
-is its node's own: ``alive/env``, ``alive/supervisor``, ``alive/agent/<j>`` (UAV j).
+Envelopes
+---------
+A payload is ``body || signer (4 bytes) [|| signature (64 bytes)] || m entries of
+(receiver id (4 bytes) || tag (16 bytes)) || m (2 bytes) || magic``: ``b"s2"`` with the
+Ed25519 signature, ``b"t2"`` without. `signer` is the UAV id, or `ENV` / `SUPERVISOR`;
+each tag is a keyed BLAKE2b, under the directional key of the signer toward that
+receiver, of the BLAKE2b digest of ``key || 0x00 || signer || body``; the signature
+covers ``key || 0x00 || signer || body``. `key` is the concrete key the payload travels
+on (a reply's: the query's key), which holds the run id: nothing sealed for one key or
+run opens on any other.
 
-Links: the env and each agent, a MAC instead of a signature
--------------------------------------------------------------
-The kinds that travel every tick on one of the env's links, each way (`Obs` and
-`Action` between the env and one agent, `WorldState` from the env to the supervisor:
-`LINK_KINDS`) are authenticated by a MAC under a key only that pair holds, not by a
-signature: ``body || signer (4 bytes) || tag (16 bytes) || b"m1"``, the tag a keyed
-BLAKE2b, under the link key of the env and its peer, of the BLAKE2b digest of
-``key || 0x00 || signer || body`` (the same construction as a beacon's, below). A
-peer's link key is derived from the env's link master (HMAC-SHA256 of the run id and the
-peer's name): the env holds the master, every other node its own key. An Ed25519
-check costs about 150-300 us of CPU and a keyed BLAKE2b about 3 (issue #15: two of
-every five checks of a greedy tick), and nothing is lost: a MAC under the
-pair's key is made by one of the two ends only, so UAV 2 still cannot act for UAV 3
-nor a rogue forge an Obs; only the receiver can check it, and on these keys the
-receiver is the only other end. A node without a link key (credentials from before
-this) signs, and a signature is accepted on every key.
+The receivers of a kind are declared where it is registered (``@message(..., to=...)``
+in `zuav.mesh.messages`), or given by the sender (a beacon: the UAVs its Obs says wait
+for it); a query's receiver is the node that answers on its key (`KEY_SENDERS`), a
+reply's the one that asked.
 
-Beacons: a MAC for each neighbour that waits for it
-----------------------------------------------------
-A beacon (`PEER_KINDS`) has one sender and a few receivers, the UAVs its Obs says it is
-waited for by (`Obs.expect` is symmetric): ``body || signer (4 bytes) || m entries of
-(receiver id (4 bytes) || tag (16 bytes)) || m (2 bytes) || b"t1"``, each tag a keyed
-BLAKE2b, under the pair key of the sender and that receiver, of the BLAKE2b digest of
-``key || 0x00 || signer || body``. The pair keys are dealt when the run's credentials
-are made (HMAC-SHA256 of a master that is then thrown away): agent j's file holds its
-key with every other UAV, and no one holds another pair's. A receiver not among the m
-(a UAV in the sender's 3 x 3 cells but out of reach, or quiet) cannot check it: the
-refusal is ``not_addressed``, which a node ignores rather than counts, and a beacon it
-waits for and cannot check it fetches from the sender's ``latest`` queryable, whose
-replies are signed.
+Checks, cheapest first
+----------------------
+`admit` (on Zenoh's thread, before the payload is queued; about 3 us): the envelope's
+form, the signer's right to send on the key, this node's tag (absent:
+``not_addressed``; wrong: ``bad_tag``), whether the same payload was already taken
+(``duplicate``: a replay, or a sender's deliberate repeat), and whether this signer's
+failed signature checks are over their budget (``over_budget``). A node without
+credentials can make no tag, so its flood is refused here and never reaches a
+signature check or the node's inbox. `open` then checks the signature (``s2``), at
+most `REFUSALS_PER_S` failures a second per signer, and records the payload as taken.
+
+What a tag proves: that the payload comes from the signer or from the receiver itself
+(the two holders of that pair key). So a tag is enough for the kinds UAVs send to one
+another and to the env every tick (``auth="mac"``: actions, beacons), and a signature is
+required for every kind that only the env or the supervisor may send (an Obs, a
+`Control`, the world state): UAV 5's credentials make no Obs that agent 5 takes, and a
+budget spent by a forger is that signer's toward this node only.
+
+Queries and replies
+-------------------
+A query's payload is ``time (8 bytes, big endian, Unix ns) || nonce (16 random bytes)``
+sealed like any payload for the query's key and the node that answers there
+(`Identity.seal_query`). The queryable answers only a query whose asker may ask there
+(`QUERY_ASKERS`), whose time is within `QUERY_WINDOW_S` of its own clock, and whose nonce
+it has not seen in that window (`QueryCheck`). Its reply is encrypted for the asker
+(ChaCha20-Poly1305 under a key derived from their directional key) and then sealed for
+it: a query relayed by someone else gets a reply only the asker reads, and the asker's
+own copy of the query is then refused as ``replayed``.
+
+A refusal raises `Refused` with a reason (``unsigned``, ``bad_tag``, ``bad_signature``,
+``not_addressed``, ``duplicate``, ``over_budget``, ``needs_signature``,
+``wrong_sender``, ``unknown_signer``; for a query also ``stale``, ``replayed``; for a
+reply ``bad_seal``) and the signer it names, which the nodes count and log like a
+`zuav.mesh.codec.BadMessage` (``not_addressed`` and ``duplicate`` are not bad messages:
+they are ignored, not counted as such).
 
 Liveliness tokens carry no payload: a node's token key ends with a proof chunk, the
-base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``).
-A watcher ignores (and counts) a token whose proof is missing or wrong. Ed25519 is
-deterministic, so a restarted agent declares the same key as before.
-
-Queries are signed too
-----------------------
-A query's payload is ``time (8 bytes, big endian, Unix ns) || nonce (16 random bytes)``
-signed like any payload for the query's key (`Identity.seal_query`). The queryable
-answers only a query whose asker may ask there (`QUERY_ASKERS`), whose time is within
-`QUERY_WINDOW_S` of its own clock, and whose nonce it has not seen in that window
-(`QueryCheck`): a rogue without credentials reads neither the settings nor a
-checkpoint, UAV 2's credentials fetch only UAV 2's checkpoint, and a query seen on the
-mesh cannot be asked again. (What a reply holds is still readable by whoever can read
-the link: TLS keeps the links private, deploy/.)
-
-A refusal raises `Refused` with a reason (``unsigned``, ``bad_signature`` (a bad MAC too),
-``not_linked`` (a MAC from a node we share no link with),
-``wrong_sender``, ``unknown_signer``; for a query also ``stale``, ``replayed``) and the
-signer it names, which the nodes count and log like a `zuav.mesh.codec.BadMessage`.
+base64url signature of the token key without it (``zuav/<run>/alive/agent/3/<proof>``),
+checked under the same failure budget. Ed25519 is deterministic, so a restarted agent
+declares the same key as before.
 
 Files
 -----
 `make_run_credentials` writes ``<run dir>/keys/{env,supervisor,uav-<j>}.key`` (the
 folder 0700, the files 0600), one JSON object each (`Identity.to_json`). `load` reads
-one. The crypto is `cryptography`'s Ed25519 (OpenSSL): no hand-made primitive here.
+one. The crypto is `cryptography`'s (OpenSSL's Ed25519 and ChaCha20-Poly1305) and
+hashlib's BLAKE2b and HMAC: no hand-made primitive here.
 """
 
 from __future__ import annotations
@@ -99,28 +95,34 @@ import hmac
 import json
 import os
 import struct
+import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cryptography.exceptions import InvalidSignature
+from cryptography.exceptions import InvalidSignature, InvalidTag
 from cryptography.hazmat.primitives.asymmetric.ed25519 import (
     Ed25519PrivateKey,
     Ed25519PublicKey,
 )
+from cryptography.hazmat.primitives.ciphers.aead import ChaCha20Poly1305
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 from zuav.errors import InputError
 from zuav.mesh import keys
 
 __all__ = [
+    "DUPLICATE",
     "ENV",
-    "SUPERVISOR",
+    "IGNORED",
     "KEY_SENDERS",
+    "NOT_ADDRESSED",
     "QUERY_ASKERS",
+    "REFUSALS_PER_S",
+    "SUPERVISOR",
     "Identity",
     "QueryCheck",
     "Refused",
@@ -136,30 +138,29 @@ ENV = 0xFFFFFFFF
 """Signer code of the env."""
 SUPERVISOR = 0xFFFFFFFE
 """Signer code of the supervisor."""
-MAGIC = b"z1"
-"""Last two bytes of a signed payload (version 1 of this envelope)."""
+SIGNED = b"s2"
+"""Last two bytes of a signed, addressed payload."""
+TAGGED = b"t2"
+"""Last two bytes of an addressed payload without a signature (``auth="mac"`` kinds)."""
 SIG_LEN = 64
-TRAILER = 4 + SIG_LEN + len(MAGIC)
-"""Bytes a signature adds to a payload."""
-LINK_MAGIC = b"m1"
-"""Last two bytes of a payload authenticated by a link MAC."""
 TAG_LEN = 16
-LINK_TRAILER = 4 + TAG_LEN + len(LINK_MAGIC)
-"""Bytes a link MAC adds to a payload."""
-LINK_KINDS: dict[str, str] = {"obs": "uav", "action": "uav", "world": "supervisor"}
-"""Kinds that travel on one link of the env, each with the env's peer there: the UAV of
-the key (an Obs, an action) or the supervisor (the world state). Authenticated by that
-link's MAC."""
-LINK_KEY_LEN = 32
-TAGS_MAGIC = b"t1"
-"""Last two bytes of a payload with one MAC per receiver (a beacon)."""
-PEER_KINDS = frozenset({"beacon"})
-"""Kinds sent to the few UAVs that wait for them: a MAC for each (`Identity.seal_to`)."""
-MAX_RECEIVERS = 4096
+ENTRY = 4 + TAG_LEN
+"""Bytes per receiver: its id and its tag."""
+KEY_LEN = 32
+MAX_RECEIVERS = 65535
 NOT_ADDRESSED = "not_addressed"
-"""The refusal of a payload with per-receiver MACs, none of them for this node: not a
-bad message (it was meant for others), so nodes ignore it rather than count it."""
-FORMAT = 1
+"""A payload with tags for other receivers only: meant for others, not a bad message."""
+DUPLICATE = "duplicate"
+"""A payload already taken: a replay or a deliberate repeat, not a bad message."""
+IGNORED = frozenset({NOT_ADDRESSED, DUPLICATE})
+"""Refusals that nodes ignore rather than count as bad messages."""
+REFUSALS_PER_S = 50.0
+"""Failed signature checks (bad signatures, bad token proofs) a node spends on one
+signer per second, with as many in a burst; past it, that signer's payloads that need
+one are refused unchecked (``over_budget``) until the budget refills."""
+TAKEN_CAP = 8192
+"""How many taken payloads (their tags) a node remembers, to refuse their copies."""
+FORMAT = 2
 """Version of the credential file."""
 
 KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
@@ -170,7 +171,8 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "episodes": "env",      # every Episode the env published
     "written": "supervisor",  # how many episode lines it has written
 }
-"""Who may answer on the keys that carry no message kind (queryables)."""
+"""Who may answer on the keys that carry no message kind (queryables): also whom a
+query there is sealed for."""
 
 QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
     "latest": ("any_uav", "supervisor"),  # a neighbour's beacon or share
@@ -188,10 +190,12 @@ clocks must agree to within this (NTP does far better); a replay is refused by i
 nonce within it, and by its time after it."""
 QUERY_BODY = 8 + 16
 """A signed query's body: its time (Unix ns) and a random nonce."""
+NONCE_LEN = 12
+"""A sealed reply's nonce (ChaCha20-Poly1305)."""
 
 
 class Refused(Exception):
-    """A payload whose signature is missing, bad, or not its sender's to make."""
+    """A payload not meant for us, not good, or not its sender's to make."""
 
     def __init__(self, reason: str, signer: str = "?") -> None:
         super().__init__(reason, signer)
@@ -250,6 +254,10 @@ class Roster:
     def key(self, code: int) -> Ed25519PublicKey | None:
         return self._keys.get(code)  # type: ignore[attr-defined]
 
+    def codes(self) -> list[int]:
+        """Every node's code: the env, the supervisor, the UAVs."""
+        return [ENV, SUPERVISOR, *range(len(self.uavs))]
+
     def to_dict(self) -> dict[str, Any]:
         return {"env": _b64(self.env), "supervisor": _b64(self.supervisor),
                 "uavs": [_b64(k) for k in self.uavs]}
@@ -264,6 +272,10 @@ class Roster:
                          for j, k in enumerate(d["uavs"])))
 
 
+Rule = tuple[str | tuple[str, ...] | None, int | None]
+"""Who may send on a key (a sender rule) and the UAV id in the key."""
+
+
 def _allowed(rule: str | tuple[str, ...], signer: int, uav: int | None) -> bool:
     for r in (rule,) if isinstance(rule, str) else rule:
         if (r == "uav" and uav is not None and signer == uav) or (
@@ -273,14 +285,9 @@ def _allowed(rule: str | tuple[str, ...], signer: int, uav: int | None) -> bool:
     return False
 
 
-def _sender(raw_signer: bytes, rule_uav: tuple[str | tuple[str, ...] | None, int | None]
-            ) -> int:
-    """The signer code of a payload, if it may send on its key (`Refused` otherwise)."""
-    signer = int.from_bytes(raw_signer, "big")
-    rule, uav = rule_uav
-    if rule is None or not _allowed(rule, signer, uav):
-        raise Refused("wrong_sender", principal_name(signer))
-    return signer
+def _uav_may_send(rule: str | tuple[str, ...] | None) -> bool:
+    return rule is not None and bool({"uav", "any_uav"} & set(
+        (rule,) if isinstance(rule, str) else rule))
 
 
 def sender_rule(kind: str) -> str | tuple[str, ...] | None:
@@ -293,17 +300,45 @@ def sender_rule(kind: str) -> str | tuple[str, ...] | None:
     return KEY_SENDERS.get(kind)
 
 
+def _resolve(to: str | tuple[str, ...], uav: int | None, roster: Roster) -> list[int]:
+    """The codes a receiver rule names (``uav``: the key's UAV; ``uavs``: every UAV;
+    ``all``: every node; ``env``, ``supervisor``)."""
+    out: list[int] = []
+    for r in (to,) if isinstance(to, str) else to:
+        if r == "uav" and uav is not None:
+            out.append(uav)
+        elif r == "uavs":
+            out.extend(range(len(roster.uavs)))
+        elif r == "all":
+            out.extend(roster.codes())
+        elif r == "env":
+            out.append(ENV)
+        elif r == "supervisor":
+            out.append(SUPERVISOR)
+    return list(dict.fromkeys(out))
+
+
 def link_key(master: bytes, run: str, peer: int) -> bytes:
-    """The link key of the env and node `peer` (a UAV id or `SUPERVISOR`), from the
-    env's link master."""
+    """The pair key of the env and node `peer` (a UAV id or `SUPERVISOR`), from the
+    env's master."""
     return hmac.digest(master, f"zuav link\0{run}\0{principal_name(peer)}".encode(),
                        "sha256")
+
+
+def supervisor_key(master: bytes, run: str, uav: int) -> bytes:
+    """The pair key of the supervisor and UAV `uav`, from the supervisor's master."""
+    return hmac.digest(master, f"zuav supervisor\0{run}\0{uav}".encode(), "sha256")
 
 
 def pair_key(master: bytes, run: str, a: int, b: int) -> bytes:
     """The pair key of UAVs a and b (either order), from the dealer's master."""
     lo, hi = min(a, b), max(a, b)
     return hmac.digest(master, f"zuav pair\0{run}\0{lo}\0{hi}".encode(), "sha256")
+
+
+def directed(pair: bytes, a: int, b: int) -> bytes:
+    """The key of node a toward node b, from their pair key."""
+    return hmac.digest(pair, b"zuav dir\0" + struct.pack(">II", a, b), "sha256")
 
 
 def _digest(key: bytes, signer: bytes, body: bytes) -> bytes:
@@ -315,20 +350,71 @@ def _digest(key: bytes, signer: bytes, body: bytes) -> bytes:
 
 
 def _tag(mac_key: bytes, digest: bytes) -> bytes:
-    """The MAC of a payload's `_digest` under a link or pair key."""
     return hashlib.blake2b(digest, key=mac_key, digest_size=TAG_LEN).digest()
 
 
-class Identity:
-    """One node's credentials: it signs what it sends and checks what it receives.
+@dataclass(frozen=True)
+class _Parsed:
+    signed: bool
+    signer: int
+    raw_signer: bytes
+    body_end: int
+    sig: bytes | None
+    tag: bytes | None  # ours, if any
 
-    `link` is the env's link master or an agent's link key (`link_key`); `peers`, an
-    agent's pair key with each UAV (None at its own index). Both None for the
-    supervisor, or credentials made before them (they sign everything)."""
+
+def _parse(payload: bytes, me: bytes) -> _Parsed:
+    """The envelope of a payload, not yet checked (`Refused` ``unsigned`` if it is none
+    of ours)."""
+    n = len(payload)
+    magic = payload[-2:]
+    if n < 8 or magic not in (SIGNED, TAGGED):
+        raise Refused("unsigned")
+    m = int.from_bytes(payload[n - 4:n - 2], "big")
+    start = n - 4 - ENTRY * m
+    head = 4 + (SIG_LEN if magic == SIGNED else 0)
+    if start < head:
+        raise Refused("unsigned")
+    tag = None
+    for i in range(start, n - 4, ENTRY):
+        if payload[i:i + 4] == me:
+            tag = payload[i + 4:i + ENTRY]
+            break
+    sig = payload[start - SIG_LEN:start] if magic == SIGNED else None
+    body_end = start - head
+    raw = payload[body_end:body_end + 4]
+    return _Parsed(magic == SIGNED, int.from_bytes(raw, "big"), raw, body_end, sig, tag)
+
+
+class _Budget:
+    """Per-signer token buckets of failed signature checks."""
+
+    def __init__(self, rate: float = REFUSALS_PER_S, clock: Callable[[], float] = time.monotonic
+                 ) -> None:
+        self.rate, self.clock = rate, clock
+        self.left: dict[int, tuple[float, float]] = {}  # code: (tokens, when)
+
+    def _now(self, code: int) -> float:
+        tokens, when = self.left.get(code, (self.rate, 0.0))
+        now = self.clock()
+        return min(self.rate, tokens + (now - when) * self.rate) if when else tokens
+
+    def spent(self, code: int) -> bool:
+        return self._now(code) < 1.0
+
+    def charge(self, code: int) -> None:
+        self.left[code] = (self._now(code) - 1.0, self.clock())
+
+
+class Identity:
+    """One node's credentials: it seals what it sends and checks what it receives.
+
+    `master`: the env's (pair keys with every node) or the supervisor's (with every UAV);
+    `pairs`: the pair keys given outright, by the other node's code."""
 
     def __init__(self, run: str, principal: str, private: Ed25519PrivateKey,
-                 roster: Roster, link: bytes | None = None,
-                 peers: tuple[bytes | None, ...] | None = None) -> None:
+                 roster: Roster, master: bytes | None = None,
+                 pairs: dict[int, bytes] | None = None) -> None:
         self.run = keys.check_run(run)
         self.principal = principal
         self.code = principal_code(principal)
@@ -338,96 +424,153 @@ class Identity:
         if own is None or _pub_raw(own) != _pub_raw(private.public_key()):
             raise InputError(f"credentials of {principal}: the private key is not the "
                              "roster's key of that node")
+        if master is not None and (len(master) != KEY_LEN or self.code not in (
+                ENV, SUPERVISOR)):
+            raise InputError(f"credentials of {principal}: a master key is the env's or "
+                             f"the supervisor's, {KEY_LEN} bytes")
+        self._master = master
+        self._pairs = dict(pairs or {})
+        if any(len(k) != KEY_LEN or c == self.code or roster.key(c) is None
+               for c, k in self._pairs.items()):
+            raise InputError(f"credentials of {principal}: pair keys are {KEY_LEN} bytes, "
+                             "one per other node of the run")
         self._signer = struct.pack(">I", self.code)
-        self._rules: dict[str, tuple[str | tuple[str, ...] | None, int | None]] = {}
-        if link is not None and len(link) != LINK_KEY_LEN:
-            raise InputError(f"credentials of {principal}: a link key is "
-                             f"{LINK_KEY_LEN} bytes")
-        self._link = link
-        self._links: dict[int, bytes] = {}  # the link key shared with each peer code
-        if peers is not None and (self.code in (ENV, SUPERVISOR) or len(peers) != len(
-                roster.uavs) or peers[self.code] is not None or any(
-                k is not None and len(k) != LINK_KEY_LEN
-                for j, k in enumerate(peers) if j != self.code)):
-            raise InputError(f"credentials of {principal}: pair keys are an agent's, one "
-                             f"of {LINK_KEY_LEN} bytes per other UAV of the run")
-        self._peers = peers
-        self._tag_entries: dict[int, bytes] = {}
+        self._rules: dict[str, Rule] = {}
+        self._out: dict[int, bytes] = {}
+        self._in: dict[int, bytes] = {}
+        self._ids: dict[int, bytes] = {}
+        self._to: dict[str, tuple[list[int], bool]] = {}
+        self._lock = threading.Lock()
+        self._taken: set[bytes] = set()
+        self._taken_order: deque[bytes] = deque()
+        self.budget = _Budget()
 
-    def seal_to(self, key: str, body: bytes, receivers: Iterable[int]) -> bytes:
-        """`body` for `key` with a MAC for each of `receivers` (UAV ids: those that wait
-        for it), for a kind of `PEER_KINDS`; signed if this node holds no pair keys."""
-        peers = self._peers
-        if peers is None:
-            return self.seal(key, body)
+    # -- keys -------------------------------------------------------------------------
+    def pair_with(self, code: int) -> bytes | None:
+        """The pair key this node shares with node `code`, if any."""
+        got = self._pairs.get(code)
+        if got is None and self._master is not None and code != self.code and \
+                self.roster.key(code) is not None:
+            if self.code == ENV:
+                got = link_key(self._master, self.run, code)
+            elif self.code == SUPERVISOR and code not in (ENV, SUPERVISOR):
+                got = supervisor_key(self._master, self.run, code)
+            if got is not None:
+                self._pairs[code] = got
+        return got
+
+    def _key_out(self, code: int) -> bytes | None:
+        got = self._out.get(code)
+        if got is None:
+            pair = self.pair_with(code)
+            if pair is not None:
+                got = self._out[code] = directed(pair, self.code, code)
+        return got
+
+    def _key_in(self, code: int) -> bytes | None:
+        got = self._in.get(code)
+        if got is None:
+            pair = self.pair_with(code)
+            if pair is not None:
+                got = self._in[code] = directed(pair, code, self.code)
+        return got
+
+    def _id(self, code: int) -> bytes:
+        got = self._ids.get(code)
+        if got is None:
+            got = self._ids[code] = struct.pack(">I", code)
+        return got
+
+    def receivers(self, key: str) -> tuple[list[int], bool]:
+        """Whom a payload on `key` is sealed for (the kind's ``to``, or for a
+        queryable's key the node that answers there), and whether it is signed."""
+        got = self._to.get(key)
+        if got is None:
+            from zuav.mesh.messages import KINDS
+
+            try:
+                pk = keys.parse_key(key)
+            except ValueError:
+                pk = None
+            cls = None if pk is None else KINDS.get(pk.kind)
+            if cls is not None:
+                to = _resolve(cls.TO, pk.uav, self.roster)  # type: ignore[attr-defined,union-attr]
+                signed = cls.AUTH != "mac"  # type: ignore[attr-defined]
+            elif pk is not None and pk.kind in KEY_SENDERS:
+                rule = KEY_SENDERS[pk.kind]
+                to = _resolve(rule, pk.uav, self.roster)
+                signed = True
+            else:
+                to, signed = [c for c in self.roster.codes()], True
+            got = ([c for c in to if c != self.code], signed)
+            if len(self._to) < 4096:
+                self._to[key] = got
+        return got
+
+    # -- sending ----------------------------------------------------------------------
+    def _seal(self, key: str, body: bytes, to: Iterable[int], signed: bool) -> bytes:
         signer = self._signer
-        d = _digest(key.encode(), signer, body)
+        kb = key.encode()
         parts = [body, signer]
+        if signed:
+            parts.append(self._sk.sign(b"".join((kb, b"\0", signer, body))))
+        d = _digest(kb, signer, body)
         m = 0
-        for r in receivers:
-            k = peers[r] if 0 <= r < len(peers) else None
+        for r in to:
+            k = self._key_out(r)
             if k is None:
                 continue
-            rid = self._tag_entries.get(r)
-            if rid is None:
-                rid = self._tag_entries[r] = struct.pack(">I", r)
-            parts.append(rid)
+            parts.append(self._id(r))
             parts.append(_tag(k, d))
             m += 1
         if m > MAX_RECEIVERS:
             raise ValueError(f"at most {MAX_RECEIVERS} receivers")
         parts.append(struct.pack(">H", m))
-        parts.append(TAGS_MAGIC)
+        parts.append(SIGNED if signed else TAGGED)
         return b"".join(parts)
 
-    def link_with(self, code: int) -> bytes | None:
-        """The link key this node shares with node `code`, if any: the env shares one
-        with every UAV and the supervisor, the others with the env only."""
-        got = self._links.get(code)
-        if got is None and self._link is not None:
-            if self.code == ENV and code != ENV and self.roster.key(code) is not None:
-                got = self._links[code] = link_key(self._link, self.run, code)
-            elif self.code != ENV and code == ENV:
-                got = self._links[code] = self._link
-        return got
+    def seal(self, key: str, body: bytes, to: Iterable[int] | None = None) -> bytes:
+        """`body` signed for `key` and sealed for `to` (default: the key's receivers,
+        `receivers`): what goes on the wire."""
+        return self._seal(key, body, self.receivers(key)[0] if to is None else to, True)
+
+    def seal_to(self, key: str, body: bytes, receivers: Iterable[int]) -> bytes:
+        """`body` for `key` with a tag for each of `receivers` (UAV ids: those that wait
+        for it), signed unless its kind is authenticated by tags alone."""
+        return self._seal(key, body, receivers, self.receivers(key)[1])
 
     def sealer(self, key: str) -> Callable[[bytes], bytes]:
-        """What seals the payloads of a publisher on `key`: a link MAC for a link kind
-        between this node and its peer there (`LINK_KINDS`), else a signature."""
-        try:
-            pk = keys.parse_key(key)
-        except ValueError:
-            pk = None
-        link = None
-        side = None if pk is None else LINK_KINDS.get(pk.kind)
-        peer: int | None = None
-        if side == "uav" and pk is not None and pk.uav is not None:
-            peer = pk.uav if self.code == ENV else ENV if self.code == pk.uav else None
-        elif side == "supervisor" and self.code == ENV:
-            peer = SUPERVISOR
-        if peer is not None:
-            link = self.link_with(peer)
-        if link is None:
-            return lambda body: self.seal(key, body)
-        kb, signer = key.encode(), self._signer
-
-        def mac(body: bytes) -> bytes:
-            return b"".join((body, signer, _tag(link, _digest(kb, signer, body)), LINK_MAGIC))
-        return mac
-
-    # -- sending ----------------------------------------------------------------------
-    def seal(self, key: str, body: bytes) -> bytes:
-        """`body` signed for `key`: what goes on the wire."""
-        sig = self._sk.sign(b"".join((key.encode(), b"\0", self._signer, body)))
-        return b"".join((body, self._signer, sig, MAGIC))
+        """What seals the payloads of a publisher on `key`, for the kind's receivers."""
+        to, signed = self.receivers(key)
+        return lambda body: self._seal(key, body, to, signed)
 
     def token_key(self, key: str) -> str:
         """A liveliness token key with its proof chunk."""
         sig = self._sk.sign(key.encode())
         return f"{key}/{base64.urlsafe_b64encode(sig).rstrip(b'=').decode('ascii')}"
 
+    def seal_query(self, key: str) -> bytes:
+        """The payload of a query on `key`: its time and a fresh nonce, signed and
+        sealed for the node that answers there."""
+        return self.seal(key, struct.pack(">Q", time.time_ns()) + os.urandom(16))
+
+    def _aead(self, a: int, b: int) -> ChaCha20Poly1305 | None:
+        k = self._key_out(b) if a == self.code else self._key_in(a)
+        if k is None:
+            return None
+        return ChaCha20Poly1305(hmac.digest(k, b"zuav seal", "sha256"))
+
+    def seal_reply(self, key: str, body: bytes, asker: int) -> bytes:
+        """A reply on `key` to `asker`: encrypted for it, then signed and sealed for it."""
+        aead = self._aead(self.code, asker)
+        if aead is None:
+            raise Refused("not_linked", principal_name(asker))
+        nonce = os.urandom(NONCE_LEN)
+        aad = key.encode() + b"\0" + self._signer + self._id(asker)
+        return self.seal(key, nonce + aead.encrypt(nonce, body, aad), (asker,))
+
     # -- receiving --------------------------------------------------------------------
-    def _rule(self, key: str) -> tuple[str | tuple[str, ...] | None, int | None]:
+    def _rule(self, key: str) -> Rule:
         got = self._rules.get(key)
         if got is None:
             try:
@@ -440,88 +583,99 @@ class Identity:
             self._rules[key] = got
         return got
 
-    def seal_query(self, key: str) -> bytes:
-        """The payload of a query on `key`: its time and a fresh nonce, signed."""
-        return self.seal(key, struct.pack(">Q", time.time_ns()) + os.urandom(16))
+    def _admit(self, key: str, payload: bytes, rule_uav: Rule) -> tuple[_Parsed, bytes]:
+        p = _parse(payload, self._signer)
+        rule, uav = rule_uav
+        if rule is None or not _allowed(rule, p.signer, uav):
+            raise Refused("wrong_sender", principal_name(p.signer))
+        if not p.signed and not _uav_may_send(rule):
+            raise Refused("needs_signature", principal_name(p.signer))
+        name = principal_name(p.signer)
+        if self.roster.key(p.signer) is None:
+            raise Refused("unknown_signer", name)
+        if p.tag is None:
+            raise Refused(NOT_ADDRESSED, name)
+        k = self._key_in(p.signer)
+        if k is None:
+            raise Refused("not_linked", name)
+        d = _digest(key.encode(), p.raw_signer, payload[:p.body_end])
+        if not hmac.compare_digest(p.tag, _tag(k, d)):
+            raise Refused("bad_tag", name)
+        if p.tag in self._taken:
+            raise Refused(DUPLICATE, name)
+        if p.signed and self.budget.spent(p.signer):
+            raise Refused("over_budget", name)
+        return p, d
+
+    def admit(self, key: str, payload: bytes) -> None:
+        """The cheap checks (no public-key operation), for Zenoh's thread: nothing if
+        the payload may be opened, `Refused` otherwise."""
+        self._admit(key, payload, self._rule(key))
+
+    def admit_query(self, key: str, payload: bytes | None) -> None:
+        """`admit` for a query's payload on a queryable's `key`."""
+        if payload is None:
+            raise Refused("unsigned")
+        try:
+            pk = keys.parse_key(key)
+        except ValueError:
+            raise Refused("wrong_key") from None
+        self._admit(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
+
+    def _take(self, tag: bytes) -> None:
+        with self._lock:
+            if tag in self._taken:
+                raise Refused(DUPLICATE)
+            self._taken.add(tag)
+            self._taken_order.append(tag)
+            while len(self._taken_order) > TAKEN_CAP:
+                self._taken.discard(self._taken_order.popleft())
+
+    def _open(self, key: str, payload: bytes, rule_uav: Rule) -> tuple[int, bytes]:
+        p, _ = self._admit(key, payload, rule_uav)
+        body = payload[:p.body_end]
+        if p.signed:
+            pub = self.roster.key(p.signer)
+            assert pub is not None and p.sig is not None
+            try:
+                pub.verify(p.sig, b"".join((key.encode(), b"\0", p.raw_signer, body)))
+            except InvalidSignature:
+                with self._lock:
+                    self.budget.charge(p.signer)
+                raise Refused("bad_signature", principal_name(p.signer)) from None
+        assert p.tag is not None
+        self._take(p.tag)
+        return p.signer, body
 
     def open(self, key: str, payload: bytes) -> bytes:
-        """The body of a payload received on `key`, once its signature is checked and
-        its signer may send there; `Refused` otherwise."""
-        return self._open(key, payload, self._rule(key))
+        """The body of a payload received on `key`, once it is checked (`admit`, then its
+        signature) and taken; `Refused` otherwise."""
+        return self._open(key, payload, self._rule(key))[1]
 
-    def open_query(self, key: str, payload: bytes) -> tuple[int, bytes]:
-        """The (time ns, nonce) of a query on `key`, once its signature is checked and
+    def open_query(self, key: str, payload: bytes) -> tuple[int, int, bytes]:
+        """The (asker's code, time ns, nonce) of a query on `key`, once it is checked and
         its asker may ask there (`QUERY_ASKERS`); `Refused` otherwise."""
         try:
             pk = keys.parse_key(key)
         except ValueError:
             raise Refused("wrong_key") from None
-        body = self._open(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
+        asker, body = self._open(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
         if len(body) != QUERY_BODY:
             raise Refused("bad_query")
-        return struct.unpack(">Q", body[:8])[0], body[8:]
+        return asker, struct.unpack(">Q", body[:8])[0], body[8:]
 
-    def _open(self, key: str, payload: bytes,
-              rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
-        n = len(payload)
-        if n >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
-            return self._open_link(key, payload, rule_uav)
-        if n >= 8 and payload[-2:] == TAGS_MAGIC:
-            return self._open_tags(key, payload, rule_uav)
-        if n < TRAILER or payload[-2:] != MAGIC:
-            raise Refused("unsigned")
-        signer = _sender(payload[n - TRAILER:n - TRAILER + 4], rule_uav)
-        pub = self.roster.key(signer)
-        if pub is None:
-            raise Refused("unknown_signer", principal_name(signer))
-        body = payload[:n - TRAILER]
+    def open_reply(self, key: str, payload: bytes) -> bytes:
+        """The body of a reply to our query on `key`: checked like a payload (`open`),
+        then decrypted (``bad_seal`` if it was not sealed for us)."""
+        signer, sealed = self._open(key, payload, self._rule(key))
+        aead = self._aead(signer, self.code)
+        if aead is None or len(sealed) < NONCE_LEN + 16:
+            raise Refused("bad_seal", principal_name(signer))
+        aad = key.encode() + b"\0" + self._id(signer) + self._signer
         try:
-            pub.verify(payload[n - SIG_LEN - 2:n - 2],
-                       b"".join((key.encode(), b"\0", payload[n - TRAILER:n - TRAILER + 4],
-                                 body)))
-        except InvalidSignature:
-            raise Refused("bad_signature", principal_name(signer)) from None
-        return body
-
-    def _open_link(self, key: str, payload: bytes,
-                   rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
-        n = len(payload)
-        raw_signer = payload[n - LINK_TRAILER:n - LINK_TRAILER + 4]
-        signer = _sender(raw_signer, rule_uav)
-        link = self.link_with(signer)
-        if link is None:  # no link with the signer: a MAC we cannot check
-            raise Refused("not_linked", principal_name(signer))
-        body = payload[:n - LINK_TRAILER]
-        if not hmac.compare_digest(payload[n - 2 - TAG_LEN:n - 2],
-                                   _tag(link, _digest(key.encode(), raw_signer, body))):
-            raise Refused("bad_signature", principal_name(signer))
-        return body
-
-    def _open_tags(self, key: str, payload: bytes,
-                   rule_uav: tuple[str | tuple[str, ...] | None, int | None]) -> bytes:
-        n = len(payload)
-        m = int.from_bytes(payload[n - 4:n - 2], "big")
-        start = n - 4 - 20 * m  # the entries
-        if m > MAX_RECEIVERS or start < 4:
-            raise Refused("unsigned")
-        raw_signer = payload[start - 4:start]
-        signer = _sender(raw_signer, rule_uav)
-        me = self._signer
-        tag = None
-        for i in range(start, n - 4, 20):
-            if payload[i:i + 4] == me:
-                tag = payload[i + 4:i + 20]
-                break
-        if tag is None:
-            raise Refused(NOT_ADDRESSED, principal_name(signer))
-        peers = self._peers
-        k = peers[signer] if peers is not None and signer < len(peers) else None
-        if k is None:
-            raise Refused("not_linked", principal_name(signer))
-        body = payload[:start - 4]
-        if not hmac.compare_digest(tag, _tag(k, _digest(key.encode(), raw_signer, body))):
-            raise Refused("bad_signature", principal_name(signer))
-        return body
+            return aead.decrypt(sealed[:NONCE_LEN], sealed[NONCE_LEN:], aad)
+        except InvalidTag:
+            raise Refused("bad_seal", principal_name(signer)) from None
 
     def check_token(self, key: str) -> None:
         """A liveliness token key's proof is its node's; `Refused` otherwise."""
@@ -533,12 +687,16 @@ class Identity:
             raise Refused("unsigned")
         code = {"env": ENV, "supervisor": SUPERVISOR}.get(p.role or "", p.uav)
         pub = None if code is None else self.roster.key(code)
-        if pub is None:
+        if pub is None or code is None:
             raise Refused("unknown_signer")
+        if self.budget.spent(code):
+            raise Refused("over_budget", principal_name(code))
         try:
             sig = base64.urlsafe_b64decode(p.proof + "=" * (-len(p.proof) % 4))
             pub.verify(sig, key[:-len(p.proof) - 1].encode())
         except (InvalidSignature, ValueError):
+            with self._lock:
+                self.budget.charge(code)
             raise Refused("bad_signature", principal_name(code)) from None
 
     # -- files ------------------------------------------------------------------------
@@ -546,12 +704,15 @@ class Identity:
         from cryptography.hazmat.primitives.serialization import NoEncryption, PrivateFormat
 
         raw = self._sk.private_bytes(Encoding.Raw, PrivateFormat.Raw, NoEncryption())
-        d = {"zuav_credentials": FORMAT, "run": self.run, "principal": self.principal,
-             "private_key": _b64(raw), "roster": self.roster.to_dict()}
-        if self._link is not None:
-            d["link_key"] = _b64(self._link)
-        if self._peers is not None:
-            d["pair_keys"] = [None if k is None else _b64(k) for k in self._peers]
+        d: dict[str, Any] = {"zuav_credentials": FORMAT, "run": self.run,
+                             "principal": self.principal, "private_key": _b64(raw),
+                             "roster": self.roster.to_dict()}
+        if self._master is not None:
+            d["master"] = _b64(self._master)
+        given = {c: k for c, k in self._pairs.items() if self._master is None or (
+            self.code == SUPERVISOR and c == ENV)}
+        if given:
+            d["pairs"] = {principal_name(c): _b64(k) for c, k in sorted(given.items())}
         return json.dumps(d, indent=1) + "\n"
 
     def write(self, path: str | Path) -> Path:
@@ -581,17 +742,22 @@ class QueryCheck:
         self.seen: OrderedDict[bytes, int] = OrderedDict()  # nonce: time, in arrival order
         self.floor = 0  # queries older than this are refused (past the evicted ones)
 
-    def __call__(self, key: str, payload: bytes | None) -> None:
-        """Nothing if the query may be answered; `Refused` otherwise."""
+    def __call__(self, key: str, payload: bytes | None) -> int:
+        """The asker's code if the query may be answered; `Refused` otherwise."""
         if payload is None:
             raise Refused("unsigned")
-        t, nonce = self.identity.open_query(key, payload)
+        try:
+            asker, t, nonce = self.identity.open_query(key, payload)
+        except Refused as e:
+            if e.reason == DUPLICATE:  # the same query again: a replay
+                raise Refused("replayed", e.signer) from None
+            raise
         now = self.clock()
         floor = max(self.floor, now - self.window)
         if t < floor or t > now + self.window:
-            raise Refused("stale")
+            raise Refused("stale", principal_name(asker))
         if nonce in self.seen:
-            raise Refused("replayed")
+            raise Refused("replayed", principal_name(asker))
         while self.seen:  # forget what the window has left behind, and past the cap
             old, ot = next(iter(self.seen.items()))
             if len(self.seen) >= self.cap:
@@ -600,9 +766,10 @@ class QueryCheck:
                 break
             del self.seen[old]
         self.seen[nonce] = t
+        return asker
 
 
-# -- senders' handles: what a node puts is signed on the way out -------------------
+# -- senders' handles: what a node puts is sealed on the way out -------------------
 
 class SignedPublisher:
     """A Zenoh publisher whose `put` seals the payload for its key (`seal`: one of
@@ -618,7 +785,7 @@ class SignedPublisher:
         self._pub.put(self._seal(payload), **kw)
 
     def put_to(self, payload: bytes, receivers: Iterable[int], **kw: Any) -> None:
-        """Put `payload` with a MAC for each of `receivers` (`Identity.seal_to`)."""
+        """Put `payload` with a tag for each of `receivers` (`Identity.seal_to`)."""
         assert self._seal_to is not None
         self._pub.put(self._seal_to(payload, receivers), **kw)
 
@@ -630,12 +797,13 @@ class SignedPublisher:
 
 
 class SignedQuery:
-    """A Zenoh query whose `reply` signs the payload for the reply's key."""
+    """A Zenoh query whose `reply` seals the payload for the reply's key and the asker
+    (`Identity.seal_reply`)."""
 
-    __slots__ = ("_q", "_seal")
+    __slots__ = ("_q", "_seal", "asker")
 
-    def __init__(self, q: Any, seal: Callable[[str, bytes], bytes]) -> None:
-        self._q, self._seal = q, seal
+    def __init__(self, q: Any, seal: Callable[[str, bytes], bytes], asker: int = -1) -> None:
+        self._q, self._seal, self.asker = q, seal, asker
 
     def reply(self, key_expr: Any, payload: bytes, **kw: Any) -> None:
         self._q.reply(key_expr, self._seal(str(key_expr), payload), **kw)
@@ -645,17 +813,16 @@ class SignedQuery:
 
 
 def unverified_body(payload: bytes) -> bytes:
-    """A signed (or link-authenticated) payload's body, NOT checked: for an observer
-    that holds no credentials (a test watching a run). Nodes use `Identity.open`."""
-    if len(payload) >= LINK_TRAILER and payload[-2:] == LINK_MAGIC:
-        return payload[:-LINK_TRAILER]
-    if len(payload) >= 8 and payload[-2:] == TAGS_MAGIC:
-        m = int.from_bytes(payload[-4:-2], "big")
-        if len(payload) >= 8 + 20 * m:
-            return payload[:len(payload) - 8 - 20 * m]
-    if len(payload) < TRAILER or payload[-2:] != MAGIC:
+    """A sealed payload's body, NOT checked: for an observer that holds no credentials
+    (a test watching a run). Nodes use `Identity.open`. A reply's body is encrypted."""
+    n = len(payload)
+    if n < 8 or payload[-2:] not in (SIGNED, TAGGED):
         raise Refused("unsigned")
-    return payload[:-TRAILER]
+    m = int.from_bytes(payload[n - 4:n - 2], "big")
+    start = n - 4 - ENTRY * m - 4 - (SIG_LEN if payload[-2:] == SIGNED else 0)
+    if start < 0:
+        raise Refused("unsigned")
+    return payload[:start]
 
 
 def generate(run: str, uavs: int) -> dict[str, Identity]:
@@ -665,19 +832,17 @@ def generate(run: str, uavs: int) -> dict[str, Identity]:
     pub = {n: _pub_raw(k.public_key()) for n, k in sks.items()}
     roster = Roster(run, pub["env"], pub["supervisor"],
                     tuple(pub[f"uav/{j}"] for j in range(uavs)))
-    master = os.urandom(LINK_KEY_LEN)
-    links = {"env": master, "supervisor": link_key(master, run, SUPERVISOR),
-             **{f"uav/{j}": link_key(master, run, j) for j in range(uavs)}}
-    dealer = os.urandom(LINK_KEY_LEN)  # the pairs' master: used here, kept nowhere
-    pairs: dict[tuple[int, int], bytes] = {}
-    for a in range(uavs):
-        for b in range(a + 1, uavs):
-            pairs[a, b] = pair_key(dealer, run, a, b)
-    peers: dict[str, tuple[bytes | None, ...] | None] = {"env": None, "supervisor": None}
+    env_master, sup_master = os.urandom(KEY_LEN), os.urandom(KEY_LEN)
+    dealer = os.urandom(KEY_LEN)  # the UAV pairs' master: used here, kept nowhere
+    out = {"env": Identity(run, "env", sks["env"], roster, env_master),
+           "supervisor": Identity(run, "supervisor", sks["supervisor"], roster, sup_master,
+                                  {ENV: link_key(env_master, run, SUPERVISOR)})}
     for j in range(uavs):
-        peers[f"uav/{j}"] = tuple(None if k == j else pairs[min(j, k), max(j, k)]
-                                  for k in range(uavs))
-    return {n: Identity(run, n, k, roster, links[n], peers[n]) for n, k in sks.items()}
+        pairs = {ENV: link_key(env_master, run, j),
+                 SUPERVISOR: supervisor_key(sup_master, run, j),
+                 **{k: pair_key(dealer, run, j, k) for k in range(uavs) if k != j}}
+        out[f"uav/{j}"] = Identity(run, f"uav/{j}", sks[f"uav/{j}"], roster, None, pairs)
+    return out
 
 
 def credential_path(run_dir: str | Path, principal: str) -> Path:
@@ -685,16 +850,23 @@ def credential_path(run_dir: str | Path, principal: str) -> Path:
     return Path(run_dir) / "keys" / (principal.replace("/", "-") + ".key")
 
 
+def _current(path: Path) -> bool:
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("zuav_credentials") == FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def make_run_credentials(run_dir: str | Path, run: str, uavs: int,
                          fresh: bool = False) -> list[Path]:
     """Write the credentials of every node of the run into ``<run dir>/keys/`` unless
-    they are there already, or with `fresh`, anew (a resumed run: what the earlier
-    processes signed is then refused, so nothing of theirs can be replayed into it).
-    Returns the files."""
+    they are there already (of this format), or with `fresh`, anew (a resumed run: what
+    the earlier processes signed is then refused, so nothing of theirs can be replayed
+    into it). Returns the files."""
     folder = Path(run_dir) / "keys"
     names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]
     paths = [credential_path(run_dir, n) for n in names]
-    if not fresh and all(p.exists() for p in paths):
+    if not fresh and all(p.exists() and _current(p) for p in paths):
         return paths
     folder.mkdir(mode=0o700, exist_ok=True)
     os.chmod(folder, 0o700)
@@ -715,6 +887,9 @@ def load(path: str | Path, *, run: str | None = None,
         raise InputError(f"{what} does not exist") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"{what} cannot be read: {e}") from None
+    if isinstance(d, dict) and d.get("zuav_credentials") == 1:
+        raise InputError(f"{what} was made by an older zuav: make the run's credentials "
+                         "anew (`zuav up --resume` does)")
     if not isinstance(d, dict) or d.get("zuav_credentials") != FORMAT:
         raise InputError(f"{what} is not a zuav credential file (format {FORMAT})")
     r, who = d.get("run"), d.get("principal")
@@ -730,15 +905,19 @@ def load(path: str | Path, *, run: str | None = None,
         raise InputError(f"{what}: {e}") from None
     sk = Ed25519PrivateKey.from_private_bytes(_unb64(d.get("private_key"),
                                                      f"{what}: private_key", 32))
-    link = None if d.get("link_key") is None else _unb64(d["link_key"], f"{what}: link_key",
-                                                         LINK_KEY_LEN)
-    peers = d.get("pair_keys")
-    if peers is not None:
-        if not isinstance(peers, list):
-            raise InputError(f"{what}: pair_keys is not a list")
-        peers = tuple(None if k is None else _unb64(k, f"{what}: pair_keys[{j}]",
-                                                    LINK_KEY_LEN) for j, k in enumerate(peers))
-    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what), link, peers)
+    master = None if d.get("master") is None else _unb64(d["master"], f"{what}: master",
+                                                         KEY_LEN)
+    given = d.get("pairs") or {}
+    if not isinstance(given, dict):
+        raise InputError(f"{what}: pairs is not a map")
+    pairs = {}
+    for name, k in given.items():
+        try:
+            code = principal_code(name)
+        except ValueError as e:
+            raise InputError(f"{what}: pairs: {e}") from None
+        pairs[code] = _unb64(k, f"{what}: pairs[{name}]", KEY_LEN)
+    return Identity(r, who, sk, Roster.from_dict(r, d.get("roster"), what), master, pairs)
 
 
 def principals(uavs: int) -> Iterable[str]:

@@ -163,7 +163,12 @@ KINDS: dict[str, type] = {}
 """Every message class by kind, zuav's and the plugins'."""
 
 
-def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False) -> Any:
+RECEIVERS = ("uav", "uavs", "env", "supervisor", "all")
+AUTHS = ("signature", "mac")
+
+
+def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False,
+            to: str | tuple[str, ...] = "all", auth: str = "signature") -> Any:
     """Class decorator: register a message kind (its class has ``KIND``).
 
     scope:   where its key lives: ``uav`` (``zuav/<run>/uav/<j>/<kind>``, the message has
@@ -173,6 +178,12 @@ def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False) 
              ``env``, ``supervisor``, or a tuple of those. Receivers refuse a message
              signed by anyone else (`zuav.mesh.identity`).
     record:  the supervisor records every message of the kind (``/<kind>`` channel).
+    to:      whom a message is sealed for (`zuav.mesh.identity`): ``uav`` (the UAV of
+             the key), ``uavs`` (every UAV), ``env``, ``supervisor``, ``all`` (every
+             node), or a tuple of those; the sender itself never. A node not named
+             refuses the message unread (``not_addressed``).
+    auth:    ``signature`` (Ed25519, checked after the receiver's tag) or ``mac`` (the
+             receiver's tag alone: a kind only UAVs send, sent every tick).
     Every field must carry a wire rule; a second class of a kind is refused.
     """
     senders = (sender,) if isinstance(sender, str) else tuple(sender)
@@ -180,6 +191,14 @@ def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False) 
             "uav" in senders and scope == "run"):
         raise ValueError(f"invalid sender {sender!r}: one or more of {', '.join(SENDERS)} "
                          "(uav only for a uav or cell scope)")
+    receivers = (to,) if isinstance(to, str) else tuple(to)
+    if not receivers or any(r not in RECEIVERS for r in receivers) or (
+            "uav" in receivers and scope == "run"):
+        raise ValueError(f"invalid receivers {to!r}: one or more of {', '.join(RECEIVERS)} "
+                         "(uav only for a uav or cell scope)")
+    if auth not in AUTHS or (auth == "mac" and senders != ("uav",)):
+        raise ValueError(f"invalid auth {auth!r}: signature, or mac for a kind only its "
+                         "UAV sends")
 
     def register(cls: type) -> type:
         kind = cls.KIND  # type: ignore[attr-defined]
@@ -197,6 +216,8 @@ def message(scope: str, *, sender: str | tuple[str, ...], record: bool = False) 
         cls.SCOPE = scope  # type: ignore[attr-defined]
         cls.RECORD = record  # type: ignore[attr-defined]
         cls.SENDER = sender  # type: ignore[attr-defined]
+        cls.TO = to  # type: ignore[attr-defined]
+        cls.AUTH = auth  # type: ignore[attr-defined]
         KINDS[kind] = cls
         return cls
     return register
@@ -225,7 +246,7 @@ class UavTick:
     in the key."""
 
 
-@message("uav", sender="env")
+@message("uav", sender="env", to="uav")
 @dataclass(frozen=True, slots=True)
 class Obs(UavTick):
     """What the environment tells agent `uav` at the start of tick `tick` (env -> agent)."""
@@ -267,7 +288,7 @@ class Obs(UavTick):
     (`Approach.shares`: the list grows with the fleet)."""
 
 
-@message("uav", sender="uav", record=True)
+@message("uav", sender="uav", record=True, to="env", auth="mac")
 @dataclass(frozen=True, slots=True)
 class Action(UavTick):
     """Agent `uav`'s move for tick `tick` (agent -> env). Recorded: the supervisor
@@ -287,7 +308,7 @@ class Action(UavTick):
     once every UAV has (``goal.end_episode``)."""
 
 
-@message("cell", sender="uav")
+@message("cell", sender="uav", to="uavs", auth="mac")
 @dataclass(frozen=True, slots=True)
 class Beacon(UavTick):
     """A UAV's neighbour beacon (agent -> agents in the 3 x 3 cells around)."""
@@ -306,7 +327,7 @@ class Beacon(UavTick):
     """C_o of the sender: connected users of it and its neighbours, >= 0."""
 
 
-@message("uav", sender="uav")
+@message("uav", sender="uav", to="uavs")
 @dataclass(frozen=True, slots=True, eq=False)
 class Share(UavTick):
     """What a UAV of a centralised-critic approach (MADDPG) tells the whole fleet each
@@ -332,7 +353,7 @@ class Share(UavTick):
     __hash__ = None  # type: ignore[assignment]
 
 
-@message("run", sender="env", record=True)
+@message("run", sender="env", record=True, to="supervisor")
 @dataclass(frozen=True, slots=True, eq=False)
 class WorldState:
     """The world after one tick, for the supervisor (env -> supervisor).
@@ -422,7 +443,7 @@ class WorldState:
     __hash__ = None  # type: ignore[assignment]  # holds arrays: unhashable
 
 
-@message("run", sender="env", record=True)
+@message("run", sender="env", record=True, to="supervisor")
 @dataclass(frozen=True, slots=True)
 class Episode:
     """The summary of one finished episode (env -> supervisor)."""
@@ -438,7 +459,7 @@ class Episode:
     or None."""
 
 
-@message("uav", sender="uav", record=True)
+@message("uav", sender="uav", record=True, to="supervisor")
 @dataclass(frozen=True, slots=True)
 class AgentStats:
     """One agent's statistics of one episode (agent -> supervisor)."""
@@ -456,7 +477,7 @@ class AgentStats:
     bytes sent and received."""
 
 
-@message("run", sender="env", record=True)
+@message("run", sender="env", record=True, to=("uavs", "supervisor"))
 @dataclass(frozen=True, slots=True)
 class Control:
     """The end of the run, said by the env, which owns the world and its clock (env ->

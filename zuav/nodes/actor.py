@@ -12,15 +12,16 @@ subscription is declared, so a misspelt one fails there, never as an unhandled i
 Every subscriber, queryable, liveliness token and the session itself are released in
 `close`, with a bounded wait: a session whose peer is frozen can take ~10 s to close.
 
-Trust (issue #18): a node holds its credentials (`identity`, `zuav.mesh.identity`) and
-signs every payload it sends: its publishers, its query replies and its liveliness token
-key are wrapped here, so a node's own code puts plain payloads. What it receives is
-checked in that order, each failure dropped, counted and logged (once per kind, reason
-and sender): the size (`max_message`, on Zenoh's thread, before the payload is queued),
-the signature and its signer's right to send on the key (`decode`, `reply_body`; tokens
-on Zenoh's thread), the message itself (`zuav.mesh.codec`), and whether its episode and
-tick fit the run (`absurd`). The inbox is bounded (`zuav.nodes.inbox.Inbox`): when it is
-full the oldest item goes, and is counted.
+Trust: a node holds its credentials (`identity`, `zuav.mesh.identity`) and seals every
+payload it sends for its receivers: its publishers, its queries, its query replies (for
+the asker alone) and its liveliness token key are wrapped here, so a node's own code
+puts plain payloads. What it receives is checked in that order, each failure dropped,
+counted and logged (once per kind, reason and sender): on Zenoh's thread, before the
+payload is queued, its size (`max_message`) and the cheap checks (`Identity.admit`: its
+tag for us, a copy, its signer's budget; tokens' proofs there too); then on the node's
+thread its signature (`decode`, `reply_body`), the message itself (`zuav.mesh.codec`),
+and whether its episode and tick fit the run (`absurd`). The inbox is bounded
+(`zuav.nodes.inbox.Inbox`): when it is full the oldest item goes, and is counted.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
 from zuav.mesh.identity import (
+    DUPLICATE,
     NOT_ADDRESSED,
     Identity,
     QueryCheck,
@@ -138,11 +140,6 @@ class Node:
             raise ZuavError(f"the credentials given are {ident.principal}'s of run "
                             f"{ident.run!r}, not {self.principal}'s of run {self.run!r}")
 
-    def seal(self, key: str, body: bytes) -> bytes:
-        """`body` signed by this node for `key`."""
-        assert self.identity is not None
-        return self.identity.seal(key, body)
-
     # -- lifecycle ---------------------------------------------------------------------
     def serve(self) -> int:
         """Run the node to completion; returns the process exit code."""
@@ -203,18 +200,48 @@ class Node:
     def later(self, handler: Handler, limit: int = MAX_REPLY) -> Handler:
         """A callback for Zenoh's thread that only queues its argument for `handler`,
         which `pump` then calls on the node's thread (a `get`'s replies, for instance).
-        A sample or reply over `limit` bytes is refused there, never queued."""
-        put, drop = self.inbox.put, self.drops.drop
+        A sample or reply over `limit` bytes, or one the cheap checks refuse
+        (`Identity.admit`: not sealed for us, a copy, a signer over its budget), is
+        refused there, never queued: a flood without credentials costs a MAC each."""
+        put, drop, admit = self.inbox.put, self.drops.drop, self.identity_admit
 
         def queue_it(item: Any) -> None:
             size = payload_size(item)
+            if isinstance(item, zenoh.Sample):
+                key, payload = str(item.key_expr), item.payload
+            elif isinstance(item, zenoh.Reply) and item.ok is not None:
+                key, payload = str(item.ok.key_expr), item.ok.payload
+            else:  # an error reply, or what a node hands itself
+                put((handler, item), size)
+                return
             if size > limit:
-                key = str(item.key_expr if isinstance(item, zenoh.Sample) else
-                          item.ok.key_expr)
                 drop(_kind_of(key), "too_large", key)
+                return
+            if not admit(key, payload.to_bytes(), size):
                 return
             put((handler, item), size)
         return queue_it
+
+    def identity_admit(self, key: str, payload: bytes, size: int) -> bool:
+        """The cheap checks of a payload on `key` (`Identity.admit`), on Zenoh's thread:
+        True if it may be queued; a refusal is counted (an ignored one is not)."""
+        ident = self.identity
+        if ident is None:
+            return True
+        try:
+            ident.admit(key, payload)
+        except Refused as e:
+            self.refused(_kind_of(key), key, e, size)
+            return False
+        return True
+
+    def refused(self, kind: str, key: str, e: Refused, size: int) -> None:
+        """Count a refusal of a `kind` payload: a bad message, or one meant for others
+        (`on_unaddressed`), or a copy of one already taken (ignored)."""
+        if e.reason == NOT_ADDRESSED:
+            self.on_unaddressed(kind, size)
+        elif e.reason != DUPLICATE:
+            self.drops.drop(kind, e.reason, key, sender=e.signer)
 
     def subscribe(self, key: str, handler: Handler) -> Any:
         """Samples on `key` go to the inbox and are handled by `handler`."""
@@ -261,9 +288,9 @@ class Node:
             return None
         try:
             assert self.identity is not None
-            return self.identity.open(key, payload.to_bytes())
+            return self.identity.open_reply(key, payload.to_bytes())
         except Refused as e:
-            self.drops.drop(kind, e.reason, key, sender=e.signer)
+            self.refused(kind, key, e, len(payload))
             return None
 
     def unsubscribe(self, sub: Any) -> None:
@@ -289,24 +316,38 @@ class Node:
             key, on_token, history=True))
 
     def queryable(self, key: str, handler: Handler) -> Any:
-        """Queries on `key` go to the inbox; those signed by one who may ask, fresh and
-        not seen before (`QueryCheck`) reach `handler`, which replies on our thread
-        (each reply signed); the others are dropped, unanswered, and counted as
-        ``<kind>_query``."""
+        """Queries on `key` that pass the cheap checks (`Identity.admit_query`, on
+        Zenoh's thread) go to the inbox; those signed by one who may ask, fresh and not
+        seen before (`QueryCheck`) reach `handler`, which replies on our thread (each
+        reply sealed for its asker alone); the others are dropped, unanswered, and
+        counted as ``<kind>_query``."""
         assert self.session is not None and self.identity is not None
+        ident = self.identity
         if self.query_check is None:
-            self.query_check = QueryCheck(self.identity)
-        put, seal, check, drop = self.inbox.put, self.seal, self.query_check, self.drops.drop
+            self.query_check = QueryCheck(ident)
+        put, check, drop = self.inbox.put, self.query_check, self.drops.drop
 
         def checked(q: Any) -> None:
             k = str(q.key_expr)
             try:
-                check(k, None if q.payload is None else q.payload.to_bytes())
+                asker = check(k, None if q.payload is None else q.payload.to_bytes())
             except Refused as e:
                 drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
                 return
-            handler(SignedQuery(q, seal))
-        return self._keep(self.session.declare_queryable(key, lambda q: put((checked, q))))
+            handler(SignedQuery(q, lambda rk, body: ident.seal_reply(rk, body, asker),
+                                asker))
+
+        def arrived(q: Any) -> None:  # Zenoh's thread: the cheap checks, then queue it
+            k = str(q.key_expr)
+            try:
+                ident.admit_query(k, None if q.payload is None else q.payload.to_bytes())
+            except Refused as e:
+                reason = "replayed" if e.reason == DUPLICATE else e.reason
+                if e.reason != NOT_ADDRESSED:
+                    drop(f"{query_kind(k)}_query", reason, k, sender=e.signer)
+                return
+            put((checked, q))
+        return self._keep(self.session.declare_queryable(key, arrived))
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""
@@ -436,10 +477,7 @@ class Node:
             body = self.identity.open(key, payload.to_bytes())
             msg = codec.decode(body, expect, key, run=self.run, **checks)
         except Refused as e:
-            if e.reason == NOT_ADDRESSED:  # meant for other receivers: not a bad message
-                self.on_unaddressed(expect.KIND, len(payload))
-            else:
-                self.drops.drop(expect.KIND, e.reason, key, sender=e.signer)
+            self.refused(expect.KIND, key, e, len(payload))
             return None
         except codec.BadMessage as e:
             self.drops.drop(expect.KIND, e.reason, key)
