@@ -140,6 +140,8 @@ class AgentNode(Node):
         self.cell_centres: tuple[tuple[int, int], ...] = ()
         self.beacon_pubs: dict[tuple[int, int], Any] = {}
         self.done_episode: int | None = None
+        self.stopped_by: str | None = None
+        """The reason of the env's `stop`, if it ended the run before its end."""
         self.env_gone_since: float | None = time.monotonic()
         """When the env's token went (at start: not seen yet); None while it is up."""
         self.env_seen = False
@@ -389,6 +391,8 @@ class AgentNode(Node):
             if self.done_episode is None:
                 self.done_at = time.monotonic()
             self.done_episode = c.episode
+            if c.command == "stop":
+                self.stopped_by = c.reason or "no reason given"
 
     def finished(self) -> bool:
         """`done` came, the last tick it names is handled and the supervisor has the
@@ -455,6 +459,10 @@ class AgentNode(Node):
                 return 1
             while self.pending:
                 self.step(self.pending.pop(0))
+        if self.stopped_by is not None:  # not the run's end: say so, and fail
+            print(f"zuav agent {self.uav}: the env stopped the run ({self.stopped_by}); "
+                  "leaving", file=sys.stderr, flush=True)
+            return 1
         return 0
 
     def step(self, obs: Obs) -> None:
