@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from meshrun import SMALL, sim, wait_for, wait_matched
 
 from zuav.mesh.session import make_config
 from zuav.nodes.launcher import CONFIG_PLACEHOLDER, Layout, free_port, remote_command
@@ -57,6 +58,92 @@ def test_acl_router_carries_only_zuav_keys() -> None:
                          base_file=str(DEPLOY / "router-acl.json5"))
     client = make_config("client", connect=[f"tcp/127.0.0.1:{port}"])
     assert exchange(router, client, ["zuav/r/world", "other/secret"]) == {"zuav/r/world"}
+
+
+def direct_exchange(acl: bool, rounds: int = 20) -> dict[str, int]:
+    """An intruder peer, holding no ACL, links straight to a process (no router on the
+    way) and publishes `rounds` times on a key outside zuav/ and then on a zuav/ one;
+    what that process received, per key. The process holds deploy/router-acl.json5 if
+    `acl`."""
+    port = free_port()
+    target = make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], scouting_delay_ms=0,
+                         base_file=str(DEPLOY / "router-acl.json5") if acl else None)
+    intruder = make_config("peer", connect=[f"tcp/127.0.0.1:{port}"], listen=[],
+                           scouting_delay_ms=0)
+    got = {"other/secret": 0, "zuav/r/world": 0}
+    lock = threading.Lock()
+    all_in = threading.Event()
+
+    def on_sample(s: zenoh.Sample) -> None:
+        with lock:
+            got[str(s.key_expr)] += 1
+            if got["zuav/r/world"] == rounds:
+                all_in.set()
+
+    with zenoh.open(target) as rx, zenoh.open(intruder) as tx:
+        subs = [rx.declare_subscriber(k, on_sample) for k in got]
+        try:
+            secret, allowed = tx.declare_publisher("other/secret"), \
+                tx.declare_publisher("zuav/r/world")
+            assert wait_matched(allowed, 10.0), "the zuav/ subscription never came"
+            if not acl:  # the secret one's subscription comes on the same link
+                assert wait_matched(secret, 10.0)
+            for _ in range(rounds):
+                secret.put(b"x")  # first: on the one link, it would come before
+                allowed.put(b"x")
+            assert all_in.wait(10.0), got
+        finally:
+            for sub in subs:
+                sub.undeclare()
+    return got
+
+
+@pytest.mark.parametrize("acl", [False, True], ids=["no-acl", "acl"])
+def test_a_process_s_own_acl_refuses_a_peer_that_bypasses_the_router(acl: bool) -> None:
+    # Without an ACL of its own, a process takes anything a direct link brings, whatever
+    # the router's ACL says; with it, a key outside zuav/ never reaches it.
+    got = direct_exchange(acl)
+    assert got == {"other/secret": 0 if acl else 20, "zuav/r/world": 20}
+
+
+def node_of(pid: int) -> tuple[str, list[str]] | None:
+    """(`zuav` node command, its arguments) of a process, None if it runs none."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            args = [a.decode() for a in f.read().split(b"\0") if a]
+    except OSError:
+        return None
+    if "zuav" not in args or args.index("zuav") + 1 >= len(args):
+        return None
+    rest = args[args.index("zuav") + 1:]
+    node = rest[0] + (f"/{rest[rest.index('--uav') + 1]}" if "--uav" in rest else "")
+    return node, rest
+
+
+@pytest.mark.slow
+def test_up_gives_its_zenoh_config_to_every_process_and_the_run_equals_sim(
+        tmp_path: Path, up_runs) -> None:
+    acl = str(DEPLOY / "router-acl.json5")
+    args = [*SMALL, "--greedy"]
+    run = up_runs(tmp_path / "up", *args, "--zenoh-config", acl)
+    seen: dict[str, list[str]] = {}  # every process of the run, as it was started
+
+    def ended() -> bool:
+        for pid in run.members():
+            node = node_of(pid)
+            if node is not None and node[0] not in ("up",):
+                seen.setdefault(*node)
+        return run.proc.poll() is not None
+
+    wait_for(ended, 240, "the run to end", step=0.02)
+    rc, _, err = run.wait(timeout=10)
+    assert rc == 0, err[-3000:]
+    assert sorted(seen) == ["agent/0", "agent/1", "agent/2", "agent/3", "env", "router",
+                            "supervisor"]
+    for node, argv in seen.items():  # on its command line: nothing else to inherit
+        assert argv[argv.index("--zenoh-config") + 1] == acl, (node, argv)
+    assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == \
+        (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
 
 
 @pytest.fixture(scope="module")

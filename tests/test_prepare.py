@@ -34,12 +34,18 @@ def accepts(port: int) -> bool:
         return False
 
 
+DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
+ACL = DEPLOY / "router-acl.json5"
+
+
 @pytest.mark.slow
-def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path) -> None:
+@pytest.mark.parametrize("acl", [False, True], ids=["plain", "acl-on-every-process"])
+def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path, acl: bool) -> None:
     port = free_port("127.0.0.1")
     out = tmp_path / "run"
     rc, stdout, stderr = prepare(*SMALL, "--out", str(out), "--router",
-                                 f"tcp/127.0.0.1:{port}", "--listen-host", "127.0.0.1")
+                                 f"tcp/127.0.0.1:{port}", "--listen-host", "127.0.0.1",
+                                 *(["--zenoh-config", str(ACL)] if acl else []))
     assert rc == 0, stderr
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "starting" and meta["run"] in stderr
@@ -48,6 +54,9 @@ def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path) -> None:
     for c in commands[2:]:  # each node's own key file, as made for the run
         key = Path(c[c.index("--key") + 1])
         assert key.parent == (out / "keys").resolve() and key.is_file()
+    for c in commands:  # the ACL binds only a process that holds it: every one does
+        assert (c[c.index("--zenoh-config") + 1] if "--zenoh-config" in c else None) == \
+            (str(ACL) if acl else None)
 
     procs: list[subprocess.Popen[bytes]] = []
     logs: list[Path] = []  # files, not pipes: a pipe nobody reads can fill and block
@@ -94,6 +103,13 @@ def test_tls_commands_name_a_zenoh_config_on_every_node(tmp_path: Path) -> None:
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
     rc, stdout, stderr = prepare("--out", str(tmp_path / "x"), "--router", "tcp/host")
     assert rc == 2 and "--router" in stderr and not (tmp_path / "x").exists()
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ access_control: [")
+    for config in (bad, tmp_path / "missing.json5"):
+        rc, stdout, stderr = prepare("--out", str(tmp_path / "x"), "--zenoh-config",
+                                     str(config))
+        assert rc == 2 and stderr.count("\n") == 1 and str(config) in stderr, stderr
+        assert not (tmp_path / "x").exists() and stdout == ""
     kept = tmp_path / "kept"
     kept.mkdir()
     (kept / "episodes.jsonl").write_text("finished\n")

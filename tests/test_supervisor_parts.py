@@ -242,3 +242,26 @@ def test_inspect_counts_distinct_ticks_and_names_those_a_resume_replaced(
     spans = TickSpans.of(report["ticks"])
     assert spans.spans == [[0, 1, 3], [1, 1, 3]] and spans.ticks() == report["ticks"]
     killed.close()
+
+
+def test_the_supervisor_s_zenoh_config_reaches_every_process_it_starts(tmp_path: Path) -> None:
+    # An access-control list binds only the process that holds it: the env and every
+    # agent the supervisor starts, restarted ones too, get its --zenoh-config.
+    from types import SimpleNamespace
+
+    from zuav.nodes.children import Children
+
+    rundir = SimpleNamespace(run_id="r1", settings=Settings(), meta={}, path=tmp_path,
+                             update=lambda **kw: None)
+    ch = Children(rundir, FaultLog(lambda kind, msg: None), [0, 1],  # type: ignore[arg-type]
+                  "tcp/127.0.0.1:1", None, 1000, checkpoint_of=lambda j: -1,
+                  finished=lambda: False, stopping=lambda: False,
+                  zenoh_config="/etc/zuav/acl.json5")
+    started: list[tuple[str, list[str]]] = []
+    ch._popen = lambda name, cmd: started.append((name, cmd))  # type: ignore[method-assign]
+    ch.start(0)
+    ch.replace_agent(1, "killed")  # a restart
+    assert [name for name, _ in started] == ["env", "agent-0", "agent-1", "agent-1"]
+    for _, cmd in started:
+        assert cmd[cmd.index("--zenoh-config") + 1] == "/etc/zuav/acl.json5"
+    assert "--restore" in started[-1][1]

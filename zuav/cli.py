@@ -445,6 +445,16 @@ def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int
         raise UserError(str(e)) from None
 
 
+def check_zenoh_config(path: str) -> None:
+    """A --zenoh-config file Zenoh cannot load is bad input: one line, nothing starts."""
+    from zuav.mesh.session import make_config
+
+    try:
+        make_config("router", base_file=path, listen=[])
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
 def check_run_id(run_id: str) -> str:
     from zuav.mesh import keys
 
@@ -522,6 +532,9 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
         endpoint = parse_endpoint(router)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--router") from None
+    if zenoh_config is not None:
+        check_zenoh_config(zenoh_config)
+        zenoh_config = str(Path(zenoh_config).resolve())
     path, settings, run_id = new_run(out, opts)
     with storage_errors("zuav prepare", path):
         prepare_mesh_run(path, settings, run_id)
@@ -603,12 +616,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         raise UserError("--protocol tls needs --zenoh-config FILE with this host's "
                         "certificates (deploy/make-certs.sh makes one per host)")
     if zenoh_config is not None:
-        from zuav.mesh.session import make_config
-
-        try:  # a bad file is bad input: nothing starts
-            make_config("router", base_file=zenoh_config, listen=[])
-        except ValueError as e:
-            raise UserError(str(e)) from None
+        check_zenoh_config(zenoh_config)
     layout = launcher.Layout.make(listen_host, port, env_port=env_port, protocol=protocol,
                                   zenoh_config=zenoh_config)
     with storage_errors("zuav up", path):
@@ -748,7 +756,9 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
         node = SupervisorNode(Path(run_dir), conf, connect=connect[0] if connect else None,
                               spawn=spawn, progress=progress, lease_ms=lease_ms,
                               agents=agents, first_episode=first_episode, adopt=adopt,
-                              env_listen=env_listen, live=live)
+                              env_listen=env_listen, live=live,
+                              zenoh_config=None if zenoh_config is None
+                              else str(Path(zenoh_config).resolve()))
     except OSError as e:
         if not is_storage_error(e):
             raise

@@ -278,7 +278,9 @@ def make_config(
         try:
             cfg = zenoh.Config.from_file(str(base_file))
         except Exception as e:  # zenoh's own error type: a missing or malformed file
-            raise ValueError(f"zenoh config file {base_file}: {e}") from None
+            # One line: a parse error comes drawn over several (the line, a caret).
+            raise ValueError(f"zenoh config file {base_file}: {' '.join(str(e).split())}"
+                             ) from None
     for key, value in settings:
         try:
             cfg.insert_json5(key, json.dumps(value))

@@ -76,7 +76,8 @@ class Children:
     def __init__(self, rundir: RunDir, faults: FaultLog, local_agents: list[int],
                  connect: str | None, env_listen: str | None, lease_ms: int,
                  checkpoint_of: Callable[[int], int], finished: Callable[[], bool],
-                 stopping: Callable[[], bool], adopting: bool = False) -> None:
+                 stopping: Callable[[], bool], adopting: bool = False,
+                 zenoh_config: str | None = None) -> None:
         self.rundir, self.run, self.settings = rundir, rundir.run_id, rundir.settings
         self.faults = faults
         self.local_agents = local_agents
@@ -86,6 +87,9 @@ class Children:
         # through the env when the router is gone.
         self.env_listen = env_listen
         self.lease_ms = lease_ms
+        self.zenoh_config = zenoh_config
+        """The supervisor's Zenoh config file (TLS, access control), given to every child:
+        an access-control list binds only the process that holds it (deploy/README.md)."""
         self.checkpoint_of = checkpoint_of
         """The episode of UAV j's latest stored checkpoint (-1: none), for the log."""
         self.finished = finished
@@ -138,7 +142,7 @@ class Children:
         listen = ["--listen", self.env_listen, "--no-dial"] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
                                         *listen, "--first-episode", str(first_episode),
-                                        *self.key_option("env")))
+                                        *self.key_option("env"), *self.config_option()))
         # A resumed run's agents, and an evaluation's (run.json start_from: they fly
         # trained policies), start from what the supervisor serves them.
         restore = first_episode > 0 or bool(self.rundir.meta.get("start_from"))
@@ -151,6 +155,10 @@ class Children:
 
         return ["--key", str(credential_path(self.rundir.path, principal))]
 
+    def config_option(self) -> list[str]:
+        """``--zenoh-config FILE``, the supervisor's own, if it has one."""
+        return [] if self.zenoh_config is None else ["--zenoh-config", self.zenoh_config]
+
     def _popen(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
         # The launcher's lifeline, passed on: this child stops when the launcher is gone.
         p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
@@ -162,7 +170,7 @@ class Children:
         connect = [self.connect, *([self.env_local] if self.env_local else [])]
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
                            *(["--restore"] if restore else []), *agent_torch(self.settings),
-                           *self.key_option(f"uav/{j}"))
+                           *self.key_option(f"uav/{j}"), *self.config_option())
         self.agents[j] = self._popen(f"agent-{j}", cmd)
 
     def adopt(self, env_needed: bool) -> str | None:

@@ -115,7 +115,9 @@ class Layout:
     another only if one of the two can dial the other (docs/architecture.md). The
     processes started here connect over loopback when `listen_host` is a wildcard
     (0.0.0.0), else to `listen_host` itself. `protocol` is tcp or tls (with a
-    `zenoh_config` that holds the certificates); `zenoh_config` reaches every process.
+    `zenoh_config` that holds the certificates); `zenoh_config` (`config_option`) is on
+    the command line of every process: the router, the supervisor, and through it the
+    env and the agents (its access control binds only a process that holds it).
     """
 
     listen_host: str = "127.0.0.1"
@@ -169,12 +171,15 @@ class Layout:
 
     def child_env(self) -> dict[str, str]:
         """The environment of every process started here: each node command reads its
-        default --listen and --zenoh-config from it (ZUAV_LISTEN, ZUAV_ZENOH_CONFIG)."""
+        default --listen from it (ZUAV_LISTEN); a ZUAV_ZENOH_CONFIG of ours is left out
+        (the config goes on the command lines, `config_option`)."""
         env = {k: v for k, v in os.environ.items() if k not in NODE_ENV}
         env["ZUAV_LISTEN"] = self._ep(self.listen_host, 0)
-        if self.zenoh_config is not None:
-            env["ZUAV_ZENOH_CONFIG"] = self.zenoh_config
         return env
+
+    def config_option(self) -> list[str]:
+        """``--zenoh-config FILE`` (an absolute path), or nothing."""
+        return [] if self.zenoh_config is None else ["--zenoh-config", self.zenoh_config]
 
 
 PROTOCOLS = ("tcp", "tls")
@@ -282,7 +287,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         phase(f"starting the router on {router_listen}", not progress)
         if not own_group:
             pgid = 0  # the router leads the run's group
-        router = start([*py, "router", "--listen", router_listen, "--lease-ms", str(lease_ms)])
+        router = start([*py, "router", "--listen", router_listen, "--lease-ms", str(lease_ms),
+                        *layout.config_option()])
         if not own_group:
             pgid = router.pid
         assert port is not None
@@ -292,7 +298,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         # that a process restarted after the router died still finds the run.
         command = [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint,
                    "--connect", layout.env_local, "--env-listen", layout.env_listen,
-                   "--spawn", *agents, "--lease-ms", str(lease_ms),
+                   "--spawn", *agents, "--lease-ms", str(lease_ms), *layout.config_option(),
                    *(["--progress"] if progress else []),
                    *(["--live", live] if live else [])]
         supervisor = start([*command, "--first-episode", str(first_episode)])

@@ -79,7 +79,7 @@ class SupervisorNode(Node):
                  spawn: bool = False, progress: bool = False, lease_ms: int = 1000,
                  agents: list[int] | None = None, first_episode: int = 0,
                  adopt: bool = False, env_listen: str | None = None,
-                 live: str | None = None) -> None:
+                 live: str | None = None, zenoh_config: str | None = None) -> None:
         self.adopt = adopt
         self.live = live  # --live [HOST:]PORT: the Foxglove WebSocket server (SceneFeed)
         self.rundir = RunDir.adopt(run_dir) if adopt else RunDir.open(run_dir)
@@ -125,7 +125,7 @@ class SupervisorNode(Node):
             list(range(s.world.uavs)) if agents is None else agents, connect, env_listen,
             lease_ms, checkpoint_of=lambda j: self.store.latest.get(j, -1),
             finished=lambda: self.finished, stopping=self.stop_requested.is_set,
-            adopting=adopt)
+            adopting=adopt, zenoh_config=zenoh_config)
         self.learning = Collector(self.settings.world.uavs, self.write_learning, first_episode)
         self.learning.absent = self.children.given_up  # the same set: not waited for
         self.joining = Joining(self.settings, quiet=not progress or adopt)
