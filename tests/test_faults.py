@@ -55,15 +55,15 @@ def lines_of(out: Path) -> list[dict]:
 
 
 def restored_of(run: ZuavUp) -> dict[int, int]:
-    """Per UAV, the checkpoint episode the supervisor served its (re)started agent
-    (run.json `restored`, written when served)."""
+    """Per UAV, the checkpoint episode its (re)started agent says it loaded (run.json
+    `restored`, written when its first statistics come)."""
     return {r["uav"]: r["episode"] for r in run.run_json().get("restored") or []}
 
 
 def wait_flown(run: ZuavUp, uavs: set[int], timeout: float = 300) -> None:
-    """Until every agent of `uavs` was served its checkpoint, then flew an episode whole
+    """Until every agent of `uavs` loaded its checkpoint, then flew an episode whole
     (no action missed: every agent in every tick), and one more episode ended (so that
-    the whole one's statistics are in). Counting episodes from the serving instead
+    the whole one's statistics are in). Counting episodes from the restart instead
     raced a restarted agent that took some episodes to join (ticks take milliseconds)."""
     out = run.out
     wait_for(lambda: uavs <= restored_of(run).keys(), timeout,
@@ -91,8 +91,8 @@ def stop(run: ZuavUp) -> dict:
 
 
 def assert_restored_from_checkpoints(run: ZuavUp, uavs: set[int]) -> None:
-    """Each restarted agent's first statistics name the checkpoint it was served, and
-    its weights were that checkpoint's (digest)."""
+    """Each restarted agent's first statistics name the checkpoint it loaded, as run.json
+    `restored` does, and its weights were that checkpoint's (digest)."""
     out, served = run.out, restored_of(run)
     every = records(out / "recording.mcap", "/stats")
     stats = [s for s in every if "restored_episode" in s["stats"]]

@@ -8,14 +8,19 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import zenoh
 from click.testing import CliRunner
 from mcap.reader import NonSeekingReader
 from meshrun import SMALL, wait_for
 
 from zuav.cli import cli
+from zuav.mesh import identity, keys
+from zuav.mesh.session import make_config
 from zuav.nodes.procgroup import node_pids
 from zuav.recording import read_messages
 
@@ -48,7 +53,8 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
              "a checkpoint of every UAV")
     [victim] = node_pids(run.pgid, "agent", 1)
     os.kill(victim, signal.SIGKILL)
-    # The restarted agent was served a checkpoint (the one it loads): run.json says which.
+    # The restarted agent loaded a checkpoint: run.json says which (its own first
+    # statistics, at the end of its first episode back).
     wait_for(lambda: any(r["uav"] == 1 for r in meta_of(out).get("restored") or []), 300,
              "the restarted agent to load its checkpoint")
     first = meta_of(out)
@@ -66,6 +72,8 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
     assert meta_of(out)["episodes_done"] == first_episode  # not the killed part's count
     wait_for(lambda: len((out / "episodes.jsonl").read_text().splitlines()) > first_episode,
              300, "an episode of the resumed part")
+    wait_for(lambda: len([r for r in meta_of(out)["restored"] if r["time"] >= resume["time"]])
+             >= 4, 120, "the first statistics of every resumed agent")
     os.killpg(second.pgid, signal.SIGINT)  # Ctrl-C
     rc, _, err = second.wait(timeout=120)
     meta = meta_of(out)
@@ -124,3 +132,41 @@ def test_record_every_records_every_nth_tick(tmp_path: Path, up_runs) -> None:
     assert "missing" not in r.output
     r = CliRunner().invoke(cli, ["config"])
     assert "record_every = 1" in r.output
+
+
+def test_an_ask_for_a_checkpoint_is_not_a_restore(tmp_path: Path, up_runs) -> None:
+    # Whoever holds UAV 1's key may ask for its checkpoint, and is answered; no agent
+    # restored anything, so neither run.json nor `zuav inspect` may say one did. UAV 3's
+    # agent is started by hand once the ask is answered: until it joins, the run waits.
+    out = tmp_path / "up"
+    run = up_runs(out, *SMALL, "--greedy", "--local-agents", "0-2")
+    run_id = run.run_id()
+    wait_for(lambda: (out / "keys" / "uav-3.key").exists(), 60, "the run's credentials")
+    one = identity.load(out / "keys" / "uav-1.key", principal="uav/1")
+    key = keys.checkpoint(run_id, 1)
+    conf = make_config("peer", listen=["tcp/127.0.0.1:0"], connect=run.endpoints(),
+                       scouting_delay_ms=0)
+    with zenoh.open(conf) as session:
+        def answered() -> bool:  # each ask fresh (a replayed one is refused)
+            return any(r.ok is not None for r in
+                       session.get(key, payload=one.seal_query(key), timeout=2.0))
+        wait_for(answered, 240, "the supervisor to answer the checkpoint ask")
+    hand = subprocess.Popen(
+        [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "3", "--no-torch",
+         "--key", str(out / "keys" / "uav-3.key"), *run.connect_args()],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        rc, _, err = run.wait(timeout=300)
+        assert hand.wait(timeout=60) == 0
+    finally:
+        if hand.poll() is None:
+            hand.kill()
+            hand.wait(timeout=10)
+    assert rc == 0, err[-3000:]
+    meta = meta_of(out)
+    assert meta["status"] == "complete"
+    assert "restored" not in meta, meta["restored"]
+    assert meta["checkpoint_asks"]["1"] >= 1 and set(meta["checkpoint_asks"]) == {"1"}
+    r = CliRunner().invoke(cli, ["inspect", str(out)])
+    assert r.exit_code == 0 and "restarts: none" in r.output, r.output
+    assert "checkpoints loaded" not in r.output, r.output

@@ -147,7 +147,8 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
 
 def _loaded(meta: dict[str, Any]) -> dict[int, list[int]]:
     """Per UAV, the checkpoint episodes its restarted agents loaded (run.json
-    ``restored``: what the supervisor served them)."""
+    ``restored``: what each said it loaded, in its first statistics; an ask for a
+    checkpoint is no restore)."""
     out: dict[int, list[int]] = {}
     for r in meta.get("restored") or []:
         out.setdefault(int(r["uav"]), []).append(int(r["episode"]))

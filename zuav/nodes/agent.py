@@ -119,7 +119,7 @@ class AgentNode(Node):
         self.snapshot_episode = -1
         self.served_episode = -1
         self.done_at = 0.0
-        self.restored: tuple[int, int] | None = None
+        self.restored: tuple[int, int | None] | None = None
         set_torch_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
@@ -284,6 +284,7 @@ class AgentNode(Node):
         def take(data: bytes) -> bool:
             if not data:
                 log.info("uav %d: no checkpoint yet, starting afresh", self.uav)
+                self.restored = (-1, None)  # said so in its first statistics
                 return True
             header, state = checkpoint.decode(data, source=key, run=self.run, uav=self.uav)
             self.agent.set_state(state)
@@ -535,7 +536,9 @@ class AgentNode(Node):
         stats["torch_loaded"] = int("torch" in sys.modules)  # a greedy DQN agent: 0 (#15)
         stats["stale_obs"] = self.stale
         if self.restored is not None:  # the first episode since a restart
-            stats["restored_episode"], stats["restored_digest"] = self.restored
+            stats["restored_episode"], digest = self.restored
+            if digest is not None:
+                stats["restored_digest"] = digest
             self.restored = None
         self.drops_before, self.stale = self.drops.total, 0
         s = self.settings

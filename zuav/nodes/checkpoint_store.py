@@ -1,6 +1,6 @@
 """The supervisor's checkpoint store: collects the agents' snapshots, keeps them on disk
 (``checkpoints/uav-<j>/ep-<e>.pt`` and ``latest``), serves a restarted agent its latest,
-and saves the run's policies at the end.
+records what agents say they restored, and saves the run's policies at the end.
 
 Checking a snapshot (`zuav.checkpoint`) needs no torch: checkpoints of schema 2 are
 msgpack and raw arrays. (Until schema 2 it imported torch, on a thread of its own.)
@@ -51,6 +51,8 @@ class CheckpointStore:
         """Per UAV: the episode being collected, when to ask again, when to give up, and
         the episode it has been owed since (an earlier collection it overtook)."""
         uavs = range(self.settings.world.uavs)
+        self.asks: dict[int, int] = {}
+        """Per UAV, the checkpoint asks answered (by anyone holding its key)."""
         self.torn_removed: list[str] = []
         """The temporary files of writes a crash cut short that `stored` removed (their
         paths in the run folder): a supervisor that adopts a run names them."""
@@ -172,14 +174,23 @@ class CheckpointStore:
         else:
             data = b""
         query.reply(query.key_expr, data)
-        # Which checkpoint a (re)started agent actually loads: what it is served (-1:
-        # none, it starts afresh, or its policy), which may be newer than the latest
-        # at its restart.
-        self.rundir.update(restored=[*(self.rundir.meta.get("restored") or []),
-                                     {"uav": j, "episode": -1 if episode is None else episode,
-                                      **({"policy": True} if episode is None and start_from
-                                         else {}),
-                                      "time": time.time()}])
+        # An ask is not a restore: whoever holds UAV j's key may ask, restarted or not.
+        # Counted only (run.json `checkpoint_asks`, written with the run's end); what
+        # was restored is the agent's own word (`on_restored`).
+        self.asks[j] = self.asks.get(j, 0) + 1
+
+    def on_restored(self, j: int, episode: int, digest: int | None) -> None:
+        """UAV j's agent says (its first statistics since it started with --restore)
+        that it loaded the checkpoint of `episode` (-1 and a digest: its policy, in a
+        run from trained policies; -1 and none: nothing, it started afresh): run.json
+        `restored`, at once (a successor supervisor must find it)."""
+        entry: dict[str, Any] = {"uav": j, "episode": episode}
+        if digest is not None:
+            entry["digest"] = digest
+            if episode < 0:
+                entry["policy"] = True
+        entry["time"] = time.time()
+        self.rundir.update(restored=[*(self.rundir.meta.get("restored") or []), entry])
 
     def policy_checkpoint(self, policies: Path, j: int) -> bytes:
         """UAV j's saved policy (`zuav.policies`) as a checkpoint of this run, of

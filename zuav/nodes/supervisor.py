@@ -275,11 +275,21 @@ class SupervisorNode(Node):
         if self.bar:
             self.bar.finish()
         self.rundir.note(bad_messages=self.drops.as_dict(), **self.ticks_recorded(),
-                         **self.children.counters())
+                         **self.children.counters(), **self.asks_answered())
         if self.adoption is not None:  # what was known only later (the entry is run.json's)
             self.adoption["first_tick"] = list(self.first_tick) if self.first_tick else None
             self.adoption["episodes_fetched"] = list(self.ledger.fetched)
         self.rundir.close(status, self.failed)
+
+    def asks_answered(self) -> dict[str, Any]:
+        """run.json `checkpoint_asks`: per UAV, the checkpoint asks answered over the
+        run's parts (asks, not restores: `restored` says what was loaded)."""
+        total = {int(j): int(n) for j, n in
+                 (self.rundir.meta.get("checkpoint_asks") or {}).items()}
+        for j, n in self.store.asks.items():
+            total[j] = total.get(j, 0) + n
+        return {"checkpoint_asks": {str(j): n for j, n in sorted(total.items())}} \
+            if total else {}
 
     def count_earlier_segments(self) -> None:
         """The ticks of the earlier segments run.json does not list (their supervisor was
@@ -507,6 +517,10 @@ class SupervisorNode(Node):
             self.recorder.write("stats", st)
             self.stats_seen[st.episode].add(st.uav)
             self.learning.add(st.episode, st.uav, st.stats)
+            if "restored_episode" in st.stats:  # its first since it restored (or not)
+                digest = st.stats.get("restored_digest")
+                self.store.on_restored(st.uav, int(st.stats["restored_episode"]),
+                                       None if digest is None else int(digest))
 
     def write_learning(self, line: dict[str, Any]) -> None:
         self.rundir.write_learning(line)
