@@ -77,9 +77,64 @@ def test_the_printed_commands_run_the_same_run_as_sim(tmp_path: Path, acl: bool)
                 os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=30)
     assert json.loads((out / "run.json").read_text())["status"] == "complete"
+    assert "leaving" in logs[2].read_text().splitlines()[-1]  # the env says it left
     sim(tmp_path / "sim", *SMALL)
     assert (out / "episodes.jsonl").read_bytes() == \
         (tmp_path / "sim" / "episodes.jsonl").read_bytes()
+
+
+# The env's asks for `written` never leave it: the supervisor, its complete run closed,
+# never hears the env ask whether every line is written, and leaves without a word.
+NO_WRITTEN = """{ access_control: { enabled: true, default_permission: "allow",
+  rules: [{ id: "no-written", messages: ["query"], flows: ["egress"], permission: "deny",
+            key_exprs: ["zuav/*/written"] }],
+  subjects: [{ id: "anyone" }], policies: [{ rules: ["no-written"], subjects: ["anyone"] }],
+} }"""
+ENV_LEAVES_S = 60.0
+"""The longest the env may stay after the supervisor ended the run: ALONE_GONE_S and a
+busy machine's slack; well under WRITTEN_WAIT_S (120 s), which it waited before."""
+
+
+@pytest.mark.slow
+def test_the_env_leaves_a_run_the_supervisor_ended_without_telling_it(tmp_path: Path) -> None:
+    port = free_port("127.0.0.1")
+    out = tmp_path / "run"
+    args = [*SMALL, "--greedy"]
+    rc, stdout, stderr = prepare(*args, "--out", str(out), "--router",
+                                 f"tcp/127.0.0.1:{port}", "--listen-host", "127.0.0.1")
+    assert rc == 0, stderr
+    commands = [shlex.split(line) for line in stdout.splitlines()]
+    assert commands[2][1] == "env"
+    (tmp_path / "no-written.json5").write_text(NO_WRITTEN)
+    commands[2] += ["--zenoh-config", str(tmp_path / "no-written.json5")]
+    procs: list[subprocess.Popen[bytes]] = []
+    logs: list[Path] = []
+    try:
+        for i, argv in enumerate(commands):
+            logs.append(tmp_path / f"{i}-{argv[1]}.err")
+            with open(logs[-1], "wb") as err:
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "zuav", *argv[1:]], stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL, stderr=err, start_new_session=True))
+            if i == 0:
+                wait_for(lambda: accepts(port), 30, "the router to listen")
+        assert procs[1].wait(timeout=300) == 0, logs[1].read_text()[-3000:]
+        assert json.loads((out / "run.json").read_text())["status"] == "complete"
+        try:  # the supervisor has ended the run: the env follows, on its own
+            assert procs[2].wait(timeout=ENV_LEAVES_S) == 0, logs[2].read_text()[-3000:]
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"the env was still there {ENV_LEAVES_S:.0f} s after the "
+                                 "supervisor ended the run") from None
+        for p, log in list(zip(procs, logs, strict=True))[3:]:
+            assert p.wait(timeout=60) == 0, log.read_text()[-3000:]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=30)
+    said = [x for x in logs[2].read_text().splitlines() if x.startswith("zuav env:")]
+    assert len(said) == 1 and "the supervisor has been gone" in said[0] \
+        and said[0].endswith("; leaving"), logs[2].read_text()[-3000:]
 
 
 def test_a_greedy_fleet_s_agents_are_told_to_skip_torch(tmp_path: Path) -> None:

@@ -24,6 +24,7 @@ does not communicate ignores `expect`, and the env never imports torch.
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from typing import Any
 
@@ -42,6 +43,7 @@ from zuav.model.neighbours import beacon_reach
 from zuav.model.world import Tick, World
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_GET_S, Node
+from zuav.nodes.procgroup import lifeline_fd
 from zuav.registry import APPROACHES
 from zuav.scenarios import build_user_source
 
@@ -55,6 +57,13 @@ WRITTEN_WAIT_S = 120.0
 """Then it stays, up to this long, until a supervisor says it has written every episode
 line (its `written` queryable): the lines of a supervisor that died or froze over the
 run's end are fetched from this env by the one that takes over, not lost."""
+ALONE_GONE_S = 10.0
+"""An env no `zuav up` started (by hand, `zuav prepare`: no one starts a supervisor to
+take over) leaves the run it ended once the supervisor has been gone this long, without
+its word: the supervisor stays for that word only `TELL_ENV_S` (10 s)."""
+WRITTEN_ASK_S = 2.0
+"""How long one ask for `written` lasts before the env looks whether the supervisor
+is still there."""
 QUIET_AFTER = 3
 """Deadlines in a row a live agent may miss before the env stops waiting for it, until
 an action of its comes (for this episode, at most this many ticks old)."""
@@ -78,6 +87,7 @@ class EnvNode(Node):
         self.late = 0
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
+        self.supervisor_gone_since: float | None = time.monotonic()  # None: its token is up
 
     def on_start(self) -> None:
         run = self.run
@@ -107,6 +117,9 @@ class EnvNode(Node):
         except ValueError:
             self.drops.drop("alive", "bad_key", str(sample.key_expr))
             return
+        if role == "supervisor":
+            self.supervisor_gone_since = None if sample.kind == zenoh.SampleKind.PUT \
+                else (self.supervisor_gone_since or time.monotonic())
         if role != "agent" or uav is None or uav >= self.n:
             return
         if sample.kind == zenoh.SampleKind.PUT:
@@ -180,9 +193,12 @@ class EnvNode(Node):
 
     def await_lines_written(self) -> None:
         """Stay (serving `episodes`) until a supervisor has written every episode line,
-        up to WRITTEN_WAIT_S; past that, say what may be lost."""
+        up to WRITTEN_WAIT_S; past that, say what may be lost. An env no `zuav up`
+        started also leaves once the supervisor has been gone ALONE_GONE_S, and says
+        how it left on one line."""
         episodes = self.settings.run.episodes
         key = keys.written(self.run)
+        alone = lifeline_fd() is None  # no launcher: no supervisor will take over
 
         def take(body: bytes) -> bool | None:
             try:
@@ -192,13 +208,33 @@ class EnvNode(Node):
                 return None
             return True if written >= episodes else None  # not all yet: ask again
 
-        try:
-            self.ask_supervisor(key, "written", take, timeout_s=WRITTEN_WAIT_S,
-                                supervised_s=WRITTEN_WAIT_S, get_s=SETTINGS_GET_S)
-        except ZuavError:
-            log.warning("no supervisor said it had written all %d episode lines within "
-                        "%.0f s: the lines it missed are lost (`zuav up --resume` runs "
-                        "those episodes again)", episodes, WRITTEN_WAIT_S)
+        end = time.monotonic() + WRITTEN_WAIT_S
+        while time.monotonic() < end:
+            gone = self.supervisor_gone_since
+            if alone and gone is not None and time.monotonic() - gone >= ALONE_GONE_S:
+                self.say(f"the supervisor has been gone {time.monotonic() - gone:.0f} s "
+                         "without saying it wrote every episode line")
+                return
+            try:
+                if self.ask_supervisor(key, "written", take, timeout_s=WRITTEN_ASK_S,
+                                       supervised_s=WRITTEN_ASK_S, get_s=SETTINGS_GET_S):
+                    if alone:
+                        self.say("the supervisor has written every episode line")
+                return  # (or asked to stop)
+            except ZuavError:
+                pass  # no answer yet: ask again
+        lost = (f"no supervisor said it had written all {episodes} episode lines within "
+                f"{WRITTEN_WAIT_S:.0f} s: the lines it missed are lost (`zuav up --resume` "
+                "runs those episodes again)")
+        if alone:
+            self.say(lost)
+        else:
+            log.warning("%s", lost)
+
+    def say(self, how: str) -> None:
+        """The one line an env no `zuav up` started leaves with."""
+        print(f"zuav env: run {self.run} ended ({self.settings.run.episodes} episodes); "
+              f"{how}; leaving", file=sys.stderr, flush=True)
 
     def run_episode(self, episode: int) -> bool:
         meter = EpisodeMeter(episode)
