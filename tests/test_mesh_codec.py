@@ -24,6 +24,7 @@ from zuav.mesh.messages import (
     Episode,
     Obs,
     Share,
+    Starting,
     WorldState,
 )
 
@@ -74,6 +75,7 @@ def samples() -> list[tuple[Any, str | None]]:
          keys.agent_stats(RUN, 3)),
         (Control(RUN, "done", 3), keys.control(RUN)),
         (Control(RUN, "stop", 12, "battery empty"), keys.control(RUN)),
+        (Starting(RUN, [1, 3], 95.0), keys.message_key("starting", RUN)),
     ]
 
 

@@ -133,3 +133,68 @@ def test_an_env_that_ended_is_judged_by_its_episode_lines_not_by_a_clock(
         ch.procs["env"] = own
         assert ch.env_ended() == ended and ch.check(alive=set()) == failed
     assert recorded == []
+
+
+# -- start-up: slow agents are waited for, stopped ones are not ----------------------
+
+HERE = Path(__file__).parent
+SLOW_START = ["--uavs", "2", "--episodes", "1", "--steps", "10", "--scenario", "clusters",
+              "--set", "scenario.users=50", "--set", 'run.plugins=["zuav_toy_plugin"]',
+              "--set", "run.approach=toy_slow_start",
+              "--set", "world.takeoff=[[100.0, 500.0], [300.0, 900.0]]",
+              "--set", "mesh.start_timeout_s=4"]
+"""Agent 1 takes `ZUAV_TOY_SLOW_START` seconds of CPU to start; the env's start timeout
+is 4 s, far less."""
+
+
+@pytest.fixture
+def busy_machine():
+    """Two busy loops for the test's length: a machine made busy on purpose."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                             stdin=subprocess.DEVNULL) for _ in range(2)]
+    yield
+    for h in hogs:
+        h.kill()
+        h.wait(timeout=10)
+
+
+def _slow_env(monkeypatch: pytest.MonkeyPatch, seconds: float) -> None:
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(HERE), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    monkeypatch.setenv("ZUAV_TOY_SLOW_START", f"1:{seconds:g}")
+
+
+@pytest.mark.slow
+def test_the_start_waits_for_an_agent_still_starting_on_a_busy_machine(
+        tmp_path: Path, up_runs, busy_machine, monkeypatch: pytest.MonkeyPatch) -> None:
+    _slow_env(monkeypatch, 20)  # 20 s of CPU: at least 20 s, five start timeouts
+    run = up_runs(tmp_path / "up", *SLOW_START, quiet=False)
+    rc, _, err = run.wait(timeout=600)
+    assert rc == 0, err[-3000:]
+    assert json.loads((tmp_path / "up" / "run.json").read_text())["status"] == "complete"
+    said = [x for x in err.splitlines() if x.startswith("waiting for agents 1: still")]
+    assert said and "still starting" in said[0], err[-3000:]
+    assert len(said) <= 10, said  # every 15 s, not every look
+
+
+@pytest.mark.slow
+def test_the_start_fails_for_an_agent_stopped_before_it_joined(
+        tmp_path: Path, up_runs, monkeypatch: pytest.MonkeyPatch) -> None:
+    from zuav.nodes.procgroup import cpu_ticks, node_pids
+
+    _slow_env(monkeypatch, 600)
+    run = up_runs(tmp_path / "up", *SLOW_START)
+    # Once agent 1 is busy starting (a second of CPU), stop it: it will never join.
+    pid = wait_for(lambda: next((p for p in node_pids(run.pgid, "agent", 1)
+                                 if (cpu_ticks(p) or 0) >= os.sysconf("SC_CLK_TCK")), None),
+                   240, "agent 1 starting")
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        rc, _, err = run.wait(timeout=240)
+    finally:
+        if state(pid):
+            os.kill(pid, signal.SIGCONT)
+    assert rc == 1
+    failed = [x for x in err.splitlines() if "never joined" in x]
+    assert failed and "agents 1 " in failed[0] and "mesh.start_timeout_s" in failed[0], \
+        err[-3000:]

@@ -3,6 +3,8 @@ and a toy message kind, registered on import, with no edit anywhere in zuav/."""
 
 from __future__ import annotations
 
+import os
+import time
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -10,6 +12,7 @@ import numpy as np
 
 from zuav import registry
 from zuav.agents.base import Agent, LocalObs
+from zuav.config import Settings
 from zuav.mesh.messages import message, nat, nonneg, run_id, text
 
 
@@ -24,6 +27,23 @@ class EastAgent(Agent):
 
 
 registry.register_approach("toy_east", "Toy east", EastAgent)
+
+
+class SlowStartAgent(EastAgent):
+    """Flies east; but on the UAV that ``ZUAV_TOY_SLOW_START="<uav>:<seconds>"`` names,
+    making the agent takes that long, all of it on the CPU: an agent importing torch on
+    a busy machine."""
+
+    def __init__(self, settings: Settings, uav: int) -> None:
+        super().__init__(settings, uav)
+        who, _, seconds = os.environ.get("ZUAV_TOY_SLOW_START", "").partition(":")
+        if who == str(uav):
+            end = time.process_time() + float(seconds)
+            while time.process_time() < end:
+                pass
+
+
+registry.register_approach("toy_slow_start", "Toy slow start", SlowStartAgent)
 
 
 class GossipAgent(EastAgent):

@@ -303,7 +303,10 @@ class MeshSettings:
     deadline_ms: float = _f(2000.0, "the env waits this long for a tick's actions; a late or "
                             "missing action hovers and is counted")
     beacon_wait_ms: float = _f(1000.0, "an agent waits this long for its neighbours' beacons")
-    start_timeout_s: float = _f(120.0, "the env waits this long for every agent to join")
+    start_timeout_s: float = _f(120.0, "the env waits this long for every agent to join; "
+                                "one still starting (its process uses CPU) is waited for "
+                                "as long as it does, one stopped or idle this long fails "
+                                "the run")
     lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this")
     checkpoint_every: int = _f(10, "the supervisor collects every agent's state every this many "
                                "episodes (and after the last one)")

@@ -494,3 +494,21 @@ class Control:
     """Episode the command refers to, or -1 for none."""
     reason: str = text("")
     """Free text for logs (why the run stopped)."""
+
+
+@message("run", sender="supervisor", to="env")
+@dataclass(frozen=True, slots=True)
+class Starting:
+    """The agents a supervisor started that have not joined yet but whose processes
+    still make progress (their CPU time moves), said by that supervisor every few
+    seconds while the run waits to start (supervisor -> env): the env waits for them
+    as long as they do, not only `mesh.start_timeout_s`."""
+
+    KIND: ClassVar[str] = "starting"
+
+    run: str = run_id()
+    """Run id."""
+    uavs: list[int] = natlist()
+    """The UAVs whose agents are still starting."""
+    waited_s: float = nonneg(0.0)
+    """How long the supervisor has waited for them, seconds."""

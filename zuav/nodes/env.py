@@ -36,7 +36,7 @@ from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
-from zuav.mesh.messages import Action, Control, Episode, WorldState
+from zuav.mesh.messages import Action, Control, Episode, Starting, WorldState
 from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import beacon_reach
@@ -88,6 +88,7 @@ class EnvNode(Node):
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
         self.supervisor_gone_since: float | None = time.monotonic()  # None: its token is up
+        self.start_deadline = 0.0  # the run's start waits for its agents until this
 
     def on_start(self) -> None:
         run = self.run
@@ -107,6 +108,7 @@ class EnvNode(Node):
         self.control_pub = self.publisher(keys.control(run))
         self.queryable(keys.episodes(run), self.on_episodes_query)
         self.subscribe(keys.action_all(run), self.on_action)
+        self.subscribe(keys.message_key(Starting.KIND, run), self.on_starting)
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
         self.token(keys.alive(run, "env"))
 
@@ -129,6 +131,13 @@ class EnvNode(Node):
             self.waiting.discard(uav)
             self.silent.pop(uav, None)
             self.quiet.discard(uav)
+
+    def on_starting(self, sample: Any) -> None:
+        """The supervisor's agents still starting: wait for them a start timeout more."""
+        m = self.decode(sample, Starting)
+        if m is not None and m.uavs:
+            self.start_deadline = max(self.start_deadline, time.monotonic()
+                                      + self.settings.mesh.start_timeout_s)
 
     def on_episodes_query(self, query: Any) -> None:
         """Every Episode published so far, one reply each, in order: a supervisor that
@@ -165,13 +174,29 @@ class EnvNode(Node):
         s = self.settings
         # Every agent's token, and every Obs publisher matched by its agent's subscriber
         # (the token and the subscription may reach us by different paths).
-        started = self.pump(lambda: len(self.live) == self.n and all(
-            p.matching_status.matching for p in self.obs_pub), timeout=s.mesh.start_timeout_s)
+        # Agents that are still starting (their supervisor says their processes make
+        # progress) are waited for as long as they do; the others, the start timeout.
+        def joined() -> bool:
+            return len(self.live) == self.n and all(p.matching_status.matching
+                                                    for p in self.obs_pub)
+        begun = time.monotonic()
+        self.start_deadline = begun + s.mesh.start_timeout_s
+        started = False
+        while not self.stop_requested.is_set():
+            left = self.start_deadline - time.monotonic()
+            if left <= 0:
+                started = joined()
+                break
+            if self.pump(joined, timeout=min(left, 1.0)):
+                started = True
+                break
         if not started:
             if self.stop_requested.is_set():
                 return 130
-            log.error("only %d of %d agents joined within %.0f s", len(self.live), self.n,
-                      s.mesh.start_timeout_s)
+            missing = sorted(set(range(self.n)) - self.live)
+            log.error("only %d of %d agents joined within %.0f s (missing: UAVs %s); give "
+                      "them more time with --set mesh.start_timeout_s=SECONDS", len(self.live),
+                      self.n, time.monotonic() - begun, ", ".join(map(str, missing)) or "none")
             self.control_pub.put(encode(Control(self.run, "stop", reason="agents missing")))
             return 1
         for episode in range(self.first_episode, s.run.episodes):

@@ -56,6 +56,13 @@ def state(pid: int | str) -> str | None:
     return fields[0] if fields else None
 
 
+def cpu_ticks(pid: int | str) -> int | None:
+    """The CPU time the process has used (user and system, in clock ticks); None if it
+    is gone."""
+    fields = _stat(pid)
+    return int(fields[11]) + int(fields[12]) if len(fields) > 12 else None
+
+
 def stopped(pid: int | str) -> bool:
     """Whether the process is stopped (SIGSTOP, a debugger) or gone: it cannot answer,
     however long one waits. A process that is only slow (R, S, D) is neither."""
