@@ -267,7 +267,8 @@ def zuav_args(job: Job, scale: Scale, out: Path | str, smoke: bool) -> list[str]
 
 def settings_of(args: list[str]):
     """The resolved settings of a `zuav sim` command line (without the "sim")."""
-    from zuav.cli import cli, resolve_settings
+    from zuav.cli import cli
+    from zuav.resolve import resolve_settings
 
     ctx = cli.commands["sim"].make_context("sim", list(args))
     return resolve_settings(**ctx.params)

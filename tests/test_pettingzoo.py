@@ -11,9 +11,9 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from zuav import sim
 from zuav.agents import LocalObs, make_agent
-from zuav.cli import resolve_settings
 from zuav.errors import ConfigError
 from zuav.pettingzoo import PALETTE, parallel_env
+from zuav.resolve import resolve_settings
 
 SMALL = dict(uavs=3, steps=12, scenario="clusters", seed=3, overrides=[
     "scenario.users=60", "world.width=800", "world.height=800", "agent.batch_size=4",
@@ -250,3 +250,12 @@ def test_maddpg_agents_through_the_env_reproduce_zuav_sim():
         lines.append(json.dumps(infos["uav_0"]["episode"]))
     assert lines == expected
 
+
+
+def test_bad_options_raise_config_error_and_print_nothing(capsys) -> None:
+    # The library's resolution: no click error, no echo (the command line adds those).
+    with pytest.raises(ConfigError, match="needs a network"):
+        parallel_env(uavs=2, sumo_routes="r.rou.xml")
+    with pytest.raises(ConfigError, match="world.width"):
+        parallel_env(uavs=2, scenario="city", overrides=["world.width=100.0"])
+    assert capsys.readouterr() == ("", "")

@@ -202,70 +202,11 @@ def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
-def resolve_settings(config_file: str | None = None, uavs: int | None = None,
-                     episodes: int | None = None, steps: int | None = None,
-                     scenario: str | None = None, users_file: str | None = None,
-                     sumo_net: str | None = None, sumo_routes: str | None = None,
-                     sumo_cfg: str | None = None,
-                     approach: str | None = None, seed: int | None = None,
-                     greedy: bool | None = None, overrides: tuple[str, ...] = (),
-                     chaos: str | None = None, preset: str | None = None,
-                     threads: int | None = None, tensorboard: str | None = None,
-                     **_: Any) -> Settings:
-    """Defaults, then the preset, then the config file, then the options, then --set;
-    validated."""
-    from zuav.presets import load_preset
+def resolve_settings(**opts: Any) -> Settings:
+    """`zuav.resolve.resolve_settings` of the options, its notes on stderr."""
+    from zuav.resolve import resolve_settings as resolve
 
-    s = load_preset(preset) if preset else Settings()
-    if config_file:
-        s = Settings.load(config_file, base=s)
-    if uavs is not None:
-        s.world.uavs = uavs
-        if s.world.takeoff and len(s.world.takeoff) != uavs:
-            s.world.takeoff = []  # a new fleet size takes the seeded layout
-    for section, key, value in (("run", "episodes", episodes), ("run", "steps", steps),
-                                ("run", "approach", approach), ("run", "seed", seed),
-                                ("run", "threads", threads), ("run", "tensorboard", tensorboard),
-                                ("scenario", "name", scenario)):
-        if value is not None:
-            setattr(getattr(s, section), key, value)
-    if users_file is not None:
-        s.scenario.name, s.scenario.users_file = "file", users_file
-    if sumo_net is not None:
-        s.scenario.name, s.scenario.sumo_net = "sumo", sumo_net
-    if sumo_routes is not None:
-        s.scenario.sumo_routes = sumo_routes
-    if sumo_cfg is not None:  # absolute: the env process of `zuav up` reads config.toml
-        s.scenario.name, s.scenario.sumo_cfg = "sumo", str(Path(sumo_cfg).expanduser().resolve())
-    if greedy:
-        s.run.learn = False
-    if chaos:
-        s = s.with_chaos(chaos)
-    for assignment in overrides:
-        s = s.with_override(assignment)
-    from zuav.scenarios.sumo import SUMO_SCENARIOS, resolve_area  # the network's box is the area
-
-    sc = s.scenario
-    if sc.sumo_routes and sc.name != "sumo":
-        raise UserError(f"--sumo-routes (scenario.sumo_routes) needs a network: give "
-                        f"--sumo-net too (the scenario is {sc.name!r})")
-    area = resolve_area(s)
-    if area.run.steps < s.run.steps:
-        click.echo(f"note: the SUMO scenario ends after {area.run.steps} steps of the "
-                   "episode (its end time); run.steps cut to that", err=True)
-    if sc.name in SUMO_SCENARIOS and sc.fit != "scale":
-        # the network's box is the area: a size the user gave would be silently replaced
-        for key in ("width", "height"):
-            given, net = getattr(s.world, key), getattr(area.world, key)
-            if given not in (getattr(_D.world, key), net):
-                raise UserError(f"world.{key} is the SUMO network's ({net:g} m) with scenario "
-                                f"{sc.name!r}; it cannot be set (got {given:g}) unless "
-                                "scenario.fit = \"scale\"")
-    if s.run.tensorboard:  # checked where the run starts (an agent elsewhere needs none)
-        from zuav.tensorboard import check
-
-        check(s.run.tensorboard)
-    return area.validate()
+    return resolve(**opts, note=lambda text: click.echo(text, err=True))
 
 
 def exit_unless_complete(path: Path, rc: int, what: str) -> None:

@@ -72,10 +72,10 @@ def parallel_env(settings: Settings | None = None, render_mode: str | None = Non
     """The env for `settings`, or for `zuav sim`'s options as keyword arguments:
     ``config`` (a TOML file, ``config_file`` works too), ``uavs``, ``steps``, ``scenario``,
     ``users_file``, ``sumo_net``, ``approach``, ``seed``, ``overrides`` (a list of
-    ``"section.key=value"``) and whatever else `zuav.cli.resolve_settings` takes.
+    ``"section.key=value"``) and whatever else `zuav.resolve.resolve_settings` takes.
     Raises ConfigError for bad settings."""
     if settings is None:
-        from zuav.cli import resolve_settings  # the same resolution as the command line
+        from zuav.resolve import resolve_settings  # the same resolution as the command line
 
         if "config" in options:
             options["config_file"] = options.pop("config")
