@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from zuav import scenarios
-from zuav.agents import Agent, LocalObs, make_agent
+from zuav.agents import Agent, AgentTick, LocalObs, make_agent
 from zuav.config import Settings
 from zuav.learning import learning_line
 from zuav.model.episode import EpisodeEnd, start
@@ -37,21 +37,17 @@ def lockstep_tick(agents: list[Agent], tick: Tick, last: bool,
     `drop` is (seed, share) of beacons the links lose (`link_drops`); shares, which go
     to the whole fleet, are not dropped.
     """
-    obs = [LocalObs.from_tick(tick, j, last) for j in range(len(agents))]
-    beacons = [a.beacon(o) for a, o in zip(agents, obs, strict=True)]
-    shared = [a.share(o) for a, o in zip(agents, obs, strict=True)]
+    ticks = [AgentTick(a, LocalObs.from_tick(tick, j, last)) for j, a in enumerate(agents)]
     seed, lost = drop
-    for j, a in enumerate(agents):
-        if a.communicates:
-            for k, b in enumerate(beacons):
-                if b is not None and k != j and not link_drops(
-                        seed, j, k, tick.episode, tick.tick, lost):
-                    a.hear(b)
-        if a.shares:
-            for k, sh in enumerate(shared):
-                if sh is not None and k != j:
-                    a.gather(sh)
-    return [a.act(o) for a, o in zip(agents, obs, strict=True)]
+    moves = []
+    for j, (a, t) in enumerate(zip(agents, ticks, strict=True)):
+        heard = {k: u.beacon for k, u in enumerate(ticks) if a.communicates and k != j
+                 and u.beacon is not None and not link_drops(seed, j, k, tick.episode,
+                                                             tick.tick, lost)}
+        gathered = {k: u.share for k, u in enumerate(ticks) if a.shares and k != j
+                    and u.share is not None}
+        moves.append(t.act(heard, gathered))
+    return moves
 
 
 def run(settings: Settings, out: RunDir | None = None,

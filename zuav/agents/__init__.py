@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from zuav import registry
-from zuav.agents.base import Agent, LocalObs
+from zuav.agents.base import Agent, AgentTick, LocalObs
 from zuav.config import Settings
 from zuav.errors import ZuavError
 
@@ -34,4 +34,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["Agent", "LocalObs", "REGISTRY", "make_agent"]
+__all__ = ["Agent", "AgentTick", "LocalObs", "REGISTRY", "make_agent"]

@@ -14,12 +14,14 @@ An agent is one UAV's brain. Per tick, in this order, for both `zuav sim` and a
 4. ``learn()``: at most one training update, after the move was sent.
 
 Nothing else reaches an agent, so an approach added here runs unchanged in the world,
-the mesh and both runners.
+the mesh and both runners; both keep this order through one `AgentTick` per agent and
+tick.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,3 +176,27 @@ class Agent(ABC):
 
     def set_state(self, state: dict[str, Any]) -> None:  # noqa: B027 - stateless default
         """Continue from a `get_state` result."""
+
+
+class AgentTick:
+    """One agent's tick, in the order above, for every runner: made with the tick's
+    observation, it holds what the agent tells others (`beacon`, `share`: steps 1);
+    `act` takes what reached it from the others, by UAV id, hears and gathers it in
+    that order (step 2) and returns the move (step 3). `zuav sim` makes one per agent
+    and passes each the others' beacons and shares; an agent process sends its own over
+    the mesh and passes what it waited for."""
+
+    __slots__ = ("agent", "beacon", "obs", "share")
+
+    def __init__(self, agent: Agent, obs: LocalObs) -> None:
+        self.agent, self.obs = agent, obs
+        self.beacon = agent.beacon(obs)
+        self.share = agent.share(obs)
+
+    def act(self, heard: Mapping[int, Beacon], gathered: Mapping[int, Shared]
+            ) -> np.ndarray | None:
+        for k in sorted(heard):
+            self.agent.hear(heard[k])
+        for k in sorted(gathered):
+            self.agent.gather(gathered[k])
+        return self.agent.act(self.obs)

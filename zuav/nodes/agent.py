@@ -43,7 +43,7 @@ from typing import Any
 import zenoh
 
 from zuav import checkpoint
-from zuav.agents import make_agent
+from zuav.agents import AgentTick, make_agent
 from zuav.agents.base import Shared
 from zuav.config import Settings
 from zuav.errors import ZuavError
@@ -478,26 +478,22 @@ class AgentNode(Node):
             self.finish_learning()
             agent.begin_episode(obs.episode)
             self.episode = obs.episode
-        local = wire.local_obs(obs)
-        beacon = agent.beacon(local)
-        tick = (obs.episode, obs.tick)
-        if beacon is not None:
-            self.send_beacon(beacon, obs.episode, obs.expect)
-            # A beacon the (chaos) link loses is neither heard nor waited for.
-            heard = self.wait_peers("beacons", tick, {
-                k for k in obs.expect if not self.link_drops(k, obs.episode, obs.tick)})
-            for uav in sorted(heard):
-                agent.hear(wire.model_beacon(heard[uav]))
         if agent.shares:
             self.finish_learning()  # a share reads the target networks the update changes
-        shared = agent.share(local)
-        if shared is not None:
-            self.send_share(shared, obs.episode)
-            got = self.wait_peers("shares", tick, set(obs.live))
-            for uav in sorted(got):
-                agent.gather(wire.shared(got[uav]))
+        this = AgentTick(agent, wire.local_obs(obs))  # the order of every runner
+        tick = (obs.episode, obs.tick)
+        heard, gathered = {}, {}
+        if this.beacon is not None:
+            self.send_beacon(this.beacon, obs.episode, obs.expect)
+            # A beacon the (chaos) link loses is neither heard nor waited for.
+            heard = {k: wire.model_beacon(b) for k, b in self.wait_peers("beacons", tick, {
+                k for k in obs.expect if not self.link_drops(k, obs.episode, obs.tick)}).items()}
+        if this.share is not None:
+            self.send_share(this.share, obs.episode)
+            gathered = {k: wire.shared(sh) for k, sh in
+                        self.wait_peers("shares", tick, set(obs.live)).items()}
         self.finish_learning()  # act uses the networks the last update left
-        move = agent.act(local)
+        move = this.act(heard, gathered)
         if agent.communicates:  # before the action: see the module docstring
             if obs.last:
                 self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
