@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -135,32 +136,59 @@ def test_a_frozen_env_fails_the_run_clearly_and_resume_continues_it(
 def test_a_supervisor_frozen_over_the_runs_end_loses_no_episode_line(
         tmp_path: Path, up_runs, then: str) -> None:
     # Freeze the supervisor in the last episode; the env finishes and says `done`
-    # (unheard), and the agents leave. The env stays, serving its episode lines, until a
-    # supervisor says it has written them all (`written`). Woken, the supervisor fetches
-    # the lines it missed; killed, the one that adopts the run does. Either way the run
-    # is complete, and equal to `zuav sim`'s, with no resume.
+    # (unheard). The env stays, serving its episode lines, until a supervisor says it has
+    # written them all (`written`); the agents stay, past their old 15 s, until a
+    # supervisor has taken their last snapshot. Woken, the supervisor fetches the lines
+    # and snapshots it missed; killed, the one that adopts the run does. Either way the
+    # run is complete, with its policies, and equal to `zuav sim`'s, with no resume.
+    import zenoh
+
+    from zuav.mesh import keys
+    from zuav.mesh.session import make_config
+    from zuav.nodes.agent import DONE_GRACE_S
+
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "2", "--steps", "150", "--set", "mesh.checkpoint_every=1"]
     run = up_runs(out, *args)
-    ckpt = out / "checkpoints"
-    wait_for(lambda: all((ckpt / f"uav-{j}" / "ep-0.pt").exists() for j in range(4)), 180,
-             "the checkpoints of episode 0")
-    [sup] = node_pids(run.pgid, "supervisor")
-    os.kill(sup, signal.SIGSTOP)
-    try:
-        wait_for(lambda: node_pids(run.pgid, "agent") == [], 120,
-                 "the env to end the run (its agents leave on `done`)")
-        assert node_pids(run.pgid, "env"), "the env left before its lines were written"
-    finally:
-        os.kill(sup, signal.SIGKILL if then == "killed" else signal.SIGCONT)
+    run_id = run.run_id()
+    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
+                       scouting_delay_ms=0)
+    done: list[float] = []  # when the env's `done` (sealed: only its arrival) came
+    with zenoh.open(conf) as session:
+        sub = session.declare_subscriber(keys.control(run_id),
+                                         lambda _: done or done.append(time.monotonic()))
+        ckpt = out / "checkpoints"
+        wait_for(lambda: all((ckpt / f"uav-{j}" / "ep-0.pt").exists() for j in range(4)),
+                 180, "the checkpoints of episode 0")
+        [sup] = node_pids(run.pgid, "supervisor")
+        os.kill(sup, signal.SIGSTOP)
+        try:
+            wait_for(lambda: done, 120, "the env to end the run (`done`)")
+            # Past the agents' old grace after `done`: they used to leave with their last
+            # snapshots untaken, and the run then ended `complete` without policies.
+            time.sleep(max(0.0, done[0] + DONE_GRACE_S + 5 - time.monotonic()))
+            tokens = {keys.parse_alive(str(r.ok.key_expr)) for r in
+                      session.liveliness().get(keys.alive_all(run_id), timeout=10) if r.ok}
+            assert {("agent", j) for j in range(4)} <= tokens, f"an agent left: {tokens}"
+            assert node_pids(run.pgid, "env"), "the env left before its lines were written"
+        finally:
+            os.kill(sup, signal.SIGKILL if then == "killed" else signal.SIGCONT)
+            sub.undeclare()
     rc, _, err = run.wait(timeout=180)
     meta = json.loads((out / "run.json").read_text())
     assert rc == 0 and meta["status"] == "complete", (meta, err[-3000:])
     assert meta.get("supervisor_restarts", 0) == (1 if then == "killed" else 0)
     assert "resumes" not in meta or not meta["resumes"]
+    assert (out / "policies" / "manifest.json").is_file()
+    assert all((ckpt / f"uav-{j}" / "ep-1.pt").exists() for j in range(4))
+    faults = [f for seg in sorted(out.glob("recording*.mcap"))
+              for _, _, f in read_messages(seg, ["/fault"])]
+    assert not [f for f in faults if f["kind"] == "checkpoint_missed"], faults
     wait_for(lambda: run.members() == [], 15, "every process of the run to end")
     assert (out / "episodes.jsonl").read_bytes() == \
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+    r = CliRunner().invoke(cli, ["eval", str(out), "--episodes", "1", "--quiet"])
+    assert r.exit_code == 0, r.output
 
 
 def test_after_the_router_died_no_checkpoint_is_lost_silently(tmp_path: Path, up_runs) -> None:

@@ -205,6 +205,36 @@ def test_a_checkpoint_is_missed_only_when_nothing_as_new_comes_in_time(tmp_path:
     rundir.close("complete")
 
 
+def test_no_policies_without_every_uavs_last_checkpoint_is_a_fault_per_uav(
+        tmp_path: Path) -> None:
+    # A supervisor frozen over the run's end and then killed: its successor found UAV 1's
+    # agent gone with its last snapshot. No policies, and a `checkpoint_missed` for UAV 1
+    # (the run is then not `complete`: the supervisor says so).
+    from zuav import checkpoint
+    from zuav.mesh.codec import DropCounter
+    from zuav.nodes.checkpoint_store import CheckpointStore
+
+    s = Settings()
+    s.world.uavs, s.run.episodes, s.mesh.checkpoint_every = 2, 2, 1
+    rundir = RunDir.create(tmp_path / "run", s.validate(), "r1")
+    for j, e in ((0, 1), (1, 0)):
+        write_atomic(checkpoint_file(rundir.path, j, e), checkpoint.encode(
+            {}, run="r1", uav=j, episode=e, approach=s.run.approach))
+    recorded: list[dict] = []
+    store = CheckpointStore(rundir, FaultLog(lambda kind, msg: recorded.append(msg)),
+                            DropCounter(), lambda j: None, from_disk=True)
+    assert store.save_policies() == [1]
+    assert [(f["kind"], f["uav"]) for f in recorded] == [("checkpoint_missed", 1)]
+    assert "last episode (1)" in recorded[0]["detail"]
+    assert not (rundir.path / "policies").exists()
+    write_atomic(checkpoint_file(rundir.path, 1, 1), checkpoint.encode(
+        {}, run="r1", uav=1, episode=1, approach=s.run.approach))
+    store.latest[1] = 1
+    assert store.save_policies() == []
+    assert (rundir.path / "policies" / "manifest.json").is_file()
+    rundir.close("complete")
+
+
 def test_inspect_counts_distinct_ticks_and_names_those_a_resume_replaced(
         tmp_path: Path) -> None:
     # Segment 0 (its writer killed) holds episode 0 and ticks 1-2 of episode 1; the

@@ -55,6 +55,7 @@ from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import Border
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
+from zuav.nodes.procgroup import lifeline_fd
 from zuav.registry import APPROACHES
 
 log = logging.getLogger("zuav.agent")
@@ -68,8 +69,15 @@ slow: a resumed run starting on a loaded machine)."""
 LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
 DONE_GRACE_S = 15.0
-"""After `done`, an agent leaves at the latest this long later (a lost Obs or snapshot
-collection must not keep it forever)."""
+"""After `done`, an agent whose last tick never came leaves at the latest this long
+later (a lost Obs must not keep it forever)."""
+SNAPSHOT_STAY_S = 120.0
+"""After `done`, an agent whose last snapshot no supervisor has taken yet stays, up to
+this long (as the env stays for `written`, `env.WRITTEN_WAIT_S`): a supervisor frozen or
+killed over the run's end is replaced, and its successor collects the snapshot the
+run's policies are made of. An agent no `zuav up` started leaves once the supervisor has
+been gone `ALONE_GONE_S` (no one starts a successor)."""
+ALONE_GONE_S = 10.0
 DONE_POLL_S = 0.5
 """After `done`, how often the agent looks whether it may leave."""
 ENV_GONE_S = 15.0
@@ -145,6 +153,10 @@ class AgentNode(Node):
         self.env_gone_since: float | None = time.monotonic()
         """When the env's token went (at start: not seen yet); None while it is up."""
         self.env_seen = False
+        self.supervisor_gone_since: float | None = time.monotonic()
+        """When the supervisor's token went (at start: not seen yet); None while up."""
+        self.alone = lifeline_fd() is None
+        """Started by hand (no `zuav up`'s lifeline): no supervisor takes over."""
         self.processed: tuple[int, int, bool] = (-1, -1, False)
         self.episode = -1
         # One update at a time runs on this thread while the node handles the next tick's
@@ -179,6 +191,7 @@ class AgentNode(Node):
         self.subscribe(keys.obs(run, self.uav), self.on_obs)
         self.subscribe(keys.control(run), self.on_control)
         self.watch_liveliness(keys.alive_signed(run, "env"), self.on_env_alive)
+        self.watch_liveliness(keys.alive_signed(run, "supervisor"), self.on_supervisor_alive)
         self.queryable(keys.agent_state(run, self.uav), self.on_state_query)
         if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), self.on_alive)
@@ -368,6 +381,11 @@ class AgentNode(Node):
         self.env_seen |= up
         self.env_gone_since = None if up else (self.env_gone_since or time.monotonic())
 
+    def on_supervisor_alive(self, sample: Any) -> None:
+        up = sample.kind == zenoh.SampleKind.PUT
+        self.supervisor_gone_since = None if up else (self.supervisor_gone_since
+                                                      or time.monotonic())
+
     def env_lost(self) -> str | None:
         """Why to leave a run whose env is gone, if it has been too long; None if not.
         Before the env is first seen the bound is the run's start timeout (the env
@@ -396,16 +414,30 @@ class AgentNode(Node):
                 self.stopped_by = c.reason or "no reason given"
 
     def finished(self) -> bool:
-        """`done` came, the last tick it names is handled and the supervisor has the
-        last snapshot; or `done` came more than DONE_GRACE_S ago."""
+        """`done` came, the last tick it names is handled and a supervisor has the last
+        snapshot (up to SNAPSHOT_STAY_S: one that replaces a frozen or dead supervisor
+        collects it); or `done` came, the last tick did not, DONE_GRACE_S ago."""
         if self.done_episode is None:
             return False
-        if self.done_episode < 0 or time.monotonic() - self.done_at > DONE_GRACE_S:
+        if self.done_episode < 0:
             return True
+        waited = time.monotonic() - self.done_at
         ep, _, last = self.processed
-        return (ep >= self.done_episode and last
-                and (self.snapshot_episode < self.done_episode
-                     or self.served_episode >= self.done_episode))
+        if not (ep >= self.done_episode and last):
+            return waited > DONE_GRACE_S
+        if self.snapshot_episode < self.done_episode \
+                or self.served_episode >= self.done_episode:
+            return True
+        gone = self.supervisor_gone_since
+        if gone is not None and self.alone \
+                and time.monotonic() - gone >= ALONE_GONE_S:
+            return True  # started by hand: no supervisor will take over
+        if waited > SNAPSHOT_STAY_S:
+            log.warning("uav %d: no supervisor took the snapshot of episode %d within "
+                        "%.0f s of the run's end; leaving", self.uav, self.snapshot_episode,
+                        SNAPSHOT_STAY_S)
+            return True
+        return False
 
     # -- cells -------------------------------------------------------------------------
     def follow(self, here: Any, next_xy: Any) -> None:

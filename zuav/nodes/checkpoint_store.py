@@ -202,15 +202,29 @@ class CheckpointStore:
         return checkpoint.encode(state, run=self.run, uav=j, episode=-1,
                                  approach=self.settings.run.approach)
 
-    def save_policies(self) -> None:
-        """The last checkpoint of every UAV as the run's policies (for `zuav eval`)."""
+    def save_policies(self) -> list[int]:
+        """The last checkpoint of every UAV as the run's policies (for `zuav eval`); the
+        UAVs without one (then nothing is saved, and each is a `checkpoint_missed`
+        fault: its agent left before any supervisor took its last snapshot)."""
         from zuav.policies import save_states
 
         s = self.settings
         last = s.run.episodes - 1
-        if any(self.latest.get(j) != last for j in range(s.world.uavs)):
-            log.warning("policies not saved: not every UAV has a checkpoint of the last episode")
-            return
+        lacking = [j for j in range(s.world.uavs) if self.latest.get(j) != last]
+        if lacking:
+            awaited = set(self.collecting)
+            self.give_up_all("before the run ended")
+            for j in lacking:
+                if j not in awaited:
+                    self.faults.on_fault(
+                        "checkpoint_missed", j,
+                        f"no snapshot of the last episode ({last}) reached a supervisor "
+                        f"before its agent left; the latest stored is of episode "
+                        f"{self.latest.get(j, -1)}")
+            log.warning("policies not saved: UAVs %s have no checkpoint of the last "
+                        "episode", lacking)
+            return lacking
         states = [checkpoint.decode(self.path(j, last).read_bytes(), source=f"uav {j}")[1]
                   for j in range(s.world.uavs)]
         save_states(self.run_dir, s.run.approach, states, self.run)
+        return []

@@ -101,6 +101,8 @@ class SupervisorNode(Node):
         self.ticks = 0
         self.finished = False
         self.failed: str | None = None
+        self.unsaved: str | None = None
+        """Why the run, every episode line written, has no policies (not `complete`)."""
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
@@ -132,7 +134,10 @@ class SupervisorNode(Node):
             self.rundir, self.faults,
             list(range(s.world.uavs)) if agents is None else agents, connect, env_listen,
             lease_ms, checkpoint_of=lambda j: self.store.latest.get(j, -1),
-            finished=lambda: self.finished, stopping=self.stop_requested.is_set,
+            # Every episode line in, an agent that leaves has finished (it may have
+            # waited for its last snapshot to be taken), even before `done` is heard.
+            finished=lambda: self.finished or self.ledger.done >= s.run.episodes,
+            stopping=self.stop_requested.is_set,
             adopting=adopt, zenoh_config=zenoh_config)
         self.learning = Collector(self.settings.world.uavs, self.write_learning, first_episode)
         self.learning.absent = self.children.given_up  # the same set: not waited for
@@ -240,12 +245,20 @@ class SupervisorNode(Node):
             else:  # it ended the run: the lines of the gap are lost (`interrupted`)
                 log.error("run interrupted: %s", why)
             return 1
-        self.store.save_policies()
+        lacking = self.store.save_policies()
+        if lacking:
+            # Their agents left first (a supervisor frozen over the run's end, and then
+            # killed or woken too late): the run has no policies, so it is not complete.
+            self.unsaved = (f"the last episode's checkpoints of UAVs {lacking} never "
+                            "reached a supervisor (their agents left first): no policies "
+                            f"were saved; `zuav up --resume {self.rundir.path}` runs the "
+                            "episodes after the last checkpoint every UAV has again")
+            log.error("run interrupted: %s", self.unsaved)
         # The env stays until it is told every line is written (`written`): stay to tell
         # it, boundedly (it asks once its agents have left; one of ours ends with us).
         self.pump(lambda: self.told_env or ("env", None) not in self.members,
                   timeout=TELL_ENV_S)
-        return 0
+        return 1 if self.unsaved else 0
 
     def on_failure(self, exc: BaseException) -> None:
         if isinstance(exc, OSError) and is_storage_error(exc):  # one line; on_stop: `failed`
@@ -277,7 +290,8 @@ class SupervisorNode(Node):
     def _close_rundir(self) -> None:
         if self.failed:
             status = "failed"
-        elif self.finished and self.ledger.done >= self.settings.run.episodes:
+        elif self.finished and self.ledger.done >= self.settings.run.episodes \
+                and not self.unsaved:
             status = "complete"
         else:
             status = "interrupted"
@@ -289,7 +303,7 @@ class SupervisorNode(Node):
         if self.adoption is not None:  # what was known only later (the entry is run.json's)
             self.adoption["first_tick"] = list(self.first_tick) if self.first_tick else None
             self.adoption["episodes_fetched"] = list(self.ledger.fetched)
-        self.rundir.close(status, self.failed)
+        self.rundir.close(status, self.failed or self.unsaved)
 
     def asks_answered(self) -> dict[str, Any]:
         """run.json `checkpoint_asks`: per UAV, the checkpoint asks answered over the
