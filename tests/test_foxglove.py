@@ -14,6 +14,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -153,7 +154,10 @@ def test_live_address():
     assert r.exit_code == 2 and "--live" in r.output and not Path("never").exists()
 
 
-def test_a_busy_live_port_is_bad_input(tmp_path):
+@pytest.mark.parametrize("runner", ["sim", "up"])
+def test_a_busy_live_port_is_bad_input(tmp_path, runner):
+    # Both runners alike: one line, exit code 2, nothing written or started (zuav up
+    # used to warn twice from its supervisor and run on unwatched).
     import socket
 
     with socket.socket() as s:
@@ -161,9 +165,89 @@ def test_a_busy_live_port_is_bad_input(tmp_path):
         s.listen()
         port = s.getsockname()[1]
         out = tmp_path / "run"
-        r = CliRunner().invoke(cli, ["sim", "--live", str(port), "--out", str(out), *SMALL])
+        r = CliRunner().invoke(cli, [runner, "--live", str(port), "--out", str(out), *SMALL])
     assert r.exit_code == 2 and "cannot listen" in r.output and len(r.output.splitlines()) == 1
+    assert "Address already in use" in r.output
     assert not out.exists()
+
+
+async def _hello(url: str, subprotocols: list[str] | None) -> tuple[str | None, dict]:
+    """The subprotocol the server chose and its first message (serverInfo)."""
+    async with websockets.connect(url, subprotocols=subprotocols, open_timeout=30) as ws:
+        return ws.subprotocol, json.loads(await asyncio.wait_for(ws.recv(), 30))
+
+
+@pytest.fixture
+def live_sink(monkeypatch):
+    from zuav import foxglove_sink
+
+    monkeypatch.setattr(foxglove_sink, "REFUSALS", foxglove_sink._Refusals())
+    monkeypatch.setattr(foxglove_sink._Front.__init__, "__defaults__",
+                        (foxglove_sink.REFUSALS,))
+    sink = FoxgloveSink(live=("127.0.0.1", 0))
+    yield sink, f"ws://127.0.0.1:{sink.port}"
+    sink.close()
+
+
+@pytest.mark.parametrize("offer", [["foxglove.websocket.v1"], ["foxglove.sdk.v1"],
+                                   ["foxglove.sdk.v1.1"],
+                                   ["foxglove.websocket.v1", "foxglove.sdk.v1"]])
+def test_live_serves_the_subprotocols_of_the_app_and_the_sdk_clients(live_sink, offer):
+    # The Foxglove app before the SDK, Lichtblick and ws-protocol clients offer only
+    # foxglove.websocket.v1, which the SDK's server alone refuses (a 400).
+    _, url = live_sink
+    chosen, hello = asyncio.run(_hello(url, offer))
+    assert chosen in offer and hello["op"] == "serverInfo" and hello["name"] == "zuav"
+    if offer == ["foxglove.websocket.v1"]:
+        assert chosen == "foxglove.websocket.v1"
+
+
+def test_a_refused_handshake_is_one_line_once(live_sink, capsys):
+    import socket
+
+    from zuav import foxglove_sink
+
+    sink, url = live_sink
+    for offer in (["ros1"], None):
+        with pytest.raises(websockets.InvalidStatus) as e:
+            asyncio.run(_hello(url, offer))
+        assert e.value.response.status_code == 400
+        assert b"foxglove.websocket.v1" in e.value.response.body  # it says what is served
+    # A request the SDK's server refuses itself (no Sec-WebSocket-Key): its log is ours.
+    with socket.create_connection(("127.0.0.1", sink.port), timeout=30) as c:
+        c.sendall(b"GET / HTTP/1.1\r\nHost: x\r\nSec-WebSocket-Protocol: foxglove.sdk.v1"
+                  b"\r\n\r\n")
+        c.settimeout(30)
+        assert not c.recv(100).startswith(b"HTTP/1.1 101")  # not upgraded (it just drops it)
+    deadline = time.monotonic() + 30
+    while foxglove_sink.REFUSALS.count < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert foxglove_sink.REFUSALS.count == 3
+    err = capsys.readouterr().err
+    assert err.count("handshake") == 1, err
+    assert err.startswith("live: a client's WebSocket handshake was refused (it offered ros1)")
+    assert "Dropping client" not in err
+
+
+def test_a_note_is_printed_away_from_the_progress_bar():
+    import io
+
+    from zuav.progress import Bar, Progress, note
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    f = Tty()
+    s = resolve_settings(episodes=2, steps=10)
+    with Bar(s, file=f) as bar:
+        bar(Progress(0, 5, 5, None))
+        drawn = f.getvalue()
+        note("live: something")
+        assert f.getvalue()[len(drawn):] == "\r\x1b[2Klive: something\n"
+        bar(Progress(0, 5, 5, None))  # the same figures: drawn again below the note
+        assert f.getvalue().endswith(drawn.rsplit("\r", 1)[-1])
+    assert Bar.active is None
 
 
 def test_a_run_nobody_watches_is_unaffected():
@@ -192,11 +276,11 @@ def _stderr_lines(proc: subprocess.Popen) -> queue.Queue:
     return q
 
 
-async def _watch(url: str, want: int) -> list[tuple[int, object]]:
+async def _watch(url: str, want: int, subprotocols: tuple[str, ...] = (
+        "foxglove.sdk.v1", "foxglove.websocket.v1")) -> list[tuple[int, object]]:
     """Subscribe to /scene and /fleet as the Foxglove app does; the first `want` scene
     updates (decoded) and the fleet lines that came meanwhile."""
-    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1",
-                                                     "foxglove.websocket.v1"],
+    async with websockets.connect(url, subprotocols=list(subprotocols),
                                   open_timeout=30) as ws:
         channels: dict[str, dict] = {}
         while not {"/scene", "/fleet"} <= set(channels):
@@ -254,13 +338,13 @@ def test_a_websocket_client_watches_a_live_run(tmp_path):
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
 
 
-async def _watch_when_up(url: str, want: int, timeout: float = 180.0):
+async def _watch_when_up(url: str, want: int, timeout: float = 180.0, **kw):
     """`_watch`, once the server listens (the supervisor starts it; polled, bounded)."""
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout
     while True:
         try:
-            return await _watch(url, want)
+            return await _watch(url, want, **kw)
         except OSError:
             if loop.time() > end:
                 raise
@@ -277,7 +361,9 @@ def test_up_records_the_scene_and_serves_it_live(tmp_path, up_runs):
     args = [*UP_SMALL, "--episodes", "3", "--greedy", "--set", "mesh.scene_every=1"]
     port = free_port()
     run = up_runs(tmp_path / "up", *args, "--live", f"127.0.0.1:{port}")
-    got = asyncio.run(_watch_when_up(f"ws://127.0.0.1:{port}", want=3))
+    # A client of the protocol's first name (the Foxglove app before the SDK, Lichtblick).
+    got = asyncio.run(_watch_when_up(f"ws://127.0.0.1:{port}", want=3,
+                                     subprotocols=("foxglove.websocket.v1",)))
     assert len([m for s, m in got if s == 1 and len(m.entities) == 5]) == 3  # 4 UAVs + area
     rc, _, err = run.wait(timeout=300)
     assert rc == 0, err[-3000:]

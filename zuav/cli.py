@@ -238,7 +238,9 @@ live_option = click.option(
     "--live", metavar="[HOST:]PORT",
     help="Stream the fleet to the Foxglove app over its WebSocket protocol while the run "
          "goes on (open ws://HOST:PORT in Foxglove; HOST defaults to 127.0.0.1, this "
-         "machine only). See docs/foxglove.md.")
+         "machine only; subprotocols foxglove.sdk.v1, foxglove.sdk.v1.1 and "
+         "foxglove.websocket.v1). A port it cannot listen on is bad input (exit code 2). "
+         "See docs/foxglove.md.")
 
 
 def _interrupt(signum: int, frame: Any) -> None:
@@ -308,12 +310,11 @@ def start_live(address: str | None, settings: Settings) -> tuple[Any, Any]:
     if address is None:
         return None, None
     from zuav.foxglove_feed import watcher
-    from zuav.foxglove_sink import FoxgloveSink, parse_address
+    from zuav.foxglove_sink import FoxgloveSink, live_line, parse_address
 
     host, port = parse_address(address)
-    sink = FoxgloveSink(live=(host, port))
-    click.echo(f"live: Foxglove WebSocket on ws://{host}:{sink.port} (in Foxglove: Open "
-               "connection)", err=True)
+    sink = FoxgloveSink(live=(host, port))  # a taken port: one line, exit code 2
+    click.echo(live_line(host, sink.port), err=True)
     return sink, watcher(sink, settings.neighbours.comm_range)
 
 
@@ -560,6 +561,14 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         check_zenoh_config(zenoh_config)
     layout = launcher.Layout.make(listen_host, port, env_port=env_port, protocol=protocol,
                                   zenoh_config=zenoh_config)
+    live_sock = None
+    if live is not None:  # as zuav sim: a taken port is bad input, before anything starts
+        from zuav.foxglove_sink import listen_socket, live_line, parse_address
+
+        live_host, live_port = parse_address(live)
+        live_sock = listen_socket(live_host, live_port)
+        live_port = live_sock.getsockname()[1]  # port 0: the one chosen
+        live = f"[{live_host}]:{live_port}" if ":" in live_host else f"{live_host}:{live_port}"
     with storage_errors("zuav up", path):
         if resume_dir is None:
             prepare_mesh_run(path, settings, run_id)
@@ -569,6 +578,8 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
             make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
             click.echo(f"run {run_id}: resuming at episode {first_episode + 1} "
                        "(counted from 1)", err=True)
+    if live_sock is not None:
+        click.echo(live_line(live_host, live_port), err=True)
     phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
           f"continues it from its last checkpoint (every {settings.mesh.checkpoint_every} "
           "episodes)", quiet)
@@ -585,9 +596,14 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                    f"there (or `zuav keys --run-dir {path} --uav {remote[0]} --out FILE`), "
                    "e.g.\n  " + launcher.remote_command(run_id, remote[0], layout, host)
                    + f" --key {key.name}", err=True)
-    rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
-                     local_agents=local_agents, first_episode=first_episode, live=live,
-                     layout=layout)
+    try:  # every supervisor of the run serves on the socket opened here
+        rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
+                         local_agents=local_agents, first_episode=first_episode, live=live,
+                         layout=layout,
+                         live_fd=None if live_sock is None else live_sock.fileno())
+    finally:
+        if live_sock is not None:
+            live_sock.close()
     from zuav.runlog import read_episodes
 
     exit_unless_complete(path, rc, "run")
@@ -665,12 +681,14 @@ def agent(run_id: str, uav: int, restore: bool, no_torch: bool, key_file: str | 
                    "rejoins through the env when the router is gone (zuav up does this).")
 @click.option("--live", metavar="[HOST:]PORT", default=None,
               help="Serve the fleet to the Foxglove app on this address (zuav up --live).")
+@click.option("--live-fd", type=click.IntRange(min=0), default=None, hidden=True,
+              help="A socket listening on the --live address, inherited from zuav up.")
 @key_option
 @mesh_options
 @user_errors
 def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bool,
                first_episode: int, adopt: bool, env_listen: str | None, live: str | None,
-               key_file: str | None, connect: tuple[str, ...],
+               live_fd: int | None, key_file: str | None, connect: tuple[str, ...],
                listen: tuple[str, ...], lease_ms: int, log_level: str,
                zenoh_config: str | None) -> None:
     """Watch a run's processes and write its run directory and MCAP recording."""
@@ -697,7 +715,7 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
         node = SupervisorNode(Path(run_dir), conf, connect=connect[0] if connect else None,
                               spawn=spawn, progress=progress, lease_ms=lease_ms,
                               agents=agents, first_episode=first_episode, adopt=adopt,
-                              env_listen=env_listen, live=live,
+                              env_listen=env_listen, live=live, live_fd=live_fd,
                               zenoh_config=None if zenoh_config is None
                               else str(Path(zenoh_config).resolve()))
     except OSError as e:

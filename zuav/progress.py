@@ -84,6 +84,18 @@ def phase(message: str, quiet: bool = False) -> None:
         click.echo(message, err=True)
 
 
+def note(message: str) -> None:
+    """One line on stderr from anywhere (another thread too), away from a progress bar
+    being drawn there: on a line of its own, the bar drawn again below it."""
+    bar = Bar.active
+    if bar is not None and bar.drawing():
+        click.echo("\r\x1b[2K" + message, file=bar.file)
+        assert bar._bar is not None
+        bar._bar._last_line = None  # drawn again at its next update
+    else:
+        click.echo(message, err=True)
+
+
 def what_runs(settings: Settings, first_episode: int = 0) -> str:
     """'10 UAVs, dacemad, city, 250 episodes x 1500 steps': what a run will do."""
     s = settings
@@ -157,6 +169,9 @@ class Bar:
     whole run takes.
     """
 
+    active: Bar | None = None
+    """The bar of this process's run, while it runs (`note` prints away from it)."""
+
     def __init__(self, settings: Settings, quiet: bool = False, first_episode: int = 0,
                  file: TextIO | None = None) -> None:
         self.file = file or sys.stderr
@@ -184,6 +199,7 @@ class Bar:
             file=self.file, show_eta=False, item_show_func=lambda _: self.text)
 
     def __enter__(self) -> Bar:
+        Bar.active = self
         return self  # the bar is drawn from the first tick on, not before (see __call__)
 
     def __exit__(self, *exc: Any) -> None:
@@ -195,6 +211,12 @@ class Bar:
         if self._bar and self._bar.entered:
             self._bar.__exit__(*exc)
         self.closed = True
+        if Bar.active is self:
+            Bar.active = None
+
+    def drawing(self) -> bool:
+        """Whether the bar is on the terminal's last line now."""
+        return self._bar is not None and self._bar.entered and not self.closed
 
     def finish(self) -> None:
         """Print what is left to print (the run is over)."""
@@ -299,8 +321,9 @@ class Bar:
         msg = (f"about {duration(rate * self.steps)} per episode: {plural(n, 'episode')} take "
                f"about {duration(rate * self.total)}, {duration(rate * left * self.steps)} "
                "more from now")
-        if self._bar:
+        if self.drawing():
             click.echo("\r\x1b[2K" + msg, file=self.file)
+            assert self._bar is not None
             self._bar._last_line = None  # draw the bar again below the message
         else:
             click.echo(msg, file=self.file)

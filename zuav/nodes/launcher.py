@@ -237,14 +237,17 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
        progress: bool = True, listen_host: str = "127.0.0.1",
        local_agents: list[int] | None = None, first_episode: int = 0,
        max_supervisor_restarts: int = MAX_SUPERVISOR_RESTARTS,
-       live: str | None = None, layout: Layout | None = None) -> int:
+       live: str | None = None, layout: Layout | None = None,
+       live_fd: int | None = None) -> int:
     """Run a prepared run directory to the end; returns the (last) supervisor's exit code.
 
     `layout` says where every process listens (default: loopback, the router on `port`
     on `listen_host`); see `Layout`. `local_agents` are the UAVs whose agents run here
     (default: all); the others are expected to join from elsewhere. A supervisor that
     dies is replaced by one that adopts the run, up to `max_supervisor_restarts` times.
-    `live` is `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server.
+    `live` is `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server, and
+    `live_fd` the socket listening there (opened by the caller, so that a taken port is
+    bad input before anything starts): every supervisor, a replacement too, serves on it.
     """
     # Leading our group, the run's processes share it; under a wrapper that leads it
     # (and so gets the terminal's Ctrl-C with us) they get one of their own, the
@@ -259,16 +262,16 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     read_end, write_end = lifeline()  # the write end stays ours: children see us die
     pgid = os.getpgrp()
 
-    def start(cmd: list[str]) -> subprocess.Popen[bytes]:
+    def start(cmd: list[str], fds: tuple[int, ...] = ()) -> subprocess.Popen[bytes]:
         kw: dict[str, object] = {}
         if not own_group:
             kw["process_group"] = pgid
         try:
             return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
-                                    pass_fds=(read_end,), **kw)  # type: ignore[call-overload]
+                                    pass_fds=(read_end, *fds), **kw)  # type: ignore[call-overload]
         except PermissionError:  # the run's group is empty (all of it died): a new one
             return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
-                                    pass_fds=(read_end,), process_group=0)
+                                    pass_fds=(read_end, *fds), process_group=0)
     py = [sys.executable, "-m", "zuav"]
     child_env = {**layout.child_env(), LIFELINE_ENV: str(read_end)}
     agents = [] if local_agents is None else ["--agents", ",".join(map(str, local_agents))]
@@ -300,8 +303,10 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
                    "--connect", layout.env_local, "--env-listen", layout.env_listen,
                    "--spawn", *agents, "--lease-ms", str(lease_ms), *layout.config_option(),
                    *(["--progress"] if progress else []),
-                   *(["--live", live] if live else [])]
-        supervisor = start([*command, "--first-episode", str(first_episode)])
+                   *(["--live", live] if live else []),
+                   *(["--live-fd", str(live_fd)] if live and live_fd is not None else [])]
+        fds = (live_fd,) if live and live_fd is not None else ()
+        supervisor = start([*command, "--first-episode", str(first_episode)], fds)
         restarts = 0
         while True:
             rc = _wait(supervisor, stop, keep={router.pid}, tell=stopping)
@@ -322,7 +327,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             print(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
                   f"(restart {restarts} of at most {max_supervisor_restarts})",
                   file=sys.stderr, flush=True)
-            supervisor = start([*command, "--adopt"])
+            supervisor = start([*command, "--adopt"], fds)
             pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)

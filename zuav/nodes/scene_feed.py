@@ -10,7 +10,7 @@ takes.
 
 from __future__ import annotations
 
-import logging
+import socket
 import sys
 from pathlib import Path
 
@@ -19,12 +19,10 @@ import numpy as np
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.foxglove_scene import SceneState
-from zuav.foxglove_sink import FoxgloveSink, parse_address
+from zuav.foxglove_sink import FoxgloveSink, live_line, parse_address
 from zuav.mesh.messages import WorldState
 from zuav.model.coverage import auto_radius
 from zuav.model.radio import Radio
-
-log = logging.getLogger(__name__)
 
 
 def scene_path(run_dir: Path) -> Path:
@@ -37,18 +35,22 @@ def scene_path(run_dir: Path) -> Path:
 
 
 class SceneFeed:
-    def __init__(self, run_dir: Path, settings: Settings, live: str | None = None) -> None:
+    def __init__(self, run_dir: Path, settings: Settings, live: str | None = None,
+                 live_fd: int | None = None) -> None:
+        """`live` ([HOST:]PORT) with `live_fd`: serve on that listening socket (`zuav up`
+        opened it and said where); without: listen there (a supervisor started by hand),
+        and if it cannot, say so in one line and go on unwatched."""
         self.every = settings.mesh.scene_every
         self.file = FoxgloveSink(mcap=scene_path(run_dir)) if self.every else None
         self.live = None
-        if live:
+        if live and live_fd is not None:
+            self.live = FoxgloveSink(live_socket=socket.socket(fileno=live_fd))
+        elif live:
+            host, port = parse_address(live)
             try:
-                self.live = FoxgloveSink(live=parse_address(live))
-                host = parse_address(live)[0]
-                print(f"live: Foxglove WebSocket on ws://{host}:{self.live.port} "
-                      "(in Foxglove: Open connection)", file=sys.stderr, flush=True)
+                self.live = FoxgloveSink(live=(host, port))
+                print(live_line(host, self.live.port), file=sys.stderr, flush=True)
             except InputError as e:  # the run goes on unwatched
-                log.warning("%s", e)
                 print(f"zuav supervisor: {e}; the run goes on without --live",
                       file=sys.stderr, flush=True)
         w = settings.world

@@ -84,9 +84,11 @@ class SupervisorNode(Node):
                  spawn: bool = False, progress: bool = False, lease_ms: int = 1000,
                  agents: list[int] | None = None, first_episode: int = 0,
                  adopt: bool = False, env_listen: str | None = None,
-                 live: str | None = None, zenoh_config: str | None = None) -> None:
+                 live: str | None = None, zenoh_config: str | None = None,
+                 live_fd: int | None = None) -> None:
         self.adopt = adopt
         self.live = live  # --live [HOST:]PORT: the Foxglove WebSocket server (SceneFeed)
+        self.live_fd = live_fd  # the socket listening there, from zuav up's launcher
         self.rundir = RunDir.adopt(run_dir) if adopt else RunDir.open(run_dir)
         if adopt:  # the run goes on from its last whole episode line
             lines = read_episodes(run_dir)
@@ -155,7 +157,7 @@ class SupervisorNode(Node):
                 *(meta.get("resumes") or []),
                 {"time": time.time(), "first_episode": self.first_episode,
                  "segment": self.recorder.path.name}])
-        self.scene = SceneFeed(self.rundir.path, self.settings, self.live)
+        self.scene = SceneFeed(self.rundir.path, self.settings, self.live, self.live_fd)
         self.queryable(keys.config(run), self.on_config_query)
         self.queryable(keys.written(run), self.on_written_query)
         for j in range(self.settings.world.uavs):
