@@ -57,7 +57,17 @@ def test_repeated_ctrl_c_ends_with_130(tmp_path: Path, up_runs) -> None:
     rc, _, err = run.wait(timeout=60)
     assert rc == 130, err[-3000:]
     assert before >= 7
-    assert "stopping: " in err
+    assert err.count("stopping: ") == 1, err[-3000:]  # once, not per process ended
     assert "Traceback" not in err
     wait_for(lambda: run.members() == [], 10, "every process of the run to end")
     assert run.run_json()["status"] == "interrupted"
+
+
+def test_stopping_is_said_once(capsys) -> None:
+    from zuav.progress import Stopping
+
+    left = iter([12, 11, 7, 3, 0])
+    stopping = Stopping(lambda: next(left))
+    for _ in range(5):
+        stopping()
+    assert capsys.readouterr().err == "stopping: 12 processes left\n"

@@ -34,8 +34,8 @@ def plural(n: int, word: str, many: str | None = None) -> str:
 
 
 class Stopping:
-    """Says "stopping: k processes left" each time it is called and the count `left()`
-    has changed since (the way out of `zuav up`, after Ctrl-C)."""
+    """Says "stopping: k processes left" the first time it is called (the way out of
+    `zuav up`, after Ctrl-C), once: the run's last line says how it ended."""
 
     def __init__(self, left: Any, quiet: bool = False) -> None:
         self.left = left
@@ -43,10 +43,9 @@ class Stopping:
         self.shown: int | None = None
 
     def __call__(self) -> None:
-        n = self.left()
-        if n != self.shown:
+        if self.shown is None:
+            self.shown = n = self.left()
             phase(f"stopping: {plural(n, 'process', 'processes')} left", self.quiet)
-            self.shown = n
 
     def wait(self, proc: Any, timeout: float) -> None:
         """Wait for `proc` (a Popen) to end, telling the count meanwhile;
