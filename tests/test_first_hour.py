@@ -219,14 +219,27 @@ def test_tensorboard_scalars_read_back(tmp_path: Path) -> None:
     scalars = read_scalars(tb)
     episodes = jsonl(tmp_path / "r" / "episodes.jsonl")
     learning = jsonl(tmp_path / "r" / "learning.jsonl")
-    assert [s for s, _ in scalars["episode/cdr"]] == [0, 1]
+    assert [s for s, _ in scalars["episode/cdr"]] == [1, 2]  # counted from 1, as printed
     for (_, v), line in zip(scalars["episode/cdr"], episodes, strict=True):
         assert v == pytest.approx(line["cdr"], rel=1e-6)
+    for (_, v), line in zip(scalars["episode/cdr_last"], episodes, strict=True):
+        assert v == pytest.approx(line["cdr_last"], rel=1e-6)
     assert [v for _, v in scalars["fleet/epsilon"]] == pytest.approx(
         [x["fleet"]["epsilon"] for x in learning])
     assert [v for _, v in scalars["uav1/reward_sum"]] == pytest.approx(
         [x["uavs"][1]["reward_sum"] for x in learning], rel=1e-6)
     assert Settings.load(tmp_path / "r" / "config.toml").run.tensorboard == str(tb)
+
+
+def test_a_run_failing_before_its_first_episode_leaves_no_event_file(tmp_path: Path) -> None:
+    from zuav.config import Settings as S
+    from zuav.runlog import RunDir
+
+    s = S()
+    s.run.tensorboard = str(tmp_path / "tb")
+    with pytest.raises(RuntimeError), RunDir.create(tmp_path / "r", s.validate(), "r1"):
+        raise RuntimeError("failed at start")
+    assert not list((tmp_path / "tb").glob("events.out.tfevents.*"))
 
 
 def test_tensorboard_without_tensorboardx_is_one_line(monkeypatch, tmp_path: Path) -> None:
