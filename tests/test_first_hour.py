@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import struct
 from pathlib import Path
 
@@ -458,3 +459,40 @@ def test_ctrl_c_before_a_run_starts_is_130_in_one_line(monkeypatch, tmp_path) ->
     assert r.exit_code == 130
     assert r.stderr.endswith("zuav: interrupted\n") and "Aborted" not in r.stderr
     assert not (tmp_path / "r").exists()
+
+
+# -- a script beside a clone ---------------------------------------------------------
+
+def test_a_script_beside_a_clone_named_zuav_works(tmp_path: Path) -> None:
+    # `import zuav` from a script whose folder holds the clone (named zuav, no
+    # __init__.py at its root) finds that folder as a namespace package before a
+    # setuptools editable install's finder; zuav's modules then failed with "cannot
+    # import name '__version__' from 'zuav' (unknown location)".
+    import subprocess
+    import sys
+
+    from setuptools.command.editable_wheel import _finder_template
+
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "zuav_test_finder.py").write_text(
+        _finder_template("zuav_test_finder", {"zuav": str(repo / "zuav")}, {}))
+    beside = tmp_path / "work"
+    beside.mkdir()
+    (beside / "zuav").symlink_to(repo, target_is_directory=True)
+    (beside / "mine.py").write_text(
+        "from zuav.recording import Recorder\n"
+        "from zuav.cli import cli\n"
+        "from zuav.version import __version__\n"
+        "print('ok', __version__, Recorder.__module__)\n")
+    boot = ("import runpy, sys\n"
+            "sys.meta_path[:] = [f for f in sys.meta_path\n"
+            "                    if 'zuav' not in getattr(f, '__module__', '')]\n"
+            f"sys.path[:0] = [{str(beside)!r}, {str(tmp_path / 'site')!r}]\n"
+            "import zuav_test_finder; zuav_test_finder.install()\n"
+            f"runpy.run_path({str(beside / 'mine.py')!r}, run_name='__main__')\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    r = subprocess.run([sys.executable, "-c", boot], cwd=beside, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split()[:2] == ["ok", "0.1.0"]

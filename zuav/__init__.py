@@ -1,3 +1,5 @@
 """zuav: DACEMAD-DDQN for energy-efficient UAV base-station fleets."""
 
-__version__ = "0.1.0"
+from zuav.version import __version__
+
+__all__ = ["__version__"]

@@ -23,10 +23,11 @@ from typing import Any
 
 import click
 
-from zuav import __version__, registry
+from zuav import registry
 from zuav.config import PRESETS, Settings
 from zuav.errors import ZuavError
 from zuav.progress import learning_note, phase, plural, what_runs
+from zuav.version import __version__
 
 _D = Settings()  # the defaults, shown in --help
 

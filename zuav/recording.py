@@ -29,8 +29,8 @@ import orjson
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
-from zuav import __version__
 from zuav.mesh.messages import SCHEMA_VERSION, recorded_kinds
+from zuav.version import __version__
 
 _JSON_TYPES = {int: "integer", float: "number", str: "string", bool: "boolean"}
 CHUNK_BYTES = 128 * 1024
