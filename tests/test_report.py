@@ -209,16 +209,21 @@ def test_report_writes_every_figure(made: Path) -> None:
 
 
 def table(md: str, first: str) -> list[dict[str, str]]:
-    """The markdown table whose header starts with `first`, as dicts."""
+    """The markdown tables whose header starts with `first`, as dicts: row k of each
+    merged (report.md splits the after-training figures over three tables)."""
     lines = md.splitlines()
-    start = next(i for i, x in enumerate(lines) if x.startswith(f"| {first} |"))
-    head = [c.strip() for c in lines[start].strip("|").split("|")]
-    rows = []
-    for x in lines[start + 2:]:
-        if not x.startswith("|"):
-            break
-        rows.append(dict(zip(head, (c.strip() for c in x.strip("|").split("|")), strict=True)))
-    return rows
+    merged: list[dict[str, str]] = []
+    for start in (i for i, x in enumerate(lines) if x.startswith(f"| {first} |")):
+        head = [c.strip() for c in lines[start].strip("|").split("|")]
+        assert len(head) <= 9, head  # a table that fits a page
+        rows = []
+        for x in lines[start + 2:]:
+            if not x.startswith("|"):
+                break
+            rows.append(dict(zip(head, (c.strip() for c in x.strip("|").split("|")),
+                                 strict=True)))
+        merged = rows if not merged else [{**a, **b} for a, b in zip(merged, rows, strict=True)]
+    return merged
 
 
 def pm(cell: str) -> tuple[float, float]:
@@ -358,3 +363,17 @@ def test_users_from_a_recording(tmp_path: Path) -> None:
     assert report.users_from_recording(tmp_path, 2, steps=4, snapshots=1).tolist() == \
         [[200.0, 7.0]]
     assert report.users_from_recording(tmp_path / "nowhere", 1, steps=4) is None
+
+
+def test_figure_titles_say_what_is_drawn() -> None:
+    # A short run has no moving average ("over 1" said nothing); dots and error bars are
+    # there only when some approach has more than one run.
+    assert report.curve_title("CDR", 3) == "CDR against the episode (each episode)"
+    assert "moving average over 3 episodes" in report.curve_title("CDR", 12)
+
+    class G:
+        def __init__(self, n: int) -> None:
+            self.runs = [None] * n
+
+    assert "(one run each)" in report.after_title([G(1), G(1)], ["x"])
+    assert "dots: runs" in report.after_title([G(2), G(1)], ["x"])

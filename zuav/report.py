@@ -12,12 +12,15 @@ Figures (PNG, `DPI` dots per inch, sizes below):
                            each run's UAV paths over the users at the
                            episodes shown, 3-D (x, y, h) and top view     trajectory_size(n)
 
-and ``report.md``: the after-training numbers per approach and scenario (mean ± std over
+and ``report.md``: the after-training numbers per approach and scenario, in three tables
+of at most nine columns (the runs; the CDRs; EE and energy) (mean ± std over
 the seeds, i.e. over the runs of that approach and scenario), each approach's difference
 to DACEMAD-DDQN in percent next to the paper's claims, and the numbers of every run.
 
 Runs are labelled "approach / scenario / seed N" from their config.toml. Curves show the
-raw per-episode values faintly and a trailing moving average over them. Episodes are
+raw per-episode values faintly and a trailing moving average over them (under 6 episodes:
+only the values, as dots on a line; the title says which). The bars of after_training.png
+carry error bars and a dot per run only when some approach has several runs. Episodes are
 counted from 1 in figures and in ``--episodes-shown`` (the paper's "10th" and "250th"
 episodes), i.e. episodes.jsonl's ``episode`` + 1.
 
@@ -289,6 +292,24 @@ def smoothing_window(n: int) -> int:
     return 1 if n < 6 else max(3, round(n / 20))
 
 
+def curve_title(title: str, n: int) -> str:
+    """A curve figure's title: what its lines are (a run of under 6 episodes has no
+    moving average, only each episode's value)."""
+    w = smoothing_window(n)
+    if w == 1:
+        return f"{title} against the episode (each episode)"
+    return (f"{title} against the episode (faint: each episode; bold: moving average over "
+            f"{w} episodes)")
+
+
+def after_title(groups: list[Group], sources: list[str]) -> str:
+    """after_training.png's title: bars are means over the runs of an approach; dots
+    (each run) and error bars only where some approach has more than one run."""
+    what = ("mean ± std over seeds; dots: runs" if any(len(g.runs) > 1 for g in groups)
+            else "one run each")
+    return f"After training, per approach ({what}) - from " + " and ".join(sources)
+
+
 def _figure(size: tuple[float, float]) -> Any:
     from matplotlib.figure import Figure  # lazily: only the figures need matplotlib
 
@@ -340,11 +361,11 @@ def curve_figure(runs: list[Run], metric: str, path: Path) -> Path:
         # the n-th copy of a curve: the n-th line style after the solid one
         style = LINESTYLES[0 if twin is None else
                            (1 + sum(1 for k in same[:i] if k == twin)) % len(LINESTYLES)]
-        ax.plot(x, y, color=colour, alpha=0.25, linewidth=0.8, linestyle=style)
-        ax.plot(x, smooth(y, w), color=colour, linewidth=1.8, label=label, linestyle=style)
-    n = max(len(r.episodes) for r in runs)
-    ax.set_title(f"{title} against the episode (faint: each episode; bold: moving average "
-                 f"over {smoothing_window(n)})")
+        if w > 1:
+            ax.plot(x, y, color=colour, alpha=0.25, linewidth=0.8, linestyle=style)
+        ax.plot(x, smooth(y, w), color=colour, linewidth=1.8, label=label, linestyle=style,
+                marker="o" if len(y) < 6 else None, markersize=4)
+    ax.set_title(curve_title(title, max(len(r.episodes) for r in runs)))
     from matplotlib.ticker import MaxNLocator
 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -380,11 +401,14 @@ def after_figure(runs: list[Run], groups: list[Group], path: Path) -> tuple[Path
             means.append(float(np.mean(v)))
             stds.append(float(np.std(v, ddof=1)) if len(v) > 1 else 0.0)
             points.append(v)
-        ax.bar(xs, means, width=0.6, yerr=stds, capsize=4,
+        many = any(len(g.runs) > 1 for g in groups)
+        ax.bar(xs, means, width=0.6, yerr=stds if many else None, capsize=4,
                color=[colour[g.approach] for g in groups], alpha=0.85)
         ax.set_xlim(-0.6, max(len(groups), 3) - 0.4)  # a lone bar is not a wall
-        for x, v in zip(xs, points, strict=True):
-            ax.plot(np.full(len(v), x), v, "k.", markersize=5)
+        if many:  # each run a dot, over the bar (a lone run's is the bar's top)
+            for x, v in zip(xs, points, strict=True):
+                ax.plot(np.full(len(v), x), v, "o", color="k", markerfacecolor="white",
+                        markersize=5, zorder=3)
         if metric == "ee_bits_per_joule":
             title = ("EE normalised to the DACEMAD-DDQN mean" if normalised
                      else "EE (bits/J; no DACEMAD-DDQN run to normalise to)")
@@ -392,8 +416,7 @@ def after_figure(runs: list[Run], groups: list[Group], path: Path) -> tuple[Path
         ax.set_xticks(xs, labels, fontsize="small")
         ax.grid(True, axis="y", alpha=0.3)
     sources = sorted({SOURCE_TEXT[r.source] for r in runs})
-    fig.suptitle("After training, per approach (mean ± std over seeds; dots: runs) - from "
-                 + " and ".join(sources))
+    fig.suptitle(after_title(groups, sources))
     return _save(fig, path), normalised
 
 
@@ -581,12 +604,16 @@ def markdown(runs: list[Run], groups: list[Group], figures: list[Path]) -> str:
               "(approach - DACEMAD-DDQN) / DACEMAD-DDQN x 100 % of the means in the same "
               "scenario; \"paper\" is the paper's claim read the same way (DACEMAD-DDQN ahead "
               "by 21 % = -21 %).", ""]
-    head = ["approach", "scenario", "runs", "seeds", "after training", "CDR",
-            "CDR vs DACEMAD-DDQN", "CDR diff (points)", "CDR last step",
-            "CDR last vs DACEMAD-DDQN", "CDR last diff (points)", "CDR paper",
-            "EE (bits/J)", "EE / DACEMAD-DDQN mean",
-            "EE vs DACEMAD-DDQN", "EE paper", "energy (kJ)", "energy vs DACEMAD-DDQN"]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    # Three tables of a few columns each, one row per approach and scenario in each: the
+    # runs, the CDRs, EE and energy (one table of 18 columns does not fit a page).
+    heads = [["approach", "scenario", "runs", "seeds", "after training"],
+             ["approach", "scenario", "CDR", "CDR vs DACEMAD-DDQN", "CDR diff (points)",
+              "CDR last step", "CDR last vs DACEMAD-DDQN", "CDR last diff (points)",
+              "CDR paper"],
+             ["approach", "scenario", "EE (bits/J)", "EE / DACEMAD-DDQN mean",
+              "EE vs DACEMAD-DDQN", "EE paper", "energy (kJ)", "energy vs DACEMAD-DDQN"]]
+    tables: list[list[str]] = [["| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
+                               for h in heads]
     for g in groups:
         ref = reference(groups, g.scenario)
         is_ref = ref is g
@@ -614,17 +641,21 @@ def markdown(runs: list[Run], groups: list[Group], figures: list[Path]) -> str:
 
         claim = PAPER_CLAIMS.get(g.approach, {})
         last = g.mean("cdr_last")
-        row = [approach_name(g.approach), g.scenario, str(len(g.runs)),
-               ", ".join(str(r.seed) for r in g.runs), g.sources,
-               _pm(cdr, g.std("cdr"), ".4f"), vs("cdr"), points("cdr"),
-               _pm(last, g.std("cdr_last"), ".4f") if math.isfinite(last) else "n/a",
-               vs("cdr_last"), points("cdr_last"),
-               "-" if is_ref or "cdr" not in claim else _pct(claim["cdr"]),
-               _pm(ee, g.std("ee_bits_per_joule"), ".4g"), ee_norm, vs("ee_bits_per_joule"),
-               "-" if is_ref or "ee" not in claim else _pct(claim["ee"]),
-               _pm(en / 1000, g.std("energy_j") / 1000, ".4g"), vs("energy_j")]
-        lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "The paper's claims come from its SUMO (Dublin city) scenario after 2000 "
+        key = [approach_name(g.approach), g.scenario]
+        rows = [[str(len(g.runs)), ", ".join(str(r.seed) for r in g.runs), g.sources],
+                [_pm(cdr, g.std("cdr"), ".4f"), vs("cdr"), points("cdr"),
+                 _pm(last, g.std("cdr_last"), ".4f") if math.isfinite(last) else "n/a",
+                 vs("cdr_last"), points("cdr_last"),
+                 "-" if is_ref or "cdr" not in claim else _pct(claim["cdr"])],
+                [_pm(ee, g.std("ee_bits_per_joule"), ".4g"), ee_norm,
+                 vs("ee_bits_per_joule"),
+                 "-" if is_ref or "ee" not in claim else _pct(claim["ee"]),
+                 _pm(en / 1000, g.std("energy_j") / 1000, ".4g"), vs("energy_j")]]
+        for t, row in zip(tables, rows, strict=True):
+            t.append("| " + " | ".join(key + row) + " |")
+    for t in tables:
+        lines += [*t, ""]
+    lines += ["The paper's claims come from its SUMO (Dublin city) scenario after 2000 "
               "training episodes; it also reports that MADDPG consumes the most energy and "
               "DACEMAD-DDQN the least. It does not say whether its CDR percentages are relative "
               "or in points of CDR; the authors' code computes them as mean(DACEMAD-DDQN) - "
