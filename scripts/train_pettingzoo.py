@@ -7,6 +7,11 @@ beyond `zuav.pettingzoo.parallel_env`: an example of bringing your own algorithm
 
 Prints one line per episode (mean return per agent, the fleet's CDR and EE from
 `infos[...]["episode"]`) and, with --out, writes them as JSON lines.
+
+At the defaults (4 UAVs, 5 episodes of 200 steps) it takes about 15-20 s on a 2-core
+machine, most of it importing torch. It shows the API, not learning: five episodes do not
+improve the CDR (return and CDR go up and down from one episode to the next); train with
+--episodes in the hundreds.
 """
 
 from __future__ import annotations
