@@ -221,23 +221,24 @@ class SupervisorNode(Node):
                 if self.failed:
                     log.error("run failed: %s", self.failed)
                     return 1
-        # `done` may overtake the last Episode line and the agents' last statistics:
-        # wait for them, boundedly (an agent that died since will not send its own).
-        last = s.run.episodes - 1
-        agents = self.agents_alive()  # as `done` came
+            # `done` may overtake the last Episode line and the agents' last statistics:
+            # wait for them, boundedly (an agent that died since will not send its own),
+            # with the bar still up: the last episode's figures end it, on its line.
+            last = s.run.episodes - 1
+            agents = self.agents_alive()  # as `done` came
 
-        def complete() -> bool:
-            # Statistics sent while no supervisor ran are not waited for.
-            return (self.ledger.done >= s.run.episodes and not self.store.collecting
-                    and (last in self.ledger.fetched or agents <= self.stats_seen[last]))
+            def complete() -> bool:
+                # Statistics sent while no supervisor ran are not waited for.
+                return (self.ledger.done >= s.run.episodes and not self.store.collecting
+                        and (last in self.ledger.fetched or agents <= self.stats_seen[last]))
 
-        end = time.monotonic() + END_WAIT_S
-        while not self.pump(complete, timeout=LOOP_S) and time.monotonic() < end:
-            if self.stop_requested.is_set():
-                return 130
-            self.store.ask_due()
-            if self.ledger.done < s.run.episodes:
-                self.ledger.fetch()
+            end = time.monotonic() + END_WAIT_S
+            while not self.pump(complete, timeout=LOOP_S) and time.monotonic() < end:
+                if self.stop_requested.is_set():
+                    return 130
+                self.store.ask_due()
+                if self.ledger.done < s.run.episodes:
+                    self.ledger.fetch()
         if self.ledger.done < s.run.episodes:
             why = (f"{self.ledger.done} of {s.run.episodes} episode lines came before the "
                    f"env ended; `zuav up --resume {self.rundir.path}` continues the run")
