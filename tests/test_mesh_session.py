@@ -16,6 +16,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -219,6 +220,51 @@ def test_close_session_real() -> None:
     assert close_session(s, timeout_s=WAIT) is True
     assert s.is_closed()
     assert close_session(s) is True  # already closed
+
+
+RX_COUNT = """
+import glob, sys, time, zenoh
+from zuav.mesh.session import make_config
+port = int(sys.argv[1])
+a = zenoh.open(make_config(listen=[f"tcp/127.0.0.1:{port}"], scouting_delay_ms=0))
+b = zenoh.open(make_config(listen=[], connect=[f"tcp/127.0.0.1:{port}"], scouting_delay_ms=0))
+def rx():
+    return sum(open(f).read().startswith("rx-") for f in glob.glob("/proc/self/task/*/comm"))
+end = time.monotonic() + 30  # the link, and with it the receiving runtime's threads
+while rx() == 0 and time.monotonic() < end:
+    time.sleep(0.05)
+time.sleep(0.5)  # its threads all start with the runtime; a margin for a loaded machine
+print(rx())
+a.close()
+b.close()
+"""
+
+
+def rx_threads(environ: dict[str, str]) -> int:
+    """How many threads of Zenoh's receiving runtime a process that opens two linked
+    sessions with `make_config` runs (Linux: thread names in /proc)."""
+    import os
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", RX_COUNT, str(free_port())], env=environ,
+                       capture_output=True, text=True, timeout=120, check=True,
+                       cwd=os.getcwd())
+    return int(r.stdout.split()[-1])
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_a_process_has_enough_receiving_threads_for_cut_peers() -> None:
+    # Closing a link to a cut-off peer blocks one receiving thread for up to 10 s (Zenoh's
+    # SO_LINGER): make_config gives every process RX_THREADS of them, Zenoh's 2 would
+    # stall it once two of its peers are cut; a ZENOH_RUNTIME of the user's is kept.
+    import os
+
+    from zuav.mesh.session import RX_THREADS
+
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    assert rx_threads(env) >= RX_THREADS
+    assert rx_threads({**env, "ZENOH_RUNTIME": "(rx: (worker_threads: 3))"}) == 3
 
 
 def test_client_without_router_fails_at_once() -> None:

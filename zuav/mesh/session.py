@@ -7,6 +7,9 @@ where the hazards measured in ZENOH-NOTES are dealt with once:
   peer is frozen can hang for about 10 s.
 * `check_endpoint` / `parse_endpoint` validate endpoints (those given to `make_config`
   and on the command line) before Zenoh sees them, with a readable error.
+* Cut links: closing a link to a cut-off peer blocks one of Zenoh's receiving threads
+  for up to 10 s (its SO_LINGER); `make_config` gives the process `RX_THREADS` of them
+  (`runtime_env`), so that peers cut at once do not stall its other links.
 * Lease: `make_config` announces a 1000 ms lease by default. A frozen or partitioned
   process is noticed after about 0.95 x the lease *it* announces, so every process of
   a run should use the short lease.
@@ -31,6 +34,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import logging
+import os
 import re
 import threading
 from collections.abc import Mapping, Sequence
@@ -169,6 +173,22 @@ was cut off held the dialling process's routing for about 10 s (issue #13), and 
 env's routing carries every agent's tick (tests/test_two_hosts.py)."""
 RECONNECT_MAX_MS = 1000
 """The longest pause between two attempts to dial a lost ``connect`` endpoint again."""
+RX_THREADS = 32
+"""Worker threads of Zenoh's receiving runtime in every zuav process. Zenoh 1.10 sets
+SO_LINGER to 10 s on its TCP and TLS sockets, so closing a link whose peer is cut off
+(its lease ran out) blocks the thread that closes it, one of these, until the peer
+acknowledges or for 10 s. With Zenoh's default of 2, two peers cut at once (two agents
+on a host that lost its link) stalled every link of the process, its local ones too:
+host A's world stopped for the whole cut (tests/test_two_hosts.py). With 32, up to 30
+peers of a process can be cut at once at no cost to the others; a fleet with more
+processes on one host sets ``ZENOH_RUNTIME`` itself (see `runtime_env`)."""
+
+
+def runtime_env(environ: dict[str, str] | os._Environ[str] = os.environ) -> str:
+    """Set ``ZENOH_RUNTIME`` in `environ` to `RX_THREADS` receiving threads, unless it is
+    already set (Zenoh's own variable, read once, when its first session opens: a
+    process of ours calls this before it opens one); return the value in force."""
+    return environ.setdefault("ZENOH_RUNTIME", f"(rx: (worker_threads: {RX_THREADS}))")
 
 
 def make_config(
@@ -219,7 +239,11 @@ def make_config(
                         ``insert_json5(key, json.dumps(value))`` last.
     base_file:          a Zenoh JSON5 config file to start from (TLS certificates,
                         access control...); the settings above are applied over it.
+
+    It also gives this process's Zenoh runtime `RX_THREADS` receiving threads
+    (`runtime_env`), which must happen before its first session opens.
     """
+    runtime_env()
     if mode not in MODES:
         raise ValueError(f"invalid mode {mode!r}: expected one of {', '.join(MODES)}")
     if type(lease_ms) is not int or lease_ms < 100:
