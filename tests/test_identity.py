@@ -783,19 +783,17 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
 
 
 @pytest.mark.slow
-def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_a_few_deadlines_only(
+def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_one_deadline_only(
         tmp_path: Path, up_runs) -> None:
     # UAV 3's agent runs by hand (no supervisor restarts it). A process on the mesh saw its
     # liveliness token and declares the same key; then the agent is killed. The token
     # looks alive, so the env would wait the deadline for UAV 3 at every tick; it stops
-    # waiting for an agent silent for QUIET_AFTER deadlines in a row, until it acts.
+    # waiting for an agent that missed a deadline (absent), until it acts.
     import signal
     import subprocess
     import sys
 
     from meshrun import SMALL, wait_for
-
-    from zuav.nodes.env import QUIET_AFTER
 
     steps = 40
     out = tmp_path / "up"
@@ -830,8 +828,9 @@ def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_a_few_deadlines_on
     lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     assert [x["episode"] for x in lines] == [0, 1]
     assert sum(x["missed_actions"] for x in lines) > steps  # UAV 3 hovered from the kill on
-    # Held by a few deadlines in all, not one per tick of the ~70 left.
-    assert sum(x["deadline_ticks"] for x in lines) <= QUIET_AFTER + 2, lines
+    # Held by one deadline (one more of slack for a loaded machine), not one per tick of
+    # the ~70 left.
+    assert sum(x["deadline_ticks"] for x in lines) <= 2, lines
 
 
 @pytest.mark.slow

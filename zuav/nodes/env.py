@@ -10,11 +10,12 @@ the end of an episode its `Episode` line, computed by the same `EpisodeMeter` as
 `zuav sim`.
 
 Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists,
-and waited for while it answers: one silent for `QUIET_AFTER` deadlines in a row is
-*quiet*, not waited for (nor its beacon by its neighbours) until it acts again. A token
-can outlive its agent (a process on the mesh that saw the token key can declare it
-again; a hung process keeps its session), and then costs a few deadlines, not one per
-tick.
+and waited for while it answers: one that misses a deadline is *absent*, not waited for
+(nor its beacon by its neighbours: it leaves their `Obs.expect`) until an action of its
+arrives, so the other UAVs' ticks go on at their own pace. A cut-off host costs the rest
+one deadline, not one per tick until its tokens lapse; so does a token that outlives its
+agent (a process on the mesh that saw the token key can declare it again; a hung process
+keeps its session).
 The env never relays neighbour data; it tells each agent only which UAV ids' beacons of
 the tick to wait for (`Obs.expect`), so that lockstep agents wait for exactly those and
 nothing else (see docs/protocol.md). The env does not know the approach: an agent that
@@ -64,9 +65,9 @@ its word: the supervisor stays for that word only `TELL_ENV_S` (10 s)."""
 WRITTEN_ASK_S = 2.0
 """How long one ask for `written` lasts before the env looks whether the supervisor
 is still there."""
-QUIET_AFTER = 3
-"""Deadlines in a row a live agent may miss before the env stops waiting for it, until
-an action of its comes (for this episode, at most this many ticks old)."""
+BACK_WITHIN = 4
+"""An absent agent is waited for again once an action of its comes for this episode and
+one of the last this many ticks (an old action replayed does not bring it back)."""
 
 
 class EnvNode(Node):
@@ -78,8 +79,7 @@ class EnvNode(Node):
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.first_episode = first_episode
         self.live: set[int] = set()
-        self.silent: dict[int, int] = {}  # deadlines missed in a row, per live agent
-        self.quiet: set[int] = set()  # live, but not waited for until they act
+        self.absent: set[int] = set()  # live, but not waited for until they act
         # The tick being waited for, and the actions received for it.
         self.current: tuple[int, int] = (-1, -1)
         self.waiting: set[int] = set()
@@ -129,8 +129,7 @@ class EnvNode(Node):
         else:
             self.live.discard(uav)
             self.waiting.discard(uav)
-            self.silent.pop(uav, None)
-            self.quiet.discard(uav)
+            self.absent.discard(uav)
 
     def on_starting(self, sample: Any) -> None:
         """The supervisor's agents still starting: wait for them a start timeout more."""
@@ -152,22 +151,24 @@ class EnvNode(Node):
         if a.uav >= self.n:
             self.drops.drop(Action.KIND, "unknown_uav", str(sample.key_expr))
         elif (a.episode, a.tick) == self.current and (
-                a.uav in self.waiting or (a.uav in self.quiet and a.uav not in self.actions)):
+                a.uav in self.waiting or (a.uav in self.absent and a.uav not in self.actions)):
             self.actions[a.uav] = a
             self.waiting.discard(a.uav)
-            self.wake(a.uav)
+            self.absent.discard(a.uav)
         else:
             self.late += 1  # an answer to a tick already stepped, or a duplicate
             episode, t = self.current
-            if a.episode == episode and t - QUIET_AFTER - 1 <= a.tick < t:
-                self.wake(a.uav)  # a quiet agent is back (not an old action replayed)
+            if a.episode == episode and t - BACK_WITHIN <= a.tick < t:
+                self.back(a.uav)  # not an old action replayed
 
-    def wake(self, uav: int) -> None:
-        """A quiet agent acted: waited for again."""
-        if uav in self.quiet:
+    def back(self, uav: int) -> None:
+        """An absent agent acted, late: waited for again, from the tick being collected
+        on (its action of that tick is likely on its way)."""
+        if uav in self.absent:
             log.info("UAV %d acts again: waited for again", uav)
-            self.quiet.discard(uav)
-            self.silent.pop(uav, None)
+            self.absent.discard(uav)
+            if uav in self.live and uav not in self.actions and self.current != (-1, -1):
+                self.waiting.add(uav)
 
     # -- the run -----------------------------------------------------------------------
     def main(self) -> int:
@@ -306,17 +307,12 @@ class EnvNode(Node):
         live agent was still silent) rather than the last answer or a death."""
         self.current = (episode, t)
         self.actions = {}
-        self.waiting = self.live - self.quiet
+        self.waiting = self.live - self.absent
         answered = self.pump(lambda: not self.waiting, timeout=self.deadline_s)
         self.current = (-1, -1)
-        for j in self.actions:
-            self.silent.pop(j, None)
-        for j in self.waiting:  # live, and silent to the deadline
-            self.silent[j] = self.silent.get(j, 0) + 1
-            if self.silent[j] >= QUIET_AFTER:
-                log.warning("UAV %d missed %d deadlines in a row: not waited for until it "
-                            "acts again", j, QUIET_AFTER)
-                self.quiet.add(j)
+        for j in sorted(self.waiting):  # live, and silent to the deadline: absent
+            log.warning("UAV %d missed the deadline: not waited for until it acts again", j)
+            self.absent.add(j)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
@@ -324,7 +320,7 @@ class EnvNode(Node):
         return moves, missed, not answered and not self.stop_requested.is_set()
 
     def expected_beacons(self, tick: Tick, awaited: list[int]) -> list[list[int]]:
-        """For every UAV, the UAVs of `awaited` (live, not quiet) whose beacons of this
+        """For every UAV, the UAVs of `awaited` (live, not absent) whose beacons of this
         tick can change its neighbour table: those within range now, and those that were
         in range at the previous tick (within range + 2 steps now, as both may have moved
         a step)."""
@@ -337,7 +333,7 @@ class EnvNode(Node):
         return [np.flatnonzero(row).tolist() for row in near]
 
     def publish_obs(self, tick: Tick, last: bool) -> None:
-        awaited = sorted(self.live - self.quiet)
+        awaited = sorted(self.live - self.absent)
         expect = self.expected_beacons(tick, awaited)
         deadline_ms = self.settings.mesh.deadline_ms
         live = awaited if self.names_live else []

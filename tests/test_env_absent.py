@@ -1,0 +1,115 @@
+"""The env's waiting, in one process and without Zenoh: a UAV that misses a deadline is
+absent, waited for by nobody (the env, and through `Obs.expect` its neighbours) until an
+action of its arrives; the others' ticks go on without it.
+
+The env's handlers run as in a run (`pump` over its inbox); only the decoding of a
+sample is bypassed: the inbox holds `Action` messages themselves.
+"""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from zuav.config import Settings
+from zuav.mesh.messages import Action
+from zuav.nodes.env import BACK_WITHIN, EnvNode
+
+DEADLINE_S = 0.2
+QUICK_S = DEADLINE_S / 2
+"""A tick every agent answered ends at once; on a loaded machine still well under the
+deadline."""
+
+
+def env_of(n: int) -> EnvNode:
+    env = EnvNode("r1", conf=None, settings=Settings())  # type: ignore[arg-type]  # no session
+    env.n, env.deadline_s, env.expect_range = n, DEADLINE_S, 100.0
+    env.live = set(range(n))
+
+    def decode(sample: Any, kind: type, **_: Any) -> Any:
+        return sample  # the inbox holds the messages themselves
+
+    env.decode = decode  # type: ignore[method-assign]
+    return env
+
+
+def act(env: EnvNode, uav: int, tick: int, episode: int = 0) -> None:
+    env.inbox.put((env.on_action, Action("r1", episode, tick, uav, 1.0, 0.0, 0)))
+
+
+def collect(env: EnvNode, tick: int) -> tuple[list[int], bool, float]:
+    """Collect tick `tick` of episode 0: the UAVs that missed it, whether the deadline
+    closed it, and how long it took."""
+    t0 = time.monotonic()
+    _, missed, timed_out = env.collect_actions(0, tick)
+    return missed, timed_out, time.monotonic() - t0
+
+
+def awaited(env: EnvNode) -> list[int]:
+    """Whom the next Obs tell the neighbours to wait for (`Obs.expect`, `Obs.live`)."""
+    return sorted(env.live - env.absent)
+
+
+def test_a_uav_that_misses_a_deadline_is_absent_until_its_action_arrives() -> None:
+    env = env_of(3)
+    act(env, 0, 0)
+    act(env, 1, 0)
+    missed, timed_out, took = collect(env, 0)
+    assert missed == [2] and timed_out and took >= DEADLINE_S * 0.9
+    # Absent after one deadline: neither the env nor its neighbours wait for it.
+    assert awaited(env) == [0, 1]
+    for t in (1, 2):
+        act(env, 0, t)
+        act(env, 1, t)
+        missed, timed_out, took = collect(env, t)
+        assert missed == [2] and not timed_out and took < QUICK_S
+    # An action of an absent UAV for the tick being collected is taken, and brings it back.
+    act(env, 0, 3)
+    act(env, 2, 3)
+    act(env, 1, 3)
+    missed, timed_out, _ = collect(env, 3)
+    assert missed == [] and not timed_out and awaited(env) == [0, 1, 2]
+
+
+def test_a_late_action_brings_an_absent_uav_back_for_the_tick_being_collected() -> None:
+    env = env_of(3)
+    act(env, 0, 0)
+    act(env, 1, 0)
+    collect(env, 0)
+    assert awaited(env) == [0, 1]
+    # Its action of tick 0 comes during tick 1: waited for again from tick 1 on, so the
+    # tick waits for its action of tick 1 too, which comes.
+    act(env, 2, 0)
+    act(env, 0, 1)
+    act(env, 1, 1)
+    act(env, 2, 1)
+    missed, timed_out, _ = collect(env, 1)
+    assert missed == [] and not timed_out and awaited(env) == [0, 1, 2]
+    assert env.late == 1
+
+
+def test_an_old_action_replayed_does_not_bring_an_absent_uav_back() -> None:
+    env = env_of(2)
+    act(env, 0, 0)
+    collect(env, 0)
+    for t in range(1, BACK_WITHIN + 2):
+        act(env, 0, t)
+        collect(env, t)
+    act(env, 1, 0)  # more than BACK_WITHIN ticks old
+    act(env, 0, BACK_WITHIN + 2)
+    missed, timed_out, took = collect(env, BACK_WITHIN + 2)
+    assert missed == [1] and not timed_out and took < QUICK_S
+    assert awaited(env) == [0]
+
+
+def test_absent_uavs_leave_their_neighbours_expect_lists() -> None:
+    env = env_of(3)
+    act(env, 0, 0)
+    act(env, 1, 0)
+    collect(env, 0)
+    tick = SimpleNamespace(uav_xy=np.zeros((3, 2)))  # all three within range
+    # UAV 2 waits for its neighbours' beacons; nobody waits for its own.
+    assert env.expected_beacons(tick, awaited(env)) == [[1], [0], [0, 1]]  # type: ignore[arg-type]
