@@ -5,8 +5,9 @@ remaining `zuav agent`s, with the commands deploy/README.md gives.
 
 - plain TCP, B's agent started late: the run completes and equals `zuav sim`;
 - mutual TLS with name checking on, certificates from deploy/make-certs.sh: the same;
-- a 5 s cut of B's link: A's agents miss no tick, B's agent rejoins; then a permanent
-  cut: B's agent leaves with a one-line message within a bounded time.
+- a 5 s cut of B's link (two agents there): A's world keeps at least 80 % of its uncut
+  pace and A's agents miss no tick, B's agents rejoin; then a permanent cut: B's agents
+  leave with a one-line message within a bounded time.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import time
 from pathlib import Path
 
 import pytest
-from meshrun import episode_lines, records, sim, wait_for
+from mcap.reader import make_reader
+from meshrun import episode_lines, sim, wait_for
 from netns import A_ADDR, B_ADDR, skip_reason, two_hosts
 
 from zuav.nodes.launcher import CONFIG_PLACEHOLDER, HOST_PLACEHOLDER
@@ -155,16 +157,35 @@ def test_two_hosts_mutual_tls_with_names_checked_equal_sim(tmp_path: Path,
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == reference
 
 
-CUT = ["--uavs", "3", "--episodes", "100000", "--steps", "20", "--greedy", "--scenario",
+CUT = ["--uavs", "4", "--episodes", "100000", "--steps", "20", "--greedy", "--scenario",
        "clusters", "--set", "world.width=1500.0", "--set", "world.height=1500.0",
        "--set", "scenario.users=100", "--set", "agent.hidden=[8]",
-       "--set", "mesh.deadline_ms=4000"]
+       "--set", "mesh.deadline_ms=400", "--set", "mesh.beacon_wait_ms=150"]
 """A run that outlasts both cuts however fast its ticks go: it is stopped (Ctrl-C) once
-they are over. In the ticks before B's token lapses, A's agents wait up to
-`beacon_wait_ms` (1 s) for B's beacon, and a subscription they declare meanwhile (a new
-cell) waits up to a lease for room on B's cut link: 2 s in all, the default deadline,
-which a loaded machine (the suite on both cores) went over. The deadline here leaves
-room for both."""
+they are over. Two of its agents run on B, so that a cut closes two links of every
+process on A at once. The deadline is what the cut costs A: the tick under way when B's
+link goes waits for B's actions until the deadline (then B's UAVs are absent, not waited
+for) or until their tokens lapse, about a lease (1 s) after the cut: with the default 2 s
+deadline that is 20 % of a 5 s cut, the whole margin, whatever the code. 400 ms costs 8 %,
+which leaves the rest to the load of a shared machine, whose pace varies that much from
+one 5 s to the next. In that tick A's agents wait up to `beacon_wait_ms` for B's beacons
+and then act: 150 ms leaves them 250 ms before the deadline (a tick takes tens of ms on a
+loaded machine)."""
+CUT_S = 5.0
+"""How long B's link is cut, and how long A's uncut pace is measured before it."""
+B_UAVS = (2, 3)
+
+
+def world_log_times(path: Path) -> list[tuple[int, dict]]:
+    """(log time ns, world state) of every /world message of a recording, in order: the
+    supervisor (on A) logs each when it receives it, on this machine's clock."""
+    with open(path, "rb") as f:
+        return [(m.log_time, json.loads(m.data))
+                for _, _, m in make_reader(f).iter_messages(topics=["/world"])]
+
+
+def ticks_per_s(times: list[int], start_ns: int, end_ns: int) -> float:
+    return sum(start_ns <= t < end_ns for t in times) / ((end_ns - start_ns) / 1e9)
 
 
 def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Path) -> None:
@@ -172,39 +193,53 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
     with two_hosts() as hosts:
         up = start_up(hosts, out, "0-1", run_args=CUT)
         words = printed_command(up, out)
-        b = start_agent(hosts, words, 2, out)
+        bs = {u: start_agent(hosts, words, u, out) for u in B_UAVS}
         wait_for(lambda: episode_lines(out), RUN_S, "the first episode")
+        # A's pace uncut is measured over the CUT_S before the cut, its pace cut over the
+        # cut (the ticks the supervisor, on A, received in each).
+        uncut_from = time.time_ns()
+        time.sleep(CUT_S)
         cut_after = len(episode_lines(out))
+        cut_from = time.time_ns()
         hosts.cut("b")
-        time.sleep(5.0)  # the cut: 5 s of nothing either way
+        time.sleep(CUT_S)  # the cut: nothing either way
+        cut_to = time.time_ns()
         hosts.heal("b")
-        # B's agent is back once an episode after the cut has no missed action at all.
+        # B's agents are back once an episode after the cut has no missed action at all.
         rejoined = wait_for(lambda: [e for e in episode_lines(out)[cut_after + 1:]
                                      if e["missed_actions"] == 0], RUN_S,
-                            "an episode after the cut with B's agent in every tick")
-        assert b.poll() is None
-        # For good now: B's agent leaves on its own, with one line that says why.
+                            "an episode after the cut with B's agents in every tick")
+        assert all(b.poll() is None for b in bs.values())
+        # For good now: B's agents leave on their own, with one line that says why.
         hosts.cut("b")
         cut_at = time.monotonic()
-        try:
-            b.wait(timeout=LEAVE_S)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(f"B's agent did not leave within {LEAVE_S:.0f} s") from None
+        for b in bs.values():
+            try:
+                b.wait(timeout=max(1.0, LEAVE_S - (time.monotonic() - cut_at)))
+            except subprocess.TimeoutExpired:
+                raise AssertionError(f"B's agents did not leave within {LEAVE_S:.0f} s") \
+                    from None
         left_after = time.monotonic() - cut_at
-        err = agent_err(out, 2).read_text()
-        assert b.returncode == 1, err[-2000:]
-        leaving = [x for x in err.splitlines() if "leaving" in x]
-        assert len(leaving) == 1 and "unreachable" in leaving[0], err[-2000:]
-        # A's run goes on without it: one more whole episode, then stop it.
+        for u, b in bs.items():
+            err = agent_err(out, u).read_text()
+            assert b.returncode == 1, err[-2000:]
+            leaving = [x for x in err.splitlines() if "leaving" in x]
+            assert len(leaving) == 1 and "unreachable" in leaving[0], err[-2000:]
+        # A's run goes on without them: one more whole episode, then stop it.
         seen = len(episode_lines(out))
         wait_for(lambda: len(episode_lines(out)) > seen, RUN_S, "an episode after B left")
         up.send_signal(signal.SIGINT)  # Ctrl-C: the run stops, the recording is closed
         up.wait(timeout=60)
-    worlds = records(out / "recording.mcap", "/world")
-    missed = [(w["episode"], w["tick"], w["missed"]) for w in worlds if w["missed"]]
+    recorded = world_log_times(out / "recording.mcap")
+    times = [t for t, _ in recorded]
+    uncut = ticks_per_s(times, uncut_from, cut_from)
+    cut = ticks_per_s(times, cut_from, cut_to)
+    # A's world went on at its own pace during the cut: B's UAVs cost it one deadline.
+    assert uncut > 0 and cut >= 0.8 * uncut, (uncut, cut)
+    missed = [(w["episode"], w["tick"], w["missed"]) for _, w in recorded if w["missed"]]
     # A's agents never missed a tick, whatever happened to B's link.
     assert not [m for m in missed if {0, 1} & set(m[2])], missed[:20]
-    # B's agent missed ticks during the first cut and none in the episode it rejoined by.
-    assert any(e <= rejoined[0]["episode"] for e, _, _ in missed)
+    # B's UAVs missed ticks during the first cut, and none in the episode they rejoined by.
+    assert any(w["missed"] for t, w in recorded if cut_from <= t < cut_to)
     assert not [m for m in missed if m[0] == rejoined[0]["episode"]]
     assert left_after < LEAVE_S
