@@ -135,6 +135,18 @@ def test_resumed_bar_ends_at_100_percent() -> None:
     assert "100%" in f.getvalue().split("\r")[-1]
 
 
+def test_the_first_estimate_says_what_it_was_measured_on() -> None:
+    # Learning begins at the 8th tick (agent.batch_size), in episode 2 of 5 ticks: the
+    # estimate is made from the ticks since, on this machine, and says so.
+    s = make_settings(run__episodes=6, run__steps=5, agent__batch_size=8)
+    f = io.StringIO()
+    with Bar(s, file=f) as bar:
+        feed(bar, range(6), 5, every=1)
+    [msg] = [x for x in f.getvalue().splitlines() if x.startswith("about ")]
+    assert msg.endswith("more from now (measured on this machine, as loaded as it is now, "
+                        "over episodes 2-3, from where learning began)"), msg
+
+
 def test_no_bar_is_drawn_before_the_first_tick() -> None:
     f = Tty()
     with Bar(make_settings(), file=f):

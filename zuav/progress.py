@@ -187,7 +187,8 @@ class Bar:
         # a tick then takes many times longer: the estimate is made from ticks after it.
         learns = settings.run.learn and settings.run.approach not in ("hover", "random")
         self.learn_from = settings.agent.batch_size if learns and not first_episode else 0
-        self.mark: tuple[float, int] | None = None  # (time, ticks) where learning began
+        self.mark: tuple[float, int, int] | None = None
+        """(time, ticks, episode) where learning began: the estimate is measured from there."""
         self.estimated = False
         self.lines: dict[int, dict[str, Any]] = {}  # episode lines waiting for learning
         self.learnt: dict[int, dict[str, Any]] = {}
@@ -229,7 +230,7 @@ class Bar:
             if self._bar:
                 self._bar.__enter__()
         if self.mark is None and p.ticks_done >= self.learn_from:
-            self.mark = (time.monotonic(), p.ticks_done)
+            self.mark = (time.monotonic(), p.ticks_done, p.episode)
         ended = p.last is not None and p.last.get("episode") == p.episode
         if ended:
             assert p.last is not None
@@ -317,9 +318,15 @@ class Bar:
         if left <= 0:
             return
         n = self.episodes - self.first_episode
+        assert self.mark is not None
+        since = self.mark[2]
+        measured = (f"episode {p.episode + 1}" if since == p.episode
+                    else f"episodes {since + 1}-{p.episode + 1}")
         msg = (f"about {duration(rate * self.steps)} per episode: {plural(n, 'episode')} take "
                f"about {duration(rate * self.total)}, {duration(rate * left * self.steps)} "
-               "more from now")
+               f"more from now (measured on this machine, as loaded as it is now, over "
+               f"{measured}" + (", from where learning began" if self.learn_from else "")
+               + ")")
         if self.drawing():
             click.echo("\r\x1b[2K" + msg, file=self.file)
             assert self._bar is not None
