@@ -8,12 +8,16 @@
 2. A checkpoint at paper settings (replay buffer of 10,000 transitions, 27-128-64-5
    networks): its size, and the time to snapshot (encode), to load (decode) and to write
    it atomically.
+   Also what a checkpoint after every episode costs a 10-UAV run per episode: ten
+   snapshots, checks and writes, and ten checkpoint-sized replies over Zenoh on loopback
+   (CPU time and wall time).
 3. SIGKILL the supervisor in the same run: time from the signal to the new supervisor's
    process (the launcher noticed), to its first recorded world state, and to the end of
    its adoption; the ticks missing from the recording and the UAVs' missed actions.
 
     python scripts/bench_faults.py              # all three
     python scripts/bench_faults.py supervisor   # only 3.
+    python scripts/bench_faults.py checkpoint   # only 2.
 """
 
 from __future__ import annotations
@@ -108,9 +112,10 @@ def checkpoint_cost() -> dict:
     for _ in range(s.agent.buffer_size):
         a.learner.remember(rng.random(27, dtype=np.float32), int(rng.integers(5)), 0.1,
                            rng.random(27, dtype=np.float32), False)
-    enc, dec, wr = [], [], []
+    enc, dec, wr, cpu = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(10):
+            c0 = time.process_time()
             t0 = time.perf_counter()
             data = checkpoint.encode(a.get_state(), run="r", uav=0, episode=0,
                                      approach="dacemad")
@@ -119,11 +124,57 @@ def checkpoint_cost() -> dict:
             t2 = time.perf_counter()
             checkpoint.write_atomic(Path(tmp) / "ep-0.pt", data)
             t3 = time.perf_counter()
+            cpu.append(time.process_time() - c0)
             enc.append(t1 - t0)
             dec.append(t2 - t1)
             wr.append(t3 - t2)
     return {"bytes": len(data), "encode_ms": statistics.median(enc) * 1e3,
-            "decode_ms": statistics.median(dec) * 1e3, "write_ms": statistics.median(wr) * 1e3}
+            "decode_ms": statistics.median(dec) * 1e3, "write_ms": statistics.median(wr) * 1e3,
+            "cpu_ms": statistics.median(cpu) * 1e3, "transfer_ms": transfer_ms(data)}
+
+
+def transfer_ms(data: bytes, reps: int = 10) -> float:
+    """Median wall time of one query answered with `data` between two Zenoh peers on
+    loopback (multicast off): a checkpoint collection's trip over the mesh."""
+    import zenoh
+
+    from zuav.mesh.session import make_config
+
+    port = free_port()
+    a = zenoh.open(make_config("peer", listen=[f"tcp/127.0.0.1:{port}"],
+                               scouting_delay_ms=0))
+    b = zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"],
+                               connect=[f"tcp/127.0.0.1:{port}"], scouting_delay_ms=0))
+    try:
+        q = a.declare_queryable("bench/state", lambda query: query.reply(query.key_expr, data))
+        time.sleep(1.0)  # the declaration reaches the other peer
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            got = [r.ok.payload.to_bytes() for r in b.get("bench/state", timeout=10.0) if r.ok]
+            times.append(time.perf_counter() - t0)
+            if not got or len(got[0]) != len(data):
+                raise SystemExit("the checkpoint-sized reply did not come whole")
+        q.undeclare()
+    finally:
+        b.close()
+        a.close()
+    return statistics.median(times) * 1e3
+
+
+def print_checkpoint() -> None:
+    c = checkpoint_cost()
+    print("| checkpoint of one agent (paper settings) | value |\n|---|---|")
+    print(f"| size | {c['bytes'] / 2**20:.2f} MiB |")
+    print(f"| snapshot (encode) | {c['encode_ms']:.1f} ms |")
+    print(f"| load (decode) | {c['decode_ms']:.1f} ms |")
+    print(f"| atomic write (fsync) | {c['write_ms']:.1f} ms |")
+    print(f"| CPU of encode, check and write | {c['cpu_ms']:.1f} ms |")
+    print(f"| one reply of that size over Zenoh (loopback) | {c['transfer_ms']:.1f} ms |")
+    per_episode = 10 * (c["encode_ms"] + c["decode_ms"] + c["write_ms"] + c["transfer_ms"])
+    print(f"\na checkpoint of 10 UAVs after every episode: about {per_episode:.0f} ms of wall "
+          f"time per episode ({10 * c['cpu_ms']:.0f} ms of CPU without the transfer), "
+          f"{10 * c['bytes'] / 2**20:.0f} MiB written")
 
 
 def supervisor_fault(tmp: Path) -> dict:
@@ -159,6 +210,8 @@ def main() -> None:
     print(f"# faults and checkpoints ({os.cpu_count()} cores)\n")
     if sys.argv[1:] == ["supervisor"]:
         return print_supervisor()
+    if sys.argv[1:] == ["checkpoint"]:
+        return print_checkpoint()
     with tempfile.TemporaryDirectory() as tmp:
         rows = [one_fault(sig, Path(tmp)) for sig in (signal.SIGKILL, signal.SIGSTOP)]
     print("| fault | detected after | restarted after | rejoined after | ticks its UAV hovered |")
@@ -166,12 +219,8 @@ def main() -> None:
     for r in rows:
         print(f"| {r['signal']} | {r['detect_ms']:.0f} ms | {r['restart_ms']:.0f} ms "
               f"| {r['rejoin_ms']:.0f} ms | {r['ticks_lost']} |")
-    c = checkpoint_cost()
-    print("\n| checkpoint of one agent (paper settings) | value |\n|---|---|")
-    print(f"| size | {c['bytes'] / 2**20:.2f} MiB |")
-    print(f"| snapshot (encode) | {c['encode_ms']:.1f} ms |")
-    print(f"| load (decode) | {c['decode_ms']:.1f} ms |")
-    print(f"| atomic write (fsync) | {c['write_ms']:.1f} ms |")
+    print()
+    print_checkpoint()
     print()
     print_supervisor()
 

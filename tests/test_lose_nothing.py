@@ -30,12 +30,6 @@ def lines_of(out: Path) -> list[dict]:
     return [json.loads(x) for x in f.read_text().splitlines()] if f.exists() else []
 
 
-def snapshot(out: Path) -> dict[str, bytes]:
-    """Every file of a run directory, by relative path, with its bytes."""
-    return {str(f.relative_to(out)): f.read_bytes() for f in sorted(out.rglob("*"))
-            if f.is_file()}
-
-
 def kill_all(run) -> None:
     os.killpg(run.pgid, signal.SIGKILL)
     wait_for(lambda: run.members() == [] and run.proc.poll() is not None, 15,
@@ -47,26 +41,28 @@ def resume_cli(out: Path) -> subprocess.CompletedProcess[str]:
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
 
 
-def test_resume_with_no_common_checkpoint_refuses_and_leaves_the_run_as_it_was(
+def test_a_run_killed_after_its_first_episode_resumes_losing_no_episode(
         tmp_path: Path, up_runs) -> None:
-    # Killed after finished episodes but before the first checkpoint (every 10 episodes):
-    # resuming would start afresh and empty episodes.jsonl. It must refuse instead.
+    # Killed after its first episode, with checkpoints only every 10 episodes: there is
+    # a checkpoint of the first (before, there was none, and --resume refused, "no
+    # episode has a checkpoint of every UAV"). --resume keeps it and ends as `zuav sim`.
     out = tmp_path / "up"
-    run = up_runs(out, *SMALL, "--episodes", "5", "--steps", "150",
-                  "--set", "mesh.checkpoint_every=10")
-    wait_for(lambda: len(lines_of(out)) >= 1, 180, "a finished episode")
+    args = [*SMALL, "--episodes", "3", "--steps", "150", "--set", "mesh.checkpoint_every=10"]
+    run = up_runs(out, *args)
+    ckpt = out / "checkpoints"
+    wait_for(lambda: all((ckpt / f"uav-{j}" / "ep-0.pt").exists() for j in range(4)), 240,
+             "the checkpoints of the first episode")
     kill_all(run)
-    assert not list((out / "checkpoints").rglob("*.pt"))
-    before = snapshot(out)
+    kept = lines_of(out)[:1]
     # run.json still says `running` (nothing could write otherwise); inspect tells.
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert r.exit_code == 0 and "running (but no process of it is left" in r.output, r.output
-    r = resume_cli(out)
-    assert r.returncode == 2, r.stderr
-    err = r.stderr.strip().splitlines()
-    assert len(err) == 1 and "no episode has a checkpoint of every UAV" in err[0], r.stderr
-    assert "Traceback" not in r.stderr
-    assert snapshot(out) == before
+    second = up_runs(out, "--resume", str(out))
+    rc, _, err = second.wait(timeout=300)
+    assert rc == 0, err[-3000:]
+    assert lines_of(out)[:1] == kept
+    assert (out / "episodes.jsonl").read_bytes() == \
+        (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
 
 
 def test_checkpoints_back_to_the_last_common_episode_are_kept_for_resume(

@@ -164,6 +164,15 @@ def test_resume_plans_from_the_last_common_checkpoint_and_writes_only_on_apply(
     assert [x["episode"] for x in read_episodes(path)] == [0]
 
 
+def test_a_checkpoint_follows_the_first_episode_and_by_default_every_one() -> None:
+    # A run stopped after any finished episode has a checkpoint of it to go on from.
+    s = Settings()
+    assert all(s.is_checkpoint_episode(e) for e in range(s.run.episodes))
+    s.mesh.checkpoint_every = 10
+    assert [e for e in range(25) if s.is_checkpoint_episode(e)] == [0, 9, 19]
+    assert s.is_checkpoint_episode(s.run.episodes - 1)
+
+
 def test_resume_with_bad_input_writes_nothing(tmp_path: Path) -> None:
     path = killed_run(tmp_path)
     before = (path / "episodes.jsonl").read_bytes()

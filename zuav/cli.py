@@ -581,9 +581,11 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                        "(counted from 1)", err=True)
     if live_sock is not None:
         click.echo(live_line(live_host, live_port), err=True)
+    every = settings.mesh.checkpoint_every
     phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
-          f"continues it from its last checkpoint (every {settings.mesh.checkpoint_every} "
-          "episodes)", quiet)
+          "continues it from its last checkpoint (after "
+          + ("every episode)" if every == 1 else f"the first, every {every}th and the last "
+             "episode)"), quiet)
     if first_episode == 0:
         note = learning_note(settings)
         phase(note or "", quiet or not note)

@@ -308,8 +308,10 @@ class MeshSettings:
                                 "as long as it does, one stopped or idle this long fails "
                                 "the run")
     lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this")
-    checkpoint_every: int = _f(10, "the supervisor collects every agent's state every this many "
-                               "episodes (and after the last one)")
+    checkpoint_every: int = _f(1, "the supervisor collects every agent's state every this many "
+                               "episodes, and after the first and the last (1: after every "
+                               "episode, so --resume reruns no finished episode; N > 1: "
+                               "--resume reruns the episodes since the last one)")
     keep_checkpoints: int = _f(2, "checkpoints kept per UAV (the newest), plus the newest "
                                "episode every UAV has one of (where --resume continues); "
                                "older ones are deleted")
@@ -385,9 +387,10 @@ class Settings:
 
     def is_checkpoint_episode(self, episode: int) -> bool:
         """Whether agents snapshot their state after `episode` (and the supervisor
-        collects it): every mesh.checkpoint_every episodes, and the last one."""
+        collects it): every mesh.checkpoint_every episodes, the first and the last one
+        (so a run stopped after its first episode has a checkpoint to resume from)."""
         return ((episode + 1) % self.mesh.checkpoint_every == 0
-                or episode == self.run.episodes - 1)
+                or episode in (0, self.run.episodes - 1))
 
     def resolved(self) -> Settings:
         """A copy with every derived value written out (take-off positions)."""
