@@ -57,12 +57,35 @@ def test_a_run_killed_after_its_first_episode_resumes_losing_no_episode(
     # run.json still says `running` (nothing could write otherwise); inspect tells.
     r = CliRunner().invoke(cli, ["inspect", str(out)])
     assert r.exit_code == 0 and "running (but no process of it is left" in r.output, r.output
+    assert f"to continue it: zuav up --resume {out} (keeps episode" in r.output, r.output
     second = up_runs(out, "--resume", str(out))
     rc, _, err = second.wait(timeout=300)
     assert rc == 0, err[-3000:]
     assert lines_of(out)[:1] == kept
     assert (out / "episodes.jsonl").read_bytes() == \
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+    assert not (out / ".resume-backup").exists()
+
+
+def test_resume_of_a_live_run_is_refused_and_touches_nothing(tmp_path: Path, up_runs) -> None:
+    # A second launcher resuming a run that still goes: refused in one line, exit code
+    # 2, before anything is written (before, it cut the run's files and the original
+    # ended `complete` with 2 of its 6 episodes). The live run ends as `zuav sim`.
+    out = tmp_path / "up"
+    args = [*SMALL, "--episodes", "4", "--steps", "100"]
+    run = up_runs(out, *args)
+    wait_for(lambda: len(lines_of(out)) >= 1, 240, "a finished episode")
+    r = resume_cli(out)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "the run is still going" in err[0], r.stderr
+    assert "nothing was touched" in err[0] and "Traceback" not in r.stderr
+    rc, _, err = run.wait(timeout=300)
+    assert rc == 0, err[-3000:]
+    assert (out / "episodes.jsonl").read_bytes() == \
+        (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+    assert not (out / ".resume-backup").exists()
+    assert not list(out.glob("recording-*.mcap"))  # no second part was started
 
 
 def test_checkpoints_back_to_the_last_common_episode_are_kept_for_resume(

@@ -5,6 +5,8 @@ manager, and the recording's segments (also of a killed writer)."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -13,7 +15,9 @@ from click.testing import CliRunner
 
 from zuav.cli import cli
 from zuav.config import Settings
+from zuav.errors import InputError
 from zuav.files import remove_torn_temps, temp_name, write_atomic
+from zuav.inspect import format_summary, summarize
 from zuav.mesh.messages import Episode
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
@@ -142,11 +146,15 @@ def test_a_killed_writers_segment_reads_up_to_its_last_flush(tmp_path: Path) -> 
 
 
 def killed_run(tmp_path: Path) -> Path:
-    """A run directory of 2 UAVs killed after episode 1, with checkpoints of episode 0."""
+    """A run directory of 2 UAVs and 3 episodes killed after episode 1 (0-based), with
+    checkpoints of episode 0."""
     path = tmp_path / "run"
-    run = RunDir.create(path, small_settings(), "r1")
+    s = small_settings()
+    s.run.episodes = 3
+    run = RunDir.create(path, s, "r1")
     for e in (0, 1):
-        run.write_episode({"episode": e, "cdr": 1.0})
+        run.write_episode({"episode": e, "cdr": 1.0, "ee_bits_per_joule": 2.0,
+                           "energy_j": 3.0})
     run.close("interrupted")
     for j in (0, 1):
         write_atomic(checkpoint_file(path, j, 0), b"")
@@ -164,6 +172,11 @@ def test_resume_plans_from_the_last_common_checkpoint_and_writes_only_on_apply(
     assert [x["episode"] for x in read_episodes(path)] == [0]
 
 
+def snapshot(path: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(path)): f.read_bytes() for f in sorted(path.rglob("*"))
+            if f.is_file()}
+
+
 def test_a_checkpoint_follows_the_first_episode_and_by_default_every_one() -> None:
     # A run stopped after any finished episode has a checkpoint of it to go on from.
     s = Settings()
@@ -171,6 +184,145 @@ def test_a_checkpoint_follows_the_first_episode_and_by_default_every_one() -> No
     s.mesh.checkpoint_every = 10
     assert [e for e in range(25) if s.is_checkpoint_episode(e)] == [0, 9, 19]
     assert s.is_checkpoint_episode(s.run.episodes - 1)
+
+
+def test_resume_without_a_common_checkpoint_reruns_and_a_failed_one_is_undone(
+        tmp_path: Path) -> None:
+    # Finished episodes but no checkpoint of every UAV: the resumed run starts again
+    # from episode 1 (the same episodes, as an uninterrupted run runs them), and if it
+    # ends with no more finished episodes than it found, the directory is put back.
+    path = killed_run(tmp_path)
+    for f in (path / "checkpoints").rglob("ep-0.pt"):
+        f.unlink()
+    write_atomic(checkpoint_file(path, 0, 1), b"1")  # UAV 1 has none
+    before = snapshot(path)
+    plan = Resume.plan(path)
+    assert (plan.first_episode, plan.found, plan.rerun) == (0, 2, 2)
+    plan.apply()
+    assert read_episodes(path) == []
+    # The resumed run writes a segment and a checkpoint, then fails.
+    (path / "recording-1.mcap").write_bytes(b"segment")
+    write_atomic(checkpoint_file(path, 1, 0), b"new")
+    (path / "checkpoints" / "uav-0" / "ep-1.pt").unlink()  # pruned
+    with RunDir.open(path) as run:
+        run.write_episode({"episode": 0, "cdr": 1.0})
+        run.close("failed", "the env process is gone")
+    assert plan.finish() is True
+    assert snapshot(path) == before
+
+
+def test_a_failed_resume_leaves_the_run_directory_as_it_found_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # `zuav up --resume` whose run fails before it has more finished episodes than it
+    # found (before, the episodes it had cut were gone): every file back, the new ones
+    # (credentials, a recording segment) removed; one line says so; the run's exit code.
+    path = killed_run(tmp_path)
+    before = snapshot(path)
+
+    def failing_up(run_dir: Path, **kw: object) -> int:
+        with RunDir.open(run_dir) as run:
+            run.close("failed", "the env process is gone")
+        (Path(run_dir) / "recording-1.mcap").write_bytes(b"part")
+        return 1
+
+    monkeypatch.setattr("zuav.nodes.launcher.up", failing_up)
+    r = CliRunner().invoke(cli, ["up", "--resume", str(path), "--quiet"])
+    assert r.exit_code == 1, r.output
+    assert "the resume ended before it had more than the 2 finished episodes it found: " \
+           "the run directory is back as it found it" in r.output, r.output
+    assert snapshot(path) == before
+
+
+def test_a_resume_killed_with_its_launcher_is_undone_by_the_next_one(tmp_path: Path) -> None:
+    path = killed_run(tmp_path)
+    before = snapshot(path)
+    first = Resume.plan(path)
+    first.apply()  # and its launcher is killed: no finish
+    assert [x["episode"] for x in read_episodes(path)] == [0]
+    second = Resume.plan(path)
+    assert (second.found, second.first_episode, second.restore_first) == (2, 1, True)
+    assert snapshot(path) != before
+    second.apply()
+    assert [x["episode"] for x in read_episodes(path)] == [0]
+    with RunDir.open(path) as run:  # this one finishes more than it found
+        for e in (1, 2):
+            run.write_episode({"episode": e, "cdr": 1.0})
+    assert second.finish() is False and not (path / ".resume-backup").exists()
+    assert [x["episode"] for x in read_episodes(path)] == [0, 1, 2]
+
+
+def fake_zuav(tmp_path: Path, *args: str, cwd: Path) -> subprocess.Popen:
+    """A process that looks like a zuav node in /proc (`.../zuav ARGS`) and sleeps."""
+    exe = tmp_path / "bin" / "zuav"
+    exe.parent.mkdir(exist_ok=True)
+    if not exe.exists():
+        exe.symlink_to(sys.executable)
+    return subprocess.Popen([str(exe), "-c", "import time; time.sleep(120)", *args],
+                            cwd=cwd, stdin=subprocess.DEVNULL)
+
+
+@pytest.mark.parametrize("node", ["supervisor", "agent"])
+def test_resume_of_a_run_with_a_live_process_is_refused_and_inspect_tells(
+        tmp_path: Path, node: str) -> None:
+    path = killed_run(tmp_path)
+    (path / "keys").mkdir()
+    meta = json.loads((path / "run.json").read_text())
+    meta["status"] = "running"
+    write_atomic(path / "run.json", json.dumps(meta))
+    before = snapshot(path)
+    # The supervisor names the directory relative to its own working directory; an
+    # agent names the run id.
+    args = ["supervisor", "--run-dir", "run"] if node == "supervisor" else \
+        ["agent", "--run", "r1", "--uav", "0"]
+    proc = fake_zuav(tmp_path, *args, cwd=tmp_path)
+    try:
+        wait_until_cmdline(proc.pid)
+        with pytest.raises(InputError, match=f"still going .*pids {proc.pid}"):
+            Resume.plan(path)
+        assert snapshot(path) == before
+        text = format_summary(summarize(path))
+        assert f"run r1: running (1 process of it running on this machine: pids {proc.pid})" \
+            in text, text
+        assert "to continue it" not in text
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    text = format_summary(summarize(path))
+    assert "running (but no process of it is left on this machine: it died)" in text
+    assert f"to continue it: zuav up --resume {path} (keeps episode 1, runs 1 finished " \
+           "episode again, then episode 3)" in text, text
+
+
+def wait_until_cmdline(pid: int) -> None:
+    """Until the process's /proc cmdline is its own (after exec), boundedly."""
+    import time
+
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        try:
+            if b"sleep(120)" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return
+        except OSError:
+            pass
+        time.sleep(0.02)
+    raise AssertionError("the fake node never started")
+
+
+def test_inspect_counts_episodes_from_1_everywhere(tmp_path: Path) -> None:
+    # The progress lines say "episode 1/N" for the first: so does inspect, for the
+    # checkpoints, the checkpoints loaded and the last episode.
+    path = killed_run(tmp_path)
+    meta = json.loads((path / "run.json").read_text())
+    meta["restored"] = [{"uav": 1, "episode": 0, "time": 1.0},
+                        {"uav": 1, "episode": -1, "time": 2.0}]
+    write_atomic(path / "run.json", json.dumps(meta))
+    for j in (0, 1):
+        write_atomic(checkpoint_file(path, j, 0).with_name("latest"), b"ep-0.pt")
+    text = format_summary(summarize(path))
+    assert "episodes: 2 of 3 done" in text
+    assert "checkpoints: 2 UAVs, latest after episode 1\n" in text, text
+    assert "UAV 1: episodes 1, none (afresh)" in text, text
+    assert "last episode (2): CDR 1.000" in text, text
 
 
 def test_resume_with_bad_input_writes_nothing(tmp_path: Path) -> None:
@@ -276,8 +428,9 @@ def test_inspect_counts_distinct_ticks_and_names_those_a_resume_replaced(
     assert s["ticks_replaced"] == {"recording.mcap": {1: [1, 2]}} and not s["ticks_missing"]
     out = format_summary(s)
     assert "ticks recorded: 6 in 2 episodes, every episode all 3" in out
+    # Counted from 1, as the progress lines count episodes: episode 1 is the second.
     assert ("ticks replaced (recorded again by a later segment, the run resumed): 2 of "
-            "recording.mcap (episode 1: 1-2)") in out
+            "recording.mcap (episode 2: 1-2)") in out
     spans = TickSpans.of(report["ticks"])
     assert spans.spans == [[0, 1, 3], [1, 1, 3]] and spans.ticks() == report["ticks"]
     killed.close()

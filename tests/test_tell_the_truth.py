@@ -113,7 +113,8 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
                f"{meta['ticks_replaced']} of recording.mcap (" in r.output, r.output
     assert "restarts: UAV 1 x1 over 2 parts (resumed 1x)" in r.output, r.output
     assert "checkpoints loaded (by restarted or resumed agents): " in r.output, r.output
-    assert f"UAV 1: episodes {loaded}, {first_episode - 1}" in r.output, r.output
+    # Episodes counted from 1, as the progress lines count them.
+    assert f"UAV 1: episodes {loaded + 1}, {first_episode}" in r.output, r.output
 
 
 def test_record_every_records_every_nth_tick(tmp_path: Path, up_runs) -> None:

@@ -512,9 +512,13 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
               help="UAVs whose agents run on this machine, e.g. 0-4 (default: all); "
                    "the others join with `zuav agent` from other machines.")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False),
-              help="Continue a run that was stopped or killed, from the last episode "
-                   "every UAV has a checkpoint of, in the same run directory (no other "
-                   "run option with it); refused if that would discard finished episodes.")
+              help="Continue a run that was stopped or killed, in the same run "
+                   "directory (no other run option with it). It keeps every episode up "
+                   "to the last one every UAV has a checkpoint of (by default one after "
+                   "every episode: all finished ones) and runs the rest again, as an "
+                   "uninterrupted run would; a resume that ends before it has more "
+                   "finished episodes than it found leaves the directory as it found it. "
+                   "Refused for a complete run and for one still going.")
 @click.option("--quiet", is_flag=True,
               help="No progress bar and no phases: the run's first and last lines only.")
 @live_option
@@ -577,8 +581,11 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         else:  # written only now that the input is checked
             resume.apply()
             make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
-            click.echo(f"run {run_id}: resuming at episode {first_episode + 1} "
-                       "(counted from 1)", err=True)
+            rerun = (f"; {plural(resume.rerun, 'finished episode')} after the last "
+                     "checkpoint of every UAV run again" if resume.rerun else "")
+            click.echo(f"run {run_id}: resuming at episode {first_episode + 1} (counted "
+                       f"from 1), keeping {plural(first_episode, 'finished episode')}"
+                       f"{rerun}", err=True)
     if live_sock is not None:
         click.echo(live_line(live_host, live_port), err=True)
     every = settings.mesh.checkpoint_every
@@ -599,6 +606,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                    f"there (or `zuav keys --run-dir {path} --uav {remote[0]} --out FILE`), "
                    "e.g.\n  " + launcher.remote_command(run_id, remote[0], layout, host)
                    + f" --key {key.name}", err=True)
+    undone = False
     try:  # every supervisor of the run serves on the socket opened here
         rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
                          local_agents=local_agents, first_episode=first_episode, live=live,
@@ -607,6 +615,13 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     finally:
         if live_sock is not None:
             live_sock.close()
+        if resume_dir is not None and resume.finish():  # it failed: put back as found
+            undone = True
+            click.echo(f"{path}: the resume ended before it had more than the "
+                       f"{plural(resume.found, 'finished episode')} it found: the run "
+                       "directory is back as it found it", err=True)
+    if undone:
+        raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
     from zuav.runlog import read_episodes
 
     exit_unless_complete(path, rc, "run")

@@ -14,12 +14,15 @@ from __future__ import annotations
 
 import csv
 import gzip
+import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from zuav.errors import InputError
+from zuav.progress import plural
 from zuav.recording import read_messages, segments, tick_report
+from zuav.resume import resume_point
 from zuav.runlog import latest_checkpoint, read_episodes, read_run
 
 
@@ -62,19 +65,62 @@ def _ticks_from_steps(path: Path) -> Counter[int]:
     return ticks
 
 
+def _ancestors() -> set[int]:
+    """This process and those it runs under (a wrapper naming the run: `timeout 60 zuav
+    up --resume DIR`)."""
+    out, pid = set(), os.getpid()
+    while pid > 1 and pid not in out:
+        out.add(pid)
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            pid = int(stat[stat.rindex(")") + 2:].split()[1])
+        except (OSError, ValueError, IndexError):
+            break
+    return out
+
+
+def _is_zuav(args: list[str]) -> bool:
+    """`python -m zuav ...` or the `zuav` script (`.venv/bin/zuav ...`)."""
+    return any(a == "zuav" or a.endswith("/zuav") for a in args[:3])
+
+
 def run_pids(run_id: str | None, path: Path) -> list[int]:
-    """The zuav processes of this run on this machine (a `--run ID` or `--run-dir PATH`
-    among their arguments), from /proc."""
-    want = {str(run_id), str(path), str(path.resolve())}
+    """The zuav processes of this run on this machine, this one and its parents left
+    out: a `--run ID` among their arguments (the env, an agent), or the run directory
+    (the supervisor's `--run-dir`, a launcher's `--out` or `--resume`), however they
+    named it (relative to their own working directory). From /proc."""
+    target = path.resolve()
+    mine = _ancestors()
     found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        pid = int(cmdline.parent.name)
+        if pid in mine:
+            continue
         try:
             args = [a.decode(errors="replace") for a in cmdline.read_bytes().split(b"\0")]
         except OSError:
             continue
-        if "zuav" in args and any(a in want for a in args):
-            found.append(int(cmdline.parent.name))
-    return found
+        if not _is_zuav(args):
+            continue
+        if run_id is not None and str(run_id) in args:
+            found.append(pid)
+            continue
+        try:
+            cwd = Path(os.readlink(cmdline.parent / "cwd"))
+        except OSError:
+            cwd = None
+        for a in args[1:]:
+            a = a.split("=", 1)[1] if a.startswith("--") and "=" in a else a
+            if not a or a.startswith("-"):
+                continue
+            try:
+                here = Path(a) if Path(a).is_absolute() or cwd is None else cwd / a
+                if here.resolve() == target:
+                    found.append(pid)
+                    break
+            except (OSError, ValueError):
+                continue
+    return sorted(found)
 
 
 def run_alive(run_id: str | None, path: Path) -> bool:
@@ -112,9 +158,13 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     latest = {j: e for j in range(settings.world.uavs)
               if (e := latest_checkpoint(path, j)) is not None}
     return {
-        "run": meta.get("run"), "status": meta.get("status"),
-        "gone": meta.get("status") in ("running", "starting")
-        and not run_alive(meta.get("run"), path),
+        "run": meta.get("run"), "status": meta.get("status"), "path": str(path),
+        "alive": (alive := run_pids(meta.get("run"), path)),
+        "gone": meta.get("status") in ("running", "starting") and not alive,
+        "mesh": (path / "keys").is_dir(),
+        "resume_keeps": resume_point(path, settings.world.uavs,
+                                     upto=max((int(x["episode"]) for x in lines),
+                                              default=-1)) + 1,
         "approach": settings.run.approach, "scenario": settings.scenario.name,
         "uavs": settings.world.uavs, "episodes_asked": settings.run.episodes,
         "steps": settings.run.steps, "episodes_done": len(lines),
@@ -164,11 +214,19 @@ def format_summary(s: dict[str, Any]) -> str:
         n = s.get("steps_of", {}).get(e, steps)
         return n // every if every else 0
 
-    short = {e: n for e, n in per_ep.items() if n != expected(e)}
+    # Episodes are counted from 1 here, as the progress lines count them.
+    short = {e + 1: n for e, n in per_ep.items() if n != expected(e)}
+    alive = s.get("alive") or []
+    if s.get("gone"):
+        state = " (but no process of it is left on this machine: it died)"
+    elif alive and s["status"] in ("running", "starting"):
+        state = (f" ({plural(len(alive), 'process', 'processes')} of it running on this "
+                 f"machine: pids {', '.join(map(str, alive[:6]))}"
+                 f"{', ...' if len(alive) > 6 else ''})")
+    else:
+        state = ""
     out = [
-        f"run {s['run']}: {s['status']}"
-        + (" (but no process of it is left on this machine: it was killed; "
-           "`zuav up --resume` continues it)" if s.get("gone") else "")
+        f"run {s['run']}: {s['status']}{state}"
         + f", {s['approach']} on {s['scenario']}, {s['uavs']} UAVs"
         + (f"\nerror: {s['error']}" if s.get("error") else ""),
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done",
@@ -181,14 +239,16 @@ def format_summary(s: dict[str, Any]) -> str:
     for name, by_episode in sorted(s.get("ticks_replaced", {}).items()):
         out.append(f"ticks replaced (recorded again by a later segment, the run resumed): "
                    f"{sum(map(len, by_episode.values()))} of {name} ("
-                   + "; ".join(f"episode {e}: {_ranges(t)}" for e, t in by_episode.items())
+                   + "; ".join(f"episode {e + 1}: {_ranges(t)}"
+                               for e, t in by_episode.items())
                    + ")")
     if s["recording_segments"]:
         out.append(f"recording: {', '.join(s['recording_segments'])}")
     if s["ticks_missing"]:
         gone = s["ticks_missing"]
         out.append(f"ticks missing from the recording: {sum(map(len, gone.values()))} ("
-                   + "; ".join(f"episode {e}: {_ranges(t)}" for e, t in sorted(gone.items()))
+                   + "; ".join(f"episode {e + 1}: {_ranges(t)}"
+                               for e, t in sorted(gone.items()))
                    + ")")
     if s["supervisor_restarts"]:
         out.append(f"supervisor restarts: {s['supervisor_restarts']}")
@@ -203,7 +263,7 @@ def format_summary(s: dict[str, Any]) -> str:
     if loaded:
         out.append("checkpoints loaded (by restarted or resumed agents): " + "; ".join(
             f"UAV {j}: episode{'s' if len(eps) > 1 else ''} "
-            + ", ".join("none (afresh)" if e < 0 else str(e) for e in eps)
+            + ", ".join("none (afresh)" if e < 0 else str(e + 1) for e in eps)
             for j, eps in loaded.items()))
     if s["faults"]:
         out.append("faults: " + ", ".join(f"{k} {n}" for k, n in sorted(s["faults"].items())))
@@ -213,11 +273,36 @@ def format_summary(s: dict[str, Any]) -> str:
     out.append(f"bad messages dropped: {s['bad_messages_env']} by the env, "
                f"{s['bad_messages_supervisor']} by the supervisor")
     if s["checkpoints"]:
-        eps = sorted(set(s["checkpoints"].values()))
-        out.append(f"checkpoints: {len(s['checkpoints'])} UAVs, latest of episode(s) {eps}")
+        eps = sorted({e + 1 for e in s["checkpoints"].values()})
+        out.append(f"checkpoints: {len(s['checkpoints'])} UAVs, latest after episode"
+                   f"{'s' if len(eps) > 1 else ''} {', '.join(map(str, eps))}")
     out.append("policies: " + ("saved" if s["policies"] else "none"))
     if s["last"]:
         x = s["last"]
-        out.append(f"last episode: CDR {x['cdr']:.3f}, EE {x['ee_bits_per_joule']:.4g} bits/J, "
+        out.append(f"last episode ({int(x['episode']) + 1}): CDR {x['cdr']:.3f}, "
+                   f"EE {x['ee_bits_per_joule']:.4g} bits/J, "
                    f"energy {x['energy_j'] / 1e3:.1f} kJ")
+    advice = how_to_continue(s)
+    if advice:
+        out.append(advice)
     return "\n".join(out)
+
+
+def how_to_continue(s: dict[str, Any]) -> str | None:
+    """For a run that stopped short of its end (no process of it left): the command
+    that continues it, and what that keeps and runs again; for a live or complete run,
+    nothing."""
+    if s["status"] == "complete" or s.get("alive"):
+        return None
+    path = s.get("path", "RUN_DIR")
+    if not s.get("mesh"):  # a `zuav sim` run: no checkpoints; its settings rerun it
+        return (f"to run it again: zuav sim --config {path}/config.toml --out NEW_DIR "
+                "(the same episodes)")
+    done, keeps = s["episodes_done"], min(s.get("resume_keeps", 0), s["episodes_done"])
+    rerun = done - keeps
+    kept = f"episodes 1-{keeps}" if keeps > 1 else "episode 1" if keeps else "no episode"
+    again = f", runs {plural(rerun, 'finished episode')} again" if rerun else ""
+    rest = (f", then episodes {done + 1}-{s['episodes_asked']}"
+            if done + 1 < s["episodes_asked"] else
+            f", then episode {done + 1}" if done < s["episodes_asked"] else "")
+    return f"to continue it: zuav up --resume {path} (keeps {kept}{again}{rest})"

@@ -1,14 +1,27 @@
 """`zuav up --resume`: where a stopped or killed run goes on, and its files cut to there.
 
-A run continues from the last episode every UAV has a checkpoint of: the episode lines
-and CSV rows after it are cut (so the resumed run appends without a repeat), and the
-agents restore those checkpoints. Beside `zuav.runlog`, which writes the directory.
+A run continues from the last episode every UAV has a checkpoint of (with the default
+``mesh.checkpoint_every = 1``, one after every episode: normally its last finished
+episode). The episode lines and CSV rows after it are cut (so the resumed run appends
+without a repeat; those episodes are run again, exactly as an uninterrupted run runs
+them), and the agents restore those checkpoints. With no checkpoint of every UAV, the
+run starts again from its first episode, in the same directory.
+
+Nothing is lost if the resume fails: before it writes, the directory's files are kept
+in ``.resume-backup/`` (hard links of the large files, which are only ever replaced or
+appended to after a replace, copies of the rest), and a resumed run that ends with no
+more finished episodes than it found is put back as it was found (`Resume.finish`; a
+later `--resume` does it if the resuming launcher itself was killed). A run still going
+(a process of it on this machine) is refused before anything is read or written.
+Beside `zuav.runlog`, which writes the directory.
 """
 
 from __future__ import annotations
 
 import gzip
 import json
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,11 +31,14 @@ from zuav.files import write_atomic
 from zuav.runlog import (
     CSV_FILES,
     checkpoint_episodes,
-    drop_torn_line,
     read_episodes,
-    read_learning,
     read_run,
 )
+
+BACKUP = ".resume-backup"
+"""The folder of a run directory holding the files as a resume found them."""
+LINKED = (".gz", ".mcap", ".pt")
+"""Files kept by a hard link (never written in place: replaced, or new); others are copied."""
 
 
 def resume_point(path: str | Path, uavs: int, upto: int | None = None) -> int:
@@ -45,9 +61,11 @@ def truncate_to(path: str | Path, last_episode: int) -> None:
     p = Path(path)
     lines = [x for x in read_episodes(p) if x["episode"] <= last_episode]
     write_atomic(p / "episodes.jsonl", "".join(json.dumps(x) + "\n" for x in lines))
-    if (p / "learning.jsonl").exists():
-        drop_torn_line(p / "learning.jsonl")
-        kept = [x for x in read_learning(p) if x["episode"] <= last_episode]
+    if (p / "learning.jsonl").exists():  # read, never cut in place (the backup's link)
+        text = (p / "learning.jsonl").read_text(encoding="utf-8")
+        whole = text[:text.rfind("\n") + 1]  # a line torn by a crash is dropped
+        kept = [x for x in map(json.loads, filter(None, whole.splitlines()))
+                if x["episode"] <= last_episode]
         write_atomic(p / "learning.jsonl", "".join(json.dumps(x) + "\n" for x in kept))
     for name in CSV_FILES:
         f = p / name
@@ -67,36 +85,119 @@ def truncate_to(path: str | Path, last_episode: int) -> None:
         write_atomic(f, gzip.compress("".join(kept).encode("utf-8"), mtime=0))
 
 
+def _files(root: Path, skip: str | None = None) -> list[Path]:
+    """Every file under `root` (relative paths), leaving out the folder `skip`."""
+    return sorted(f.relative_to(root) for f in root.rglob("*")
+                  if f.is_file() and (skip is None or f.relative_to(root).parts[0] != skip))
+
+
+def keep_backup(path: Path) -> None:
+    """Keep every file of the run directory `path` in ``BACKUP`` (made anew)."""
+    backup = path / BACKUP
+    tmp = path / (BACKUP + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    for rel in _files(path, skip=BACKUP):
+        if rel.parts[0] == tmp.name:
+            continue
+        src, dst = path / rel, tmp / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if rel.name.endswith(LINKED):
+            try:
+                os.link(src, dst)
+                continue
+            except OSError:  # a file system without hard links: a copy
+                pass
+        shutil.copy2(src, dst)
+    shutil.rmtree(backup, ignore_errors=True)
+    os.replace(tmp, backup)
+
+
+def restore_backup(path: Path) -> None:
+    """Put the run directory `path` back as ``BACKUP`` holds it: the files made since
+    are removed, the others put back; then the backup is gone."""
+    backup = path / BACKUP
+    kept = set(_files(backup))
+    for rel in _files(path, skip=BACKUP):
+        if rel not in kept and rel.parts[0] != BACKUP + ".tmp":
+            (path / rel).unlink()
+    for rel in sorted(kept):
+        (path / rel).parent.mkdir(parents=True, exist_ok=True)
+        os.replace(backup / rel, path / rel)
+    shutil.rmtree(backup, ignore_errors=True)
+
+
+def _episode_count(path: Path) -> int:
+    try:
+        return len(read_episodes(path))
+    except (InputError, ValueError):
+        return 0
+
+
 @dataclass(frozen=True)
 class Resume:
     """How a stopped or killed run goes on: read and checked (`plan`), nothing written
-    until `apply`."""
+    until `apply`; `finish` after the resumed run."""
 
     path: Path
     settings: Settings
     run_id: str
     first_episode: int
     """The episode the run goes on from (the one after its last common checkpoint)."""
+    found: int
+    """The finished episodes the run directory held (those of an earlier resume that
+    failed with its launcher killed, if that left fewer)."""
+    restore_first: bool = False
+    """An earlier resume was killed having finished fewer episodes than it found: its
+    backup is put back before this one starts."""
 
     @classmethod
     def plan(cls, path: str | Path) -> Resume:
-        """InputError if `path` is not a run directory or its run is complete."""
+        """InputError if `path` is not a run directory, its run is complete, or a
+        process of it still runs on this machine."""
+        from zuav.inspect import run_pids
+        from zuav.progress import plural
+
         p = Path(path)
         settings, meta = read_run(p)
         if meta.get("status") == "complete":
             raise InputError(f"{p}: the run is complete; there is nothing to resume")
-        done = read_episodes(p)
+        pids = run_pids(meta.get("run"), p)
+        if pids:
+            raise InputError(
+                f"{p}: the run is still going ({plural(len(pids), 'process', 'processes')} "
+                f"of it on this machine: pids {', '.join(map(str, pids[:6]))}"
+                f"{', ...' if len(pids) > 6 else ''}); --resume continues only a run that "
+                "has stopped: nothing was touched")
+        backup = p / BACKUP
+        restore = backup.is_dir() and _episode_count(backup) >= _episode_count(p)
+        source = backup if restore else p
+        done = read_episodes(source)
         # Never past the episode lines written: a checkpoint of an episode whose line
         # was lost (its supervisor frozen) would skip that line for good.
         last = max((int(x["episode"]) for x in done), default=-1)
-        point = resume_point(p, settings.world.uavs, upto=last)
-        if point < 0 and done:
-            # Starting afresh would throw the finished episodes away: refuse, untouched.
-            raise InputError(
-                f"{p}: no episode has a checkpoint of every UAV, so resuming would discard "
-                f"the {len(done)} finished episode(s); the run directory is left as it is")
-        return cls(p, settings, meta["run"], point + 1)
+        point = resume_point(source, settings.world.uavs, upto=last)
+        return cls(p, settings, meta["run"], point + 1, len(done), restore)
+
+    @property
+    def rerun(self) -> int:
+        """The finished episodes the resumed run runs again (their lines are cut)."""
+        return self.found - self.first_episode
 
     def apply(self) -> None:
-        """Cut the run directory's files back to the episodes before `first_episode`."""
+        """Keep the run directory in ``BACKUP``, then cut its files back to the episodes
+        before `first_episode`."""
+        if self.restore_first:
+            restore_backup(self.path)
+        keep_backup(self.path)
         truncate_to(self.path, self.first_episode - 1)
+
+    def finish(self) -> bool:
+        """After the resumed run: if it ended not complete with no more finished episodes
+        than it found, put the run directory back as it was found (True); else drop the
+        backup."""
+        _, meta = read_run(self.path)
+        if meta.get("status") != "complete" and _episode_count(self.path) <= self.found:
+            restore_backup(self.path)
+            return True
+        shutil.rmtree(self.path / BACKUP, ignore_errors=True)
+        return False
