@@ -190,7 +190,7 @@ def test_resume_without_a_common_checkpoint_reruns_and_a_failed_one_is_undone(
         tmp_path: Path) -> None:
     # Finished episodes but no checkpoint of every UAV: the resumed run starts again
     # from episode 1 (the same episodes, as an uninterrupted run runs them), and if it
-    # ends with no more finished episodes than it found, the directory is put back.
+    # ends with fewer finished episodes than it found, the directory is put back.
     path = killed_run(tmp_path)
     for f in (path / "checkpoints").rglob("ep-0.pt"):
         f.unlink()
@@ -213,9 +213,9 @@ def test_resume_without_a_common_checkpoint_reruns_and_a_failed_one_is_undone(
 
 def test_a_failed_resume_leaves_the_run_directory_as_it_found_it(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    # `zuav up --resume` whose run fails before it has more finished episodes than it
-    # found (before, the episodes it had cut were gone): every file back, the new ones
-    # (credentials, a recording segment) removed; one line says so; the run's exit code.
+    # `zuav up --resume` whose run fails having finished none of its own (before, the
+    # episodes it had cut were gone): every file back, the new ones (credentials, a
+    # recording segment) removed; one line says so; the run's exit code.
     path = killed_run(tmp_path)
     before = snapshot(path)
 
@@ -228,9 +228,25 @@ def test_a_failed_resume_leaves_the_run_directory_as_it_found_it(
     monkeypatch.setattr("zuav.nodes.launcher.up", failing_up)
     r = CliRunner().invoke(cli, ["up", "--resume", str(path), "--quiet"])
     assert r.exit_code == 1, r.output
-    assert "the resume ended before it had more than the 2 finished episodes it found: " \
-           "the run directory is back as it found it" in r.output, r.output
+    assert "the resume ended with fewer finished episodes than the 2 it found, or none " \
+           "of its own: the run directory is back as it found it" in r.output, r.output
     assert snapshot(path) == before
+
+
+def test_a_resume_stopped_having_run_again_what_it_cut_keeps_its_part(
+        tmp_path: Path) -> None:
+    # Cut back to episode 1 of 2, it ran episode 2 again (as an uninterrupted run runs
+    # it) and was stopped: nothing found is missing, and its part's records stay.
+    path = killed_run(tmp_path)
+    plan = Resume.plan(path)
+    plan.apply()
+    with RunDir.open(path) as run:
+        run.write_episode({"episode": 1, "cdr": 1.0})
+        run.close("interrupted")
+    (path / "recording-1.mcap").write_bytes(b"part")
+    assert plan.finish() is False and not (path / ".resume-backup").exists()
+    assert [x["episode"] for x in read_episodes(path)] == [0, 1]
+    assert (path / "recording-1.mcap").exists()
 
 
 def test_a_resume_killed_with_its_launcher_is_undone_by_the_next_one(tmp_path: Path) -> None:

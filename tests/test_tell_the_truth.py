@@ -64,14 +64,17 @@ def test_restarts_resumes_and_replaced_ticks_are_reported_across_parts(
     os.killpg(run.pgid, signal.SIGKILL)  # everything, in the middle of an episode
     wait_for(lambda: run.members() == [] and run.proc.poll() is not None, 15,
              "the killed run to be gone")
+    found = len((out / "episodes.jsonl").read_text().splitlines())
 
     second = up_runs(out, "--resume", str(out))
     wait_for(lambda: meta_of(out).get("resumes"), 300, "the resumed part to start")
     [resume] = meta_of(out)["resumes"]
     first_episode = resume["first_episode"]
     assert meta_of(out)["episodes_done"] == first_episode  # not the killed part's count
-    wait_for(lambda: len((out / "episodes.jsonl").read_text().splitlines()) > first_episode,
-             300, "an episode of the resumed part")
+    # Past the episodes it found (a UAV behind in checkpoints makes it run some again):
+    # a resume stopped short of them would put the directory back as it found it.
+    wait_for(lambda: len((out / "episodes.jsonl").read_text().splitlines())
+             > max(first_episode, found), 600, "the resumed part past the killed one")
     wait_for(lambda: len([r for r in meta_of(out)["restored"] if r["time"] >= resume["time"]])
              >= 4, 120, "the first statistics of every resumed agent")
     os.killpg(second.pgid, signal.SIGINT)  # Ctrl-C

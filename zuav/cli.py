@@ -516,8 +516,9 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
                    "directory (no other run option with it). It keeps every episode up "
                    "to the last one every UAV has a checkpoint of (by default one after "
                    "every episode: all finished ones) and runs the rest again, as an "
-                   "uninterrupted run would; a resume that ends before it has more "
-                   "finished episodes than it found leaves the directory as it found it. "
+                   "uninterrupted run would; a resume that ends short of complete with "
+                   "fewer finished episodes than it found, or having finished none, "
+                   "leaves the directory as it found it. "
                    "Refused for a complete run and for one still going.")
 @click.option("--quiet", is_flag=True,
               help="No progress bar and no phases: the run's first and last lines only.")
@@ -617,9 +618,9 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
             live_sock.close()
         if resume_dir is not None and resume.finish():  # it failed: put back as found
             undone = True
-            click.echo(f"{path}: the resume ended before it had more than the "
-                       f"{plural(resume.found, 'finished episode')} it found: the run "
-                       "directory is back as it found it", err=True)
+            click.echo(f"{path}: the resume ended with fewer finished episodes than the "
+                       f"{resume.found} it found, or none of its own: the run directory "
+                       "is back as it found it", err=True)
     if undone:
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
     from zuav.runlog import read_episodes

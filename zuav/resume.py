@@ -9,9 +9,10 @@ run starts again from its first episode, in the same directory.
 
 Nothing is lost if the resume fails: before it writes, the directory's files are kept
 in ``.resume-backup/`` (hard links of the large files, which are only ever replaced or
-appended to after a replace, copies of the rest), and a resumed run that ends with no
-more finished episodes than it found is put back as it was found (`Resume.finish`; a
-later `--resume` does it if the resuming launcher itself was killed). A run still going
+appended to after a replace, copies of the rest), and a resumed run that ends short of
+complete with fewer finished episodes than it found, or having finished none, is put
+back as it was found (`Resume.finish`; a later `--resume` does it if the resuming
+launcher itself was killed). A run still going
 (a process of it on this machine) is refused before anything is read or written.
 Beside `zuav.runlog`, which writes the directory.
 """
@@ -192,11 +193,14 @@ class Resume:
         truncate_to(self.path, self.first_episode - 1)
 
     def finish(self) -> bool:
-        """After the resumed run: if it ended not complete with no more finished episodes
-        than it found, put the run directory back as it was found (True); else drop the
-        backup."""
+        """After the resumed run: if it ended not complete with fewer finished episodes
+        than it found, or having finished none, put the run directory back as it was
+        found (True); else drop the backup (it ran again every episode it had cut, which
+        an uninterrupted run would have run alike, and its part's records stay)."""
         _, meta = read_run(self.path)
-        if meta.get("status") != "complete" and _episode_count(self.path) <= self.found:
+        done = _episode_count(self.path)
+        if meta.get("status") != "complete" and (done < self.found
+                                                 or done == self.first_episode):
             restore_backup(self.path)
             return True
         shutil.rmtree(self.path / BACKUP, ignore_errors=True)
