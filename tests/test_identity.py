@@ -824,7 +824,11 @@ def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_one_deadline_only(
         if hand.poll() is None:
             os.killpg(hand.pid, signal.SIGKILL)
             hand.wait()
-    assert rc == 0, err[-3000:]
+    # UAV 3's agent died and nothing replaced it: its last checkpoint never came, so the
+    # run is not complete (its policies cannot be saved) but interrupted, for --resume.
+    assert rc == 1, err[-3000:]
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "interrupted" and "UAVs [3]" in meta.get("error", ""), meta
     lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     assert [x["episode"] for x in lines] == [0, 1]
     assert sum(x["missed_actions"] for x in lines) > steps  # UAV 3 hovered from the kill on
