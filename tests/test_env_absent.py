@@ -113,3 +113,26 @@ def test_absent_uavs_leave_their_neighbours_expect_lists() -> None:
     tick = SimpleNamespace(uav_xy=np.zeros((3, 2)))  # all three within range
     # UAV 2 waits for its neighbours' beacons; nobody waits for its own.
     assert env.expected_beacons(tick, awaited(env)) == [[1], [0], [0, 1]]  # type: ignore[arg-type]
+
+
+def test_an_absent_uav_waits_for_no_beacon_so_that_it_is_back_in_time() -> None:
+    # Its neighbours seal no beacon for it: were it to wait for theirs, it would answer
+    # every tick late and never be back (a restarted agent stayed out for good).
+    from zuav.mesh.codec import decode
+    from zuav.mesh.messages import Obs
+
+    env = env_of(3)
+    env.names_live = False
+    sent: dict[int, bytes] = {}
+    env.obs_pub = [SimpleNamespace(put=lambda p, j=j: sent.__setitem__(j, p))
+                   for j in range(3)]  # type: ignore[misc]
+    act(env, 0, 0)
+    act(env, 1, 0)
+    collect(env, 0)  # UAV 2 is absent now
+    n = 3
+    tick = SimpleNamespace(episode=0, tick=1, uav_xy=np.zeros((n, 2)), altitude=100.0,
+                           connected=np.zeros(n, int), energy=np.zeros(n), n_users=10,
+                           battery=np.ones(n), covered=np.zeros(n, int), fairness=0.0)
+    env.publish_obs(tick, last=False)  # type: ignore[arg-type]
+    expect = [decode(sent[j], Obs).expect for j in range(n)]
+    assert expect == [[1], [0], []]

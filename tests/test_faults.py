@@ -173,7 +173,9 @@ def test_a_frozen_agent_holds_the_world_by_the_deadline_and_is_replaced(
     out = tmp_path / "up"
     # A deadline well under the lease, so that the frozen agent's silence closes a step
     # by the deadline before its token lapses, however loaded the machine.
-    run = up_runs(out, *FAULTY, "--set", "mesh.deadline_ms=300.0",
+    # Five episodes: the replacement (torch, the settings, its checkpoint) rejoins well
+    # before the run's end, and its last snapshot makes the run's policies.
+    run = up_runs(out, *FAULTY, "--episodes", "5", "--set", "mesh.deadline_ms=300.0",
                   "--set", "mesh.beacon_wait_ms=150.0")
     wait_for_checkpoint(run, out, 0)
     [victim] = node_pids(run.pgid, "agent", 2)
@@ -188,8 +190,9 @@ def test_a_frozen_agent_holds_the_world_by_the_deadline_and_is_replaced(
             os.kill(victim, signal.SIGKILL)
         except ProcessLookupError:
             pass
-    lines = assert_complete_run(run, out, 3, STEPS)
+    lines = assert_complete_run(run, out, 5, STEPS)
     assert sum(x["missed_actions"] for x in lines) > 0
+    assert lines[-1]["missed_actions"] == 0  # the replacement is back in the lockstep
     faults = records(out / "recording.mcap", "/fault")
     assert [(f["kind"], f["uav"]) for f in faults][:2] == [("died", 2), ("restarted", 2)]
     # The world was held by the deadline, not until the frozen agent was found dead: the

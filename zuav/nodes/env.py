@@ -338,9 +338,12 @@ class EnvNode(Node):
         deadline_ms = self.settings.mesh.deadline_ms
         live = awaited if self.names_live else []
         for j in range(self.n):
+            # An absent UAV waits for no beacon (none is sealed for it): it acts at once,
+            # its action comes in time, and it is back.
             self.obs_pub[j].put(encode(wire.obs_message(
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
-                expect=expect[j], live=[k for k in live if k != j])))
+                expect=[] if j in self.absent else expect[j],
+                live=[k for k in live if k != j])))
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool,
                       moves: np.ndarray | None = None,
