@@ -269,8 +269,9 @@ def test_chaos_kills_and_freezes_agents_and_the_run_goes_on(tmp_path: Path, up_r
     meta = json.loads((out / "run.json").read_text())
     if rc != 0:  # a known fault, reported rather than hidden: see the message
         assert meta["status"] == "interrupted" and "checkpoint" in meta.get("error", ""), meta
-        pytest.xfail("the last snapshots of agents restarted during the run are not "
-                     "collected: the run ends interrupted, without policies")
+        pytest.xfail("agents chaos-killed and restarted late in the run do not deliver "
+                     "the last episode's snapshot: the run ends interrupted, without "
+                     "policies (--resume reruns from the last common checkpoint)")
     assert meta["status"] == "complete" and (out / "policies").is_dir()
 
 
