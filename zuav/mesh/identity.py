@@ -436,8 +436,7 @@ class Identity:
                              "one per other node of the run")
         self._signer = struct.pack(">I", self.code)
         self._rules: dict[str, Rule] = {}
-        self._out: dict[int, bytes] = {}
-        self._in: dict[int, bytes] = {}
+        self._dirs: dict[tuple[int, int], bytes] = {}  # (from, to): directional key
         self._ids: dict[int, bytes] = {}
         self._to: dict[str, tuple[list[int], bool]] = {}
         self._lock = threading.Lock()
@@ -459,21 +458,20 @@ class Identity:
                 self._pairs[code] = got
         return got
 
-    def _key_out(self, code: int) -> bytes | None:
-        got = self._out.get(code)
+    def _directed(self, a: int, b: int) -> bytes | None:
+        """The key of node a toward node b, one of them this node (cached)."""
+        got = self._dirs.get((a, b))
         if got is None:
-            pair = self.pair_with(code)
+            pair = self.pair_with(b if a == self.code else a)
             if pair is not None:
-                got = self._out[code] = directed(pair, self.code, code)
+                got = self._dirs[a, b] = directed(pair, a, b)
         return got
 
+    def _key_out(self, code: int) -> bytes | None:
+        return self._directed(self.code, code)
+
     def _key_in(self, code: int) -> bytes | None:
-        got = self._in.get(code)
-        if got is None:
-            pair = self.pair_with(code)
-            if pair is not None:
-                got = self._in[code] = directed(pair, code, self.code)
-        return got
+        return self._directed(code, self.code)
 
     def _id(self, code: int) -> bytes:
         got = self._ids.get(code)
@@ -588,23 +586,23 @@ class Identity:
         rule, uav = rule_uav
         if rule is None or not _allowed(rule, p.signer, uav):
             raise Refused("wrong_sender", principal_name(p.signer))
+        # (The signer's name is made only for a refusal: this runs for every payload.)
         if not p.signed and not _uav_may_send(rule):
             raise Refused("needs_signature", principal_name(p.signer))
-        name = principal_name(p.signer)
         if self.roster.key(p.signer) is None:
-            raise Refused("unknown_signer", name)
+            raise Refused("unknown_signer", principal_name(p.signer))
         if p.tag is None:
-            raise Refused(NOT_ADDRESSED, name)
+            raise Refused(NOT_ADDRESSED, principal_name(p.signer))
         k = self._key_in(p.signer)
         if k is None:
-            raise Refused("not_linked", name)
+            raise Refused("not_linked", principal_name(p.signer))
         d = _digest(key.encode(), p.raw_signer, payload[:p.body_end])
         if not hmac.compare_digest(p.tag, _tag(k, d)):
-            raise Refused("bad_tag", name)
+            raise Refused("bad_tag", principal_name(p.signer))
         if p.tag in self._taken:
-            raise Refused(DUPLICATE, name)
+            raise Refused(DUPLICATE, principal_name(p.signer))
         if p.signed and self.budget.spent(p.signer):
-            raise Refused("over_budget", name)
+            raise Refused("over_budget", principal_name(p.signer))
         return p, d
 
     def admit(self, key: str, payload: bytes) -> None:
