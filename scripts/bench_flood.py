@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import resource
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import zenoh  # noqa: E402
+from bench_identity import per_call  # noqa: E402  (scripts/ is this script's own folder)
 
 from zuav.mesh import identity, keys  # noqa: E402
 from zuav.mesh.codec import encode  # noqa: E402
@@ -51,17 +51,6 @@ from zuav.nodes.launcher import free_port  # noqa: E402
 RUN = ["--uavs", "6", "--episodes", "4", "--steps", "200", "--scenario", "clusters",
        "--seed", "3"]
 BENCH_RUN = "20261223-120000-f100d0"
-
-
-def per_call(fn: Any, n: int) -> float:
-    """Median CPU microseconds of `fn()` over 5 rounds of `n` calls."""
-    rounds = []
-    for _ in range(5):
-        t = time.process_time()
-        for _ in range(n):
-            fn()
-        rounds.append((time.process_time() - t) / n)
-    return statistics.median(rounds) * 1e6
 
 
 def refused(fn: Any) -> Any:
