@@ -34,7 +34,6 @@ from zuav.nodes.faults import FaultLog
 from zuav.nodes.procgroup import (
     Adopted,
     Child,
-    cpu_ticks,
     lifeline_fds,
     node_pids,
     stopped,
@@ -124,8 +123,6 @@ class Children:
                                          if n - self.before.get(j, 0) > 0}
         """This part's restarts (the budget); run.json has the totals."""
         self.frozen: dict[int, tuple[Child, float]] = {}
-        self.start_cpu: dict[int, tuple[int, float]] = {}  # CPU ticks, when they last moved
-        self.joined: set[int] = set()  # agents whose tokens were seen at least once
         self.adopted_down: dict[int, float] = {}
         """Adopted agents whose token went: when to decide (a `done` may be on its way)."""
         self.slow: dict[int, float] = {}
@@ -279,30 +276,6 @@ class Children:
                         "(waiting up to %g s)", j, SLOW_GRACE_S)
             self.slow[j] = time.monotonic() + SLOW_GRACE_S
         return False
-
-    def starting(self, alive: set[int], timeout_s: float) -> tuple[list[int], list[int]]:
-        """The agents we started whose tokens were never seen: those whose processes
-        made progress (used CPU) since the last look, and those that made none for
-        `timeout_s` or are stopped (they will not join)."""
-        self.joined |= alive
-        now = time.monotonic()
-        going: list[int] = []
-        stuck: list[int] = []
-        for j, p in sorted(self.agents.items()):
-            if j in self.joined or isinstance(p, Adopted) or p.poll() is not None:
-                continue  # joined, not ours to judge, or dead (`check` restarts it)
-            ticks = cpu_ticks(p.pid)
-            if ticks is None:
-                continue
-            last = self.start_cpu.get(j)
-            if stopped(p.pid):
-                stuck.append(j)
-            elif last is None or ticks != last[0]:
-                self.start_cpu[j] = (ticks, now)
-                going.append(j)
-            elif now - last[1] >= timeout_s:
-                stuck.append(j)
-        return going, stuck
 
     def env_ended(self) -> str | None:
         """How the env process ended, if it did and `check` does not fail the run for it:

@@ -44,6 +44,7 @@ from zuav.nodes.children import Children
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
 from zuav.nodes.scene_feed import SceneFeed
+from zuav.nodes.start_watch import StartWatch
 from zuav.nodes.wire import record_other_kinds
 from zuav.progress import Bar, Joining, Progress, phase
 from zuav.recording import Recorder, TickSpans, overlap_report, segments, world_ticks
@@ -56,11 +57,6 @@ FLUSH_S = 1.0
 line): a supervisor killed outright loses at most about this much of the recording."""
 LOOP_S = 0.25
 """How long the main loop handles messages before it looks at the processes again."""
-START_REPORT_S = 5.0
-"""While the run waits for its agents, how often the supervisor looks at those it
-started that have not joined (and tells the env which are still starting)."""
-START_SAY_AFTER_S = 15.0
-"""How often it says which agents it is still waiting for (from this long on)."""
 STATE_QUERY_S = 5.0
 """Timeout of one query for an agent's snapshot."""
 EPISODES_QUERY_S = 2.0
@@ -109,9 +105,6 @@ class SupervisorNode(Node):
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
         self.last_world = (-1, -1)
-        self.start_began = time.monotonic()
-        self.start_next = 0.0  # when `watch_start` looks next
-        self.start_said = self.start_began  # when it last said whom it waits for
         """(episode, tick) of the last world state written."""
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
@@ -168,7 +161,11 @@ class SupervisorNode(Node):
         self.subscribe(keys.episode(run), self.on_episode)
         self.subscribe(keys.agent_stats_all(run), self.on_stats)
         self.subscribe(keys.control(run), self.on_control)
-        self.starting_pub = self.publisher(keys.message_key(Starting.KIND, run))
+        starting = self.publisher(keys.message_key(Starting.KIND, run))
+        self.start_watch = StartWatch(
+            self.children.agents, self.settings.mesh.start_timeout_s,
+            tell=lambda uavs, waited: starting.put(codec.encode(Starting(run, uavs, waited))),
+            say=lambda line: phase(line, not self.show_progress))
         record_other_kinds(self, self.recorder.write,  # a plugin's kinds: recorded only
                            (WorldState, Action, Episode, AgentStats, Control))
         self.token(keys.alive(run, "supervisor"))
@@ -200,7 +197,8 @@ class SupervisorNode(Node):
                 if self.stop_requested.is_set():
                     return 130
                 self.failed = self.children.check(self.agents_alive()) or self.failed
-                self.watch_start()
+                if self.last_world == (-1, -1) and not self.adopt:  # the run's start
+                    self.failed = self.start_watch.look(self.agents_alive()) or self.failed
                 ended = None if self.failed else self.children.env_ended()
                 if ended is not None:
                     self.env_ended = ended
@@ -400,29 +398,6 @@ class SupervisorNode(Node):
                if entry["torn_writes_removed"] else ""))
 
     # -- the mesh, for the parts --------------------------------------------------------
-    def watch_start(self) -> None:
-        """While the run waits for its agents: tell the env which of ours are still
-        starting (it waits for them as long as they make progress), and say so; fail
-        the run for one that stopped making progress before it ever joined."""
-        now = time.monotonic()
-        if self.last_world != (-1, -1) or self.adopt or now < self.start_next:
-            return
-        timeout = self.settings.mesh.start_timeout_s
-        self.start_next = now + min(START_REPORT_S, timeout / 4)  # before the env gives up
-        going, stuck = self.children.starting(self.agents_alive(), timeout)
-        waited = now - self.start_began
-        if stuck:
-            self.failed = (f"agents {', '.join(map(str, stuck))} never joined and made no "
-                           f"progress for {timeout:.0f} s (their processes are stopped or "
-                           "use no CPU); give them more time with --set "
-                           "mesh.start_timeout_s=SECONDS")
-        elif going:
-            self.starting_pub.put(codec.encode(Starting(self.run, going, waited)))
-            if now - self.start_said >= START_SAY_AFTER_S:
-                self.start_said = now
-                phase(f"waiting for agents {', '.join(map(str, sorted(going)))}: still "
-                      f"starting (their processes use CPU), {waited:.0f} s", not self.show_progress)
-
     def agents_alive(self) -> set[int]:
         """The agents whose liveliness tokens are up."""
         return {u for role, u in self.members if role == "agent" and u is not None}
