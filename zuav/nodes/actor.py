@@ -51,6 +51,7 @@ from zuav.mesh.identity import (
 )
 from zuav.mesh.session import close_session
 from zuav.nodes.inbox import Inbox, payload_size
+from zuav.nodes.stall import StallWatch
 
 log = logging.getLogger("zuav.node")
 
@@ -120,6 +121,7 @@ class Node:
         self.drops = codec.DropCounter()
         self.inbox = Inbox(on_drop=self._inbox_dropped)
         self.stop_requested = threading.Event()
+        self.stalls = StallWatch()
         self._handles: list[Any] = []
 
     @property
@@ -182,6 +184,7 @@ class Node:
         self.request_stop(signal.Signals(signum).name)
 
     def close(self) -> None:
+        self.stalls.close()
         for h in reversed(self._handles):
             try:
                 h.undeclare()
@@ -370,8 +373,12 @@ class Node:
     # -- the loop ----------------------------------------------------------------------
     def pump(self, until: Callable[[], bool] | None = None, timeout: float | None = None) -> bool:
         """Handle inbox messages until `until()` holds (True), the timeout passes or a
-        stop is requested (False). With no `until`, handle until the timeout."""
+        stop is requested (False). With no `until`, handle until the timeout.
+
+        The timeout counts only time this process ran: a stall (`zuav.nodes.stall`)
+        does not use it up, as nothing was waited for meanwhile."""
         end = None if timeout is None else time.monotonic() + timeout
+        stalled = self.stalls.stalled
         while True:
             if until is not None and until():
                 return True
@@ -379,11 +386,19 @@ class Node:
                 return False
             wait = None if end is None else end - time.monotonic()
             if wait is not None and wait <= 0:
-                return False
+                if self.stalls.under_way():  # not counted yet: look again once it is
+                    wait = self.stalls.look_s
+                elif self.stalls.stalled > stalled:
+                    assert end is not None
+                    end += self.stalls.stalled - stalled
+                    stalled = self.stalls.stalled
+                    continue
+                else:
+                    return False
             try:
                 handler, item = self.inbox.get(timeout=wait)
             except queue.Empty:
-                return until is not None and until()
+                continue  # (the time is looked at again, and `until`)
             if handler is STOP:
                 return False
             handler(item)
