@@ -136,3 +136,71 @@ def test_an_absent_uav_waits_for_no_beacon_so_that_it_is_back_in_time() -> None:
     env.publish_obs(tick, last=False)  # type: ignore[arg-type]
     expect = [decode(sent[j], Obs).expect for j in range(n)]
     assert expect == [[1], [0], []]
+
+
+def test_a_fleet_all_absent_is_waited_for_not_outrun() -> None:
+    # Every agent missed a deadline (the env froze, a host was cut): were nobody waited
+    # for, the env would step at once, tick after tick, and finish the run alone before
+    # an action of theirs could match the tick under way (every UAV hovering to the end).
+    env = env_of(2)
+    missed, timed_out, took = collect(env, 0)
+    assert missed == [0, 1] and timed_out and took >= DEADLINE_S * 0.9
+    assert awaited(env) == []
+    act(env, 1, 1)
+    missed, _, took = collect(env, 1)  # waited for, both: UAV 1 is back, UAV 0 not
+    assert missed == [0] and took >= DEADLINE_S * 0.9 and awaited(env) == [1]
+
+
+def test_with_no_agent_live_a_tick_still_waits_the_deadline() -> None:
+    env = env_of(2)
+    env.live = set()
+    missed, timed_out, took = collect(env, 0)
+    assert missed == [0, 1] and not timed_out and took >= DEADLINE_S * 0.9
+
+
+class Stalled:
+    """A `StallWatch` that has just seen this process stall."""
+
+    stalled = 0.0
+    look_s = 0.01
+
+    def within(self, seconds: float) -> bool:
+        return True
+
+    def under_way(self) -> bool:
+        return False
+
+
+def token(env: EnvNode, uav: int, put: bool) -> None:
+    import zenoh
+
+    from zuav.mesh import keys
+
+    env.inbox.put((env.on_alive, SimpleNamespace(
+        key_expr=keys.alive("r1", "agent", uav),  # (its proof taken off on arrival)
+        kind=zenoh.SampleKind.PUT if put else zenoh.SampleKind.DELETE)))
+
+
+def test_after_a_stall_a_lost_token_is_a_link_made_again_and_the_obs_is_sent_again() -> None:
+    from zuav.mesh.codec import decode
+    from zuav.mesh.messages import Obs
+
+    env = env_of(2)
+    env.stalls = Stalled()  # type: ignore[assignment]
+    env.supervisor_gone_since = None
+    sent: list[bytes] = []
+    env.obs_pub = [SimpleNamespace(put=sent.append) for _ in range(2)]  # type: ignore[misc]
+    env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
+    env.tick_obs = {j: Obs("r1", 0, 0, j, x=0.0, y=0.0, h=100.0, connected=0, energy=0.0,
+                           users=0, battery=1.0, last=False, terminal=False,
+                           deadline_ms=200.0, expect=[]) for j in range(2)}
+    # UAV 1's link closed while the env was stopped (its token goes), and is made again
+    # (it comes back): it is asked again, with the same tick, and answers.
+    act(env, 0, 0)
+    token(env, 1, put=False)
+    token(env, 1, put=True)
+    env.inbox.put((lambda _: act(env, 1, 0), None))  # its answer, after the ask
+    missed, timed_out, _ = collect(env, 0)
+    assert missed == [] and not timed_out
+    asked = [decode(p, Obs) for p in sent]
+    assert [(o.uav, o.tick, o.again) for o in asked][:1] == [(1, 0, 1)]

@@ -118,11 +118,74 @@ def test_checkpoints_back_to_the_last_common_episode_are_kept_for_resume(
     assert resumed == {1, 2, 3}
 
 
+def test_an_env_frozen_for_1_to_4_s_costs_time_and_no_tick(tmp_path: Path, up_runs) -> None:
+    # SIGSTOP the env for 1, 2, 3 and 4 s, 40 ticks apart: past the lease its agents and
+    # supervisor close their links to it, and what was in flight is lost. Woken, it must
+    # not count the freeze against the deadline, must wait for the links to be made
+    # again, ask its agents again for the tick's actions and publish its last world
+    # state again: no UAV hovers for it, every tick is recorded, and the run ends byte
+    # for byte as `zuav sim` (before: every UAV hovered to the run's end).
+    import zenoh
+
+    from zuav.mesh import keys
+    from zuav.mesh.session import make_config
+
+    out = tmp_path / "up"
+    args = [*SMALL, "--episodes", "2", "--steps", "150"]
+    run = up_runs(out, *args)
+    run_id = run.run_id()
+    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
+                       scouting_delay_ms=0)
+    ticks: list[int] = []  # world states seen (sealed: only their arrival)
+    with zenoh.open(conf) as session:
+        sub = session.declare_subscriber(keys.world(run_id), lambda _: ticks.append(1))
+        try:
+            for k, seconds in enumerate((1.0, 2.0, 3.0, 4.0)):
+                wait_for(lambda k=k: len(ticks) >= 20 + 40 * k, 240, f"tick {20 + 40 * k}")
+                [env] = node_pids(run.pgid, "env")
+                os.kill(env, signal.SIGSTOP)
+                try:
+                    time.sleep(seconds)
+                finally:
+                    os.kill(env, signal.SIGCONT)
+        finally:
+            sub.undeclare()
+    rc, _, err = run.wait(timeout=300)
+    assert rc == 0, err[-3000:]
+    assert "missed the deadline" not in err
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "complete" and meta["ticks_recorded"] == 2 * 150, meta
+    assert (out / "episodes.jsonl").read_bytes() == \
+        (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+
+
+def test_a_run_in_which_no_action_reached_the_env_is_not_complete(
+        tmp_path: Path, up_runs, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A fleet that never acts (a toy approach): every UAV hovers throughout, from the
+    # env's side the lockstep was lost. The run must say so, not end `complete`.
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(Path(__file__).parent), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    out = tmp_path / "up"
+    run = up_runs(out, "--uavs", "2", "--episodes", "1", "--steps", "4", "--scenario",
+                  "clusters", "--set", "scenario.users=50", "--set", "mesh.deadline_ms=300",
+                  "--set", "mesh.beacon_wait_ms=100",
+                  "--set", 'run.plugins=["zuav_toy_plugin"]', "--set", "run.approach=toy_mute")
+    rc, _, err = run.wait(timeout=300)
+    meta = json.loads((out / "run.json").read_text())
+    assert rc == 1 and meta["status"] == "interrupted", (meta, err[-3000:])
+    assert "no action reached the env in episode(s) 1 (counted from 1)" in meta["error"]
+    [line] = lines_of(out)
+    assert line["missed_actions"] == 2 * 4
+    r = subprocess.run([sys.executable, "-m", "zuav", "inspect", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert f"to run it again: zuav up --config {out}/config.toml" in r.stdout, r.stdout
+
+
 def test_a_frozen_env_fails_the_run_clearly_and_resume_continues_it(
         tmp_path: Path, up_runs) -> None:
-    # SIGSTOP the env past its lease: woken, it would never hear its agents again (every
-    # UAV hovering, run.json saying `complete`). The supervisor must notice its token is
-    # gone, end it, and fail the run; `zuav up --resume` then finishes it as `zuav sim`.
+    # SIGSTOP the env for good: the supervisor must notice its token is gone and its
+    # process stopped for `children.ENV_TOKEN_GONE_S`, end it, and fail the run; `zuav up
+    # --resume` then finishes it as `zuav sim`.
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "3", "--steps", "150", "--set", "mesh.checkpoint_every=1"]
     run = up_runs(out, *args)

@@ -68,3 +68,14 @@ class Ping:
     loudness: float = nonneg(hi=10.0)
     """In [0, 10]."""
     note: str = text("")
+
+
+class MuteAgent(EastAgent):
+    """Never moves, and so sends no action: from the env's side, every UAV of the
+    fleet silent every tick (as when the fleet lost the lockstep)."""
+
+    def act(self, obs: LocalObs) -> np.ndarray | None:
+        return None
+
+
+registry.register_approach("toy_mute", "Toy mute", MuteAgent)

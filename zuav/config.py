@@ -302,7 +302,9 @@ class MeshSettings:
 
     deadline_ms: float = _f(2000.0, "the env waits this long for a tick's actions; a late or "
                             "missing action hovers and is counted")
-    beacon_wait_ms: float = _f(1000.0, "an agent waits this long for its neighbours' beacons")
+    beacon_wait_ms: float = _f(1500.0, "an agent waits this long for its neighbours' beacons "
+                               "(while its env is reachable: longer than the lease, so "
+                               "that a frozen env is noticed first)")
     start_timeout_s: float = _f(120.0, "the env waits this long for every agent to join; "
                                 "one still starting (its process uses CPU) is waited for "
                                 "as long as it does, one stopped or idle this long fails "

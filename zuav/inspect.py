@@ -299,6 +299,9 @@ def how_to_continue(s: dict[str, Any]) -> str | None:
         return (f"to run it again: zuav sim --config {path}/config.toml --out NEW_DIR "
                 "(the same episodes)")
     done, keeps = s["episodes_done"], min(s.get("resume_keeps", 0), s["episodes_done"])
+    if keeps >= s["episodes_asked"]:  # all ran, and are kept, but not as they should
+        return (f"to run it again: zuav up --config {path}/config.toml --out NEW_DIR "
+                "(the same episodes)")
     rerun = done - keeps
     kept = f"episodes 1-{keeps}" if keeps > 1 else "episode 1" if keeps else "no episode"
     again = f", runs {plural(rerun, 'finished episode')} again" if rerun else ""

@@ -31,7 +31,7 @@ import numpy as np
 
 from zuav.mesh import keys
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Version of every message schema in this module (the ``"v"`` entry on the wire).
 4: every payload is signed by its sender (`zuav.mesh.identity`). 5: the world state
 carries the actions the env applied (`WorldState.moves`, ``actions``, ``goals``), so
@@ -286,6 +286,10 @@ class Obs(UavTick):
     """Every live UAV but the receiver (distinct ids): whose `Share` of this tick an agent
     of a centralised-critic approach waits for; empty unless the run's approach shares
     (`Approach.shares`: the list grows with the fleet)."""
+    again: int = nat(0)
+    """How many times the env sent this tick's Obs before, >= 0 (0: the first time). An
+    Obs again after a stall of the env's: an agent that answered the tick sends the same
+    action again (the first may have been lost with a link); one that did not acts."""
 
 
 @message("uav", sender="uav", record=True, to="env", auth="mac")

@@ -132,6 +132,7 @@ class AgentNode(Node):
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
         self.uav = uav
         self.pending: list[Obs] = []
+        self.sent: tuple[int, int, bytes] = (-1, -1, b"")  # the last action sent
         self.heard = (-1, 0.0)
         """The latest episode an Obs was accepted of, and when the last Obs came."""
         # Filled on Zenoh's thread (see `subscribe_direct`); every access holds the lock:
@@ -503,6 +504,8 @@ class AgentNode(Node):
         if (obs.episode, obs.tick) <= self.processed[:2]:
             if obs.last and (obs.episode, obs.tick, False) == self.processed:
                 self.ended_after_acting(obs)
+            elif obs.again and self.sent[:2] == (obs.episode, obs.tick):
+                self.action_pub.put(self.sent[2])  # the same bytes: a copy is ignored
             else:
                 self.stale += 1  # a duplicate, or older than what was already answered
             return
@@ -536,6 +539,7 @@ class AgentNode(Node):
                                     float(move[0]), float(move[1]), agent.last_action,
                                     agent.goal_hit))
             self.action_pub.put(payload)
+            self.sent = (obs.episode, obs.tick, payload)
             self.count(bytes_sent=len(payload))
         self.processed = (obs.episode, obs.tick, obs.last)
         if self.settings.run.learn and agent.learns:
@@ -588,6 +592,10 @@ class AgentNode(Node):
         sender that is only slow (a loaded machine) answers with its previous tick's, so
         asking it every tenth would only add to the load that makes it late (with ten
         agents, 810 queries a tick instead of 270).
+
+        While the env is unreachable the wait does not run out (it ends `ENV_GONE_S`
+        later at most): a sender whose Obs was lost with the env's links gets it again
+        when the env is back (`Obs.again`), and its beacon then comes.
         """
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
         end, pause = time.monotonic() + wait_s, wait_s / 10
@@ -601,6 +609,12 @@ class AgentNode(Node):
                 break
             with self.lock:
                 missing = set(self.missing)
+            gone = self.env_gone_since
+            if gone is not None and time.monotonic() - gone < ENV_GONE_S:
+                # The env is unreachable (frozen, cut off): no tick ends without it, and
+                # back, it sends the tick's Obs again to whoever lost it. A sender still
+                # missing may be one of those: waited for, a full wait from its return.
+                end = max(end, time.monotonic() + wait_s)
             if time.monotonic() >= end:
                 self.count(beacon_timeouts=1)
                 log.warning("uav %d: %s of %s missing after %.0f ms", self.uav, store,

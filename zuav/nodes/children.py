@@ -47,10 +47,12 @@ EXIT_WAIT_S = 0.5
 """An agent whose token went and that is going away ends within this (else it is hung)."""
 ADOPTED_DECIDE_S = 0.5
 """How long after an adopted agent's token went it is judged (a `done` may be coming)."""
-ENV_TOKEN_GONE_S = 3.0
-"""How long the env's liveliness token may be gone while the run goes on before the env
-is judged frozen, hung or cut off: it is ended and the run fails (resumable). An env
-frozen past the lease never hears its agents again when it wakes (issue #13)."""
+ENV_TOKEN_GONE_S = 10.0
+"""How long the env's liveliness token may be gone, its process stopped (SIGSTOP), while
+the run goes on, before it is judged frozen for good: it is ended and the run fails
+(resumable). A shorter freeze costs only time: woken, the env waits for its links and
+asks its agents again (`zuav.nodes.env`). Less than the agents' own patience with an
+unreachable env (`agent.ENV_GONE_S`), so that the run is still whole when it wakes."""
 SLOW_GRACE_S = 60.0
 """How long a process whose token went but that still runs (not stopped, not ended) may
 stay away before it is judged hung and ended: a loaded machine makes processes slow, not

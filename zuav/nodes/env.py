@@ -16,6 +16,16 @@ arrives, so the other UAVs' ticks go on at their own pace. A cut-off host costs 
 one deadline, not one per tick until its tokens lapse; so does a token that outlives its
 agent (a process on the mesh that saw the token key can declare it again; a hung process
 keeps its session).
+The world never runs ahead of a silent fleet: with no agent to wait for (every one
+absent or gone), a tick still waits the deadline for any action, so that agents that
+come back find the tick they can answer, and the env does not finish the run alone.
+
+A stall of the env itself (SIGSTOP, a suspended VM: `zuav.nodes.stall`) is not a miss:
+the deadline counts only time the env ran. A stall longer than the lease has its agents
+close their links to it (they saw it silent), losing what was in flight; for a while
+after it (`relink_s`), an agent whose token goes is still waited for, and the Obs of the
+tick is sent again (`Obs.again`) to each one still silent once its link is back, which
+answers with the same action again. So a freeze of the env costs time, never a tick.
 The env never relays neighbour data; it tells each agent only which UAV ids' beacons of
 the tick to wait for (`Obs.expect`), so that lockstep agents wait for exactly those and
 nothing else (see docs/protocol.md). The env does not know the approach: an agent that
@@ -24,6 +34,7 @@ does not communicate ignores `expect`, and the env never imports torch.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import time
@@ -37,7 +48,7 @@ from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
-from zuav.mesh.messages import Action, Control, Episode, Starting, WorldState
+from zuav.mesh.messages import Action, Control, Episode, Obs, Starting, WorldState
 from zuav.model.episode import EpisodeEnd, start
 from zuav.model.metrics import EpisodeMeter
 from zuav.model.neighbours import beacon_reach
@@ -68,6 +79,9 @@ is still there."""
 BACK_WITHIN = 4
 """An absent agent is waited for again once an action of its comes for this episode and
 one of the last this many ticks (an old action replayed does not bring it back)."""
+ASK_AGAIN_S = 0.5
+"""After a stall, how often the env sends the tick's Obs again to the agents still
+silent (an Obs sent before an agent's subscription is back over its new link is lost)."""
 
 
 class EnvNode(Node):
@@ -84,6 +98,8 @@ class EnvNode(Node):
         self.current: tuple[int, int] = (-1, -1)
         self.waiting: set[int] = set()
         self.actions: dict[int, Action] = {}
+        self.tick_obs: dict[int, Obs] = {}  # the Obs of the tick being collected
+        self.last_world = b""  # the last world state published
         self.late = 0
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
@@ -122,14 +138,19 @@ class EnvNode(Node):
         if role == "supervisor":
             self.supervisor_gone_since = None if sample.kind == zenoh.SampleKind.PUT \
                 else (self.supervisor_gone_since or time.monotonic())
+            if sample.kind == zenoh.SampleKind.PUT and self.relinking():
+                self.world_again()
         if role != "agent" or uav is None or uav >= self.n:
             return
         if sample.kind == zenoh.SampleKind.PUT:
             self.live.add(uav)
+            if uav in self.waiting:  # back after a stall: what it sent may be lost
+                self.ask_again(uav)
         else:
             self.live.discard(uav)
-            self.waiting.discard(uav)
             self.absent.discard(uav)
+            if not self.relinking():
+                self.waiting.discard(uav)
 
     def on_starting(self, sample: Any) -> None:
         """The supervisor's agents still starting: wait for them a start timeout more."""
@@ -304,20 +325,64 @@ class EnvNode(Node):
     def collect_actions(self, episode: int, t: int) -> tuple[np.ndarray, list[int], bool]:
         """Wait for every live agent's action of (episode, t), up to the deadline: the
         moves, the UAVs without an action, and whether the deadline closed the step (a
-        live agent was still silent) rather than the last answer or a death."""
+        live agent was still silent) rather than the last answer or a death.
+
+        With no agent to wait for (all absent), all are waited for; with none live at
+        all, the deadline passes. After a stall, the wait goes on while the links are
+        made again (`relinking`), asking the silent agents again."""
         self.current = (episode, t)
         self.actions = {}
-        self.waiting = self.live - self.absent
-        answered = self.pump(lambda: not self.waiting, timeout=self.deadline_s)
+        self.waiting = (self.live - self.absent) or set(self.live)
+
+        def answered() -> bool:
+            return not self.waiting and bool(self.live) and (
+                not self.relinking() or self.supervisor_gone_since is None)
+        self.pump(answered, timeout=self.deadline_s)
+        while not answered() and self.relinking() and not self.stop_requested.is_set():
+            for j in sorted(self.waiting & self.live):
+                self.ask_again(j)
+            self.world_again()
+            self.pump(answered, timeout=ASK_AGAIN_S)
+        if self.relinking():
+            self.world_again()
         self.current = (-1, -1)
-        for j in sorted(self.waiting):  # live, and silent to the deadline: absent
+        self.tick_obs = {}
+        timed_out = bool(self.waiting & self.live)
+        for j in sorted(self.waiting & self.live):  # live, silent to the deadline: absent
             log.warning("UAV %d missed the deadline: not waited for until it acts again", j)
             self.absent.add(j)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
         missed = sorted(set(range(self.n)) - set(self.actions))
-        return moves, missed, not answered and not self.stop_requested.is_set()
+        return moves, missed, timed_out and not self.stop_requested.is_set()
+
+    @property
+    def relink_s(self) -> float:
+        """How long after a stall the env's links may still be being made again: every
+        peer closed its link a lease in, and dials again within a second or so
+        (`zuav.mesh.session.RECONNECT_MAX_MS`); a token lost meanwhile is a link being
+        made again, not an agent gone."""
+        return 3 * self.settings.mesh.lease_ms / 1000.0 + 2.0
+
+    def relinking(self) -> bool:
+        """A stall of the env's own ended lately: its links may be being made again."""
+        return self.stalls.within(self.relink_s)
+
+    def world_again(self) -> None:
+        """Publish the last world state again: one put as the env stalled may have been
+        lost with the supervisor's link (a copy that came is ignored as one)."""
+        if self.last_world:
+            self.world_pub.put(self.last_world)
+
+    def ask_again(self, uav: int) -> None:
+        """Send UAV `uav` the Obs of the tick being collected again (`Obs.again`): the
+        action it sent, or the Obs itself, may have been lost with a link."""
+        obs = self.tick_obs.get(uav)
+        if obs is None or self.current == (-1, -1):
+            return
+        obs = self.tick_obs[uav] = dataclasses.replace(obs, again=obs.again + 1)
+        self.obs_pub[uav].put(encode(obs))
 
     def expected_beacons(self, tick: Tick, awaited: list[int]) -> list[list[int]]:
         """For every UAV, the UAVs of `awaited` (live, not absent) whose beacons of this
@@ -337,13 +402,17 @@ class EnvNode(Node):
         expect = self.expected_beacons(tick, awaited)
         deadline_ms = self.settings.mesh.deadline_ms
         live = awaited if self.names_live else []
+        self.tick_obs = {}
         for j in range(self.n):
             # An absent UAV waits for no beacon (none is sealed for it): it acts at once,
             # its action comes in time, and it is back.
-            self.obs_pub[j].put(encode(wire.obs_message(
+            obs = wire.obs_message(
                 LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
                 expect=[] if j in self.absent else expect[j],
-                live=[k for k in live if k != j])))
+                live=[k for k in live if k != j])
+            if not last:
+                self.tick_obs[j] = obs
+            self.obs_pub[j].put(encode(obs))
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool,
                       moves: np.ndarray | None = None,
@@ -358,14 +427,15 @@ class EnvNode(Node):
             for j, a in self.actions.items():
                 actions[j] = a.action
             goals = sorted(j for j, a in self.actions.items() if a.goal)
-        self.world_pub.put(encode(WorldState(
+        self.last_world = encode(WorldState(
             run=self.run, episode=tick.episode, tick=tick.tick, uav_xy=tick.uav_xy,
             connected=tick.connected, energy=tick.energy, bits=tick.bits,
             battery=tick.battery, users=tick.n_users, connected_total=tick.connected_total,
             missed=missed,
             user_ids=tick.users.ids if users else None,
             user_xy=tick.users.xy.astype(np.float32) if users else None,
-            moves=moves, actions=actions, goals=goals)))
+            moves=moves, actions=actions, goals=goals))
+        self.world_pub.put(self.last_world)
 
     def on_stop(self) -> None:
         users = getattr(self, "users", None)

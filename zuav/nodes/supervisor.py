@@ -34,6 +34,7 @@ from typing import Any
 
 import zenoh
 
+from zuav.config import Settings
 from zuav.files import describe_os_error, is_storage_error
 from zuav.learning import Collector
 from zuav.mesh import codec, keys
@@ -73,6 +74,14 @@ PROGRESS_EVERY = 50
 """The progress bar moves every this many ticks (and at each episode line)."""
 
 
+def fleet_hovered(line: dict[str, Any], s: Settings) -> bool:
+    """Whether no action reached the env in this episode line's ticks: every UAV
+    hovered throughout (the fleet lost the lockstep, or every agent was gone), so the
+    episode measures nothing of the approach."""
+    acted = int(line.get("steps", 0)) - (1 if s.world.pre_move else 0)  # ticks collected
+    return acted > 0 and int(line.get("missed_actions", 0)) >= s.world.uavs * acted
+
+
 class SupervisorNode(Node):
     role = "supervisor"
 
@@ -100,6 +109,7 @@ class SupervisorNode(Node):
         self.finished = False
         self.failed: str | None = None
         self.unsaved: str | None = None
+        self.hovered: list[int] = []  # episodes in which no action reached the env
         """Why the run, every episode line written, has no policies (not `complete`)."""
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
@@ -255,6 +265,12 @@ class SupervisorNode(Node):
                             f"were saved; `zuav up --resume {self.rundir.path}` runs the "
                             "episodes after the last checkpoint every UAV has again")
             log.error("run interrupted: %s", self.unsaved)
+        if self.hovered:
+            why = (f"no action reached the env in episode(s) "
+                   f"{', '.join(str(e + 1) for e in self.hovered)} (counted from 1): every "
+                   "UAV hovered throughout, so they do not measure the approach")
+            self.unsaved = f"{self.unsaved}; {why}" if self.unsaved else why
+            log.error("run interrupted: %s", why)
         # The env stays until it is told every line is written (`written`): stay to tell
         # it, boundedly (it asks once its agents have left; one of ours ends with us).
         self.pump(lambda: self.told_env or ("env", None) not in self.members,
@@ -512,6 +528,8 @@ class SupervisorNode(Node):
         self.recorder.flush()
         self.faults.at_episode(e.episode + 1)
         self.last_line = dict(e.metrics)
+        if fleet_hovered(line, self.settings):
+            self.hovered.append(e.episode)
         if self.settings.is_checkpoint_episode(e.episode):
             self.collect(e.episode)
         if self.bar:
