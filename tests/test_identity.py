@@ -318,7 +318,7 @@ def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
 
     q = at(now[0])
     assert check(key, q) == 2  # the asker, whom the reply is sealed for
-    assert reason(key, q) == "replayed"  # seen on the mesh, asked again
+    assert reason(key, q) == "duplicate"  # a copy (by another route, or relayed): ignored
     assert reason(key, two.seal_query(keys.config(RUN))) == "bad_tag"  # another key's
     assert reason(other, two.seal_query(other)) == "wrong_sender"  # UAV 3's checkpoint
     assert reason(key, None) == "unsigned" and reason(key, b"x" * 100) == "unsigned"
@@ -330,13 +330,13 @@ def test_a_query_is_answered_once_fresh_and_only_for_its_key() -> None:
     for x in qs:
         check(key, x)
     assert len(check.seen) <= 4
-    assert reason(key, q) == "replayed"  # the payload itself: taken before
+    assert reason(key, q) == "duplicate"  # the payload itself: taken before
     old = two.seal(key, (now[0] - 1).to_bytes(8, "big") + q[8:24])  # as old, q's nonce
     assert reason(key, old) == "stale"  # evicted, yet nothing as old is answerable again
     # Past the window a nonce is forgotten: its query is stale by then.
     now[0] += 120 * 10**9
     check(key, at(now[0]))
-    assert reason(key, qs[-1]) == "replayed" and len(check.seen) == 1
+    assert reason(key, qs[-1]) == "duplicate" and len(check.seen) == 1
     t_last = int.from_bytes(qs[-1][:8], "big")  # its nonce, a moment later: stale now
     assert reason(key, two.seal(key, (t_last + 1).to_bytes(8, "big") + qs[-1][8:24])) == "stale"
 
@@ -726,12 +726,13 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
         # Queries: unsigned, for another UAV's checkpoint, and one replayed.
         ck2, ck3 = keys.checkpoint(run_id, 2), keys.checkpoint(run_id, 3)
         asked = two.seal_query(ck2)
-        for session, key, payload in [(bare, cfg, None), (bare, ck3, None),
-                                      (rogue, ck3, two.seal_query(ck3)),
-                                      (rogue, ck2, two.seal_query(cfg)),
-                                      (rogue, ck2, asked), (rogue, ck2, asked)]:
+        asks = [(bare, cfg, None), (bare, ck3, None), (rogue, ck3, two.seal_query(ck3)),
+                (rogue, ck2, two.seal_query(cfg)), (rogue, ck2, asked), (rogue, ck2, asked)]
+        for i, (session, key, payload) in enumerate(asks):
             replies = list(session.get(key, payload=payload, timeout=3.0))
-            if payload is not asked and key != cfg:  # the rogue answers on cfg itself
+            # The rogue answers on cfg itself; the first `asked` is answered, sealed for
+            # UAV 2; asked again, it is a copy, answered no more.
+            if key != cfg and (payload is not asked or i == len(asks) - 1):
                 assert [r for r in replies if r.ok is not None] == [], key
         hand = subprocess.Popen(
             [sys.executable, "-m", "zuav", "agent", "--run", run_id, "--uav", "3",
@@ -740,7 +741,7 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
         try:
             # Agent 3 asks for the settings: the rogue catches its query and relays it
             # to the supervisor. A reply is sealed for agent 3 (the settings are not in
-            # it); the relay of a query the supervisor answered is refused as replayed.
+            # it); a copy of a query the supervisor answered is not answered again.
             wait_for(lambda: caught, 240, "agent 3's config query at the rogue")
             wait_for(lambda: ("agent", 3) in ready(), 240, "agent 3")
             q1.undeclare()
@@ -766,10 +767,9 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
                  "episode:unsigned", "control:wrong_sender", "control:unsigned",
                  "world:wrong_sender", "stats:wrong_sender", "alive:unsigned",
                  "alive:bad_signature", "config_query:unsigned", "checkpoint_query:unsigned",
-                 "checkpoint_query:wrong_sender", "checkpoint_query:bad_tag",
-                 "checkpoint_query:replayed"):
+                 "checkpoint_query:wrong_sender", "checkpoint_query:bad_tag"):
         assert bad.get(what, 0) >= 1, (what, bad)
-    assert relayed + bad.get("config_query:replayed", 0) >= len(caught) >= 1, (relayed, bad)
+    assert relayed <= len(caught) and len(caught) >= 1, (relayed, caught)
     lines = [json.loads(x) for x in (tmp_path / "up" / "episodes.jsonl").read_text().splitlines()]
     # The env's refusals, counted too: the two forged actions (the supervisor no longer
     # receives actions: it records those the world state says were applied) and the two

@@ -65,7 +65,8 @@ sealed like any payload for the query's key and the node that answers there
 it has not seen in that window (`QueryCheck`). Its reply is encrypted for the asker
 (ChaCha20-Poly1305 under a key derived from their directional key) and then sealed for
 it: a query relayed by someone else gets a reply only the asker reads, and the asker's
-own copy of the query is then refused as ``replayed``.
+own copy of the query is then a ``duplicate``, ignored (as a copy that came by two
+routes is); a query asked again once its copy is forgotten is refused as ``replayed``.
 
 A refusal raises `Refused` with a reason (``unsigned``, ``bad_tag``, ``bad_signature``,
 ``not_addressed``, ``duplicate``, ``over_budget``, ``needs_signature``,
@@ -744,12 +745,7 @@ class QueryCheck:
         """The asker's code if the query may be answered; `Refused` otherwise."""
         if payload is None:
             raise Refused("unsigned")
-        try:
-            asker, t, nonce = self.identity.open_query(key, payload)
-        except Refused as e:
-            if e.reason == DUPLICATE:  # the same query again: a replay
-                raise Refused("replayed", e.signer) from None
-            raise
+        asker, t, nonce = self.identity.open_query(key, payload)  # (a copy: `duplicate`)
         now = self.clock()
         floor = max(self.floor, now - self.window)
         if t < floor or t > now + self.window:

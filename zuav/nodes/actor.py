@@ -335,7 +335,8 @@ class Node:
             try:
                 asker = check(k, None if q.payload is None else q.payload.to_bytes())
             except Refused as e:
-                drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
+                if e.reason != DUPLICATE:  # (two copies admitted at once: one answered)
+                    drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
                 return
             handler(SignedQuery(q, lambda rk, body: ident.seal_reply(rk, body, asker),
                                 asker))
@@ -345,9 +346,11 @@ class Node:
             try:
                 ident.admit_query(k, None if q.payload is None else q.payload.to_bytes())
             except Refused as e:
-                reason = "replayed" if e.reason == DUPLICATE else e.reason
-                if e.reason != NOT_ADDRESSED:
-                    drop(f"{query_kind(k)}_query", reason, k, sender=e.signer)
+                # A copy of a query taken is ignored, as a copy of a payload is (a query
+                # comes twice whenever two routes lead here, a router's and a direct
+                # link): it is not answered again.
+                if e.reason not in (DUPLICATE, NOT_ADDRESSED):
+                    drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
                 return
             put((checked, q))
         return self._keep(self.session.declare_queryable(key, arrived))
