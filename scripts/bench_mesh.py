@@ -241,6 +241,7 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
     peak: dict[str, int] = {}
     cpu: list[tuple[int, dict[int, tuple[str, tuple[float, float]]]]] = []  # t ns, pid -> cpu
     names: dict[int, str] = {}
+    threads: dict[str, int] = {}
     while proc.poll() is None:
         now = time.time_ns()
         sample = {}
@@ -248,6 +249,7 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
             name = names.get(pid) or ("up (launcher)" if pid == proc.pid else cmdline(pid))
             names[pid] = name
             peak[name] = max(peak.get(name, 0), rss_kib(pid))
+            threads[name] = max(threads.get(name, 0), thread_count(pid))
             c = cpu_s(pid)
             if c is not None:
                 sample[pid] = (name, c)
@@ -270,7 +272,15 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
             else:
                 stats.append(d)
     return {"wall_s": wall, "worlds": worlds, "stats": stats, "rss_kib": peak, "cpu": cpu,
-            "pss_kib": pss, "launched_ns": launched_ns}
+            "pss_kib": pss, "launched_ns": launched_ns, "threads": threads}
+
+
+def thread_count(pid: int) -> int:
+    """The threads of process `pid` now (0 if it is gone)."""
+    try:
+        return len(os.listdir(f"/proc/{pid}/task"))
+    except OSError:
+        return 0
 
 
 def role(name: str) -> str:
@@ -457,7 +467,10 @@ def scale_row(tmp: Path, n: int, mode: str, steps: int, batch: int) -> dict:
             "agent_pss_mib_max": max(agents) / 1024 if agents else 0.0,
             "pss_mib": pss, "startup_s": (times[0] - up["launched_ns"]) / 1e9,
             "wall_s": up["wall_s"], "load_before": load0, "load_after": os.getloadavg()[0],
-            "torch_loaded": sum(x.get("torch_loaded", 0) for x in stats)}
+            "torch_loaded": sum(x.get("torch_loaded", 0) for x in stats),
+            "threads_agent_max": max((v for k, v in up["threads"].items()
+                                      if k.startswith("agent")), default=0),
+            "threads": {k: v for k, v in up["threads"].items() if not k.startswith("agent")}}
 
 
 def print_scale(quick: bool, only: list[int] | None, json_out: str | None,
@@ -471,8 +484,8 @@ def print_scale(quick: bool, only: list[int] | None, json_out: str | None,
     print("| UAVs | mode | ticks/s | tick p50 ms | tick p99 ms | msgs sent / agent / tick "
           "| msgs received | bytes sent | bytes received | CPU ms / tick / UAV "
           "| PSS agent MiB (mean / max) | PSS env / supervisor / router / launcher MiB "
-          "| start-up s | load avg | agents with torch |")
-    print("|---" * 15 + "|")
+          "| start-up s | load avg | agents with torch | threads agent (max) / env |")
+    print("|---" * 16 + "|")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n, mode in SCALE_ROWS:
@@ -494,7 +507,8 @@ def print_scale(quick: bool, only: list[int] | None, json_out: str | None,
                   f"| {r['cpu_ms_per_tick_per_uav']:.2f} "
                   f"| {r['agent_pss_mib_mean']:.0f} / {r['agent_pss_mib_max']:.0f} | {others} "
                   f"| {r['startup_s']:.1f} | {r['load_before']:.1f}-{r['load_after']:.1f} "
-                  f"| {r['torch_loaded']} |", flush=True)
+                  f"| {r['torch_loaded']} "
+                  f"| {r['threads_agent_max']} / {r['threads'].get('env', 0)} |", flush=True)
     if json_out:
         Path(json_out).write_text(json.dumps(rows, indent=1) + "\n")
 

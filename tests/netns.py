@@ -1,9 +1,11 @@
-"""Two emulated hosts for tests: network namespaces joined by a veth pair.
+"""Emulated hosts for tests: network namespaces joined by veth pairs.
 
 `two_hosts()` makes namespaces ``a`` and ``b`` (unique names), each with loopback up and
 one end of a veth pair, addressed `A_ADDR` and `B_ADDR` (the addresses live only inside
-the test's own namespaces, so any number of tests can use the same ones). `Hosts.start`
-runs a command in one of them in its own session (process group), `cut` / `heal` take
+the test's own namespaces, so any number of tests can use the same ones).
+`hosts("a", "b", "c")` makes more, in a star around ``a``: a veth pair from ``a`` to each
+other host, the k-th addressed 10.18.k.1 (``a``'s end, `Hosts.hub_addr`) and 10.18.k.2.
+`Hosts.start` runs a command in one of them in its own session (process group), `cut` / `heal` take
 the link down and up (a partition: ``ip link set DEV down``; this kernel has no netem).
 On leaving, every process started here is killed by its process group and both
 namespaces are deleted (which deletes the veth pair), whatever happened.
@@ -48,24 +50,35 @@ def skip_reason() -> str | None:
 
 
 class Hosts:
-    """Two namespaces, ``a`` and ``b``, joined by a veth pair."""
+    """Namespaces, the first (``a``) joined to each of the others by a veth pair."""
 
-    def __init__(self) -> None:
+    def __init__(self, names: Sequence[str] = ("a", "b")) -> None:
         tag = f"{os.getpid() % 100000}x{next(_count)}"
-        self.ns = {"a": f"zuav{tag}a", "b": f"zuav{tag}b"}
-        self.dev = {"a": f"zv{tag}a", "b": f"zv{tag}b"}  # veth names: 15 chars at most
-        self.addr = {"a": A_ADDR, "b": B_ADDR}
+        self.names = list(names)
+        hub, others = self.names[0], self.names[1:]
+        self.ns = {h: f"zuav{tag}{h}" for h in self.names}
+        # Per link k (to the k-th other host): a veth pair, names of 15 chars at most.
+        self.links = [(f"zv{tag}{h}{hub}", f"zv{tag}{h}", h) for h in others]
+        self.dev = {h: f"zv{tag}{h}" for h in others}
+        self.dev[hub] = self.links[0][0]
+        self.addr = {h: f"10.18.{k}.2" for k, h in enumerate(others)}
+        self.addr[hub] = A_ADDR
+        self.hub_addr = {h: f"10.18.{k}.1" for k, h in enumerate(others)}
+        """The address of ``a`` on its link to each other host."""
         self.procs: list[subprocess.Popen] = []
 
     def create(self) -> None:
-        for h in ("a", "b"):
+        hub = self.names[0]
+        for h in self.names:
             _ip("netns", "add", self.ns[h])
-        _ip("link", "add", self.dev["a"], "netns", self.ns["a"], "type", "veth",
-            "peer", "name", self.dev["b"], "netns", self.ns["b"])
-        for h in ("a", "b"):
             _ip("link", "set", "lo", "up", ns=self.ns[h])
-            _ip("addr", "add", f"{self.addr[h]}/{_PREFIX}", "dev", self.dev[h], ns=self.ns[h])
-            _ip("link", "set", self.dev[h], "up", ns=self.ns[h])
+        for (hub_dev, dev, h) in self.links:
+            _ip("link", "add", hub_dev, "netns", self.ns[hub], "type", "veth",
+                "peer", "name", dev, "netns", self.ns[h])
+            for ns, d, a in ((self.ns[hub], hub_dev, self.hub_addr[h]),
+                             (self.ns[h], dev, self.addr[h])):
+                _ip("addr", "add", f"{a}/{_PREFIX}", "dev", d, ns=ns)
+                _ip("link", "set", d, "up", ns=ns)
 
     def start(self, host: str, cmd: Sequence[str], **kw: Any) -> subprocess.Popen:
         """`cmd` in host `host`'s namespace, in a new session (so `close` can end it and
@@ -94,17 +107,22 @@ class Hosts:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 pass
-        for h in ("a", "b"):
+        for h in self.names:
             _ip("netns", "del", self.ns[h], check=False)
 
 
 @contextmanager
-def two_hosts() -> Iterator[Hosts]:
-    """Two hosts joined by a link; every process started on them is ended, and the
-    namespaces are deleted, on the way out."""
-    hosts = Hosts()
+def hosts(*names: str) -> Iterator[Hosts]:
+    """Hosts `names`, the first joined to each of the others by a link; every process
+    started on them is ended, and the namespaces are deleted, on the way out."""
+    made = Hosts(names)
     try:
-        hosts.create()
-        yield hosts
+        made.create()
+        yield made
     finally:
-        hosts.close()
+        made.close()
+
+
+def two_hosts() -> Any:
+    """Hosts ``a`` and ``b`` joined by a link (`hosts`)."""
+    return hosts("a", "b")

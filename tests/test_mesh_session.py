@@ -409,3 +409,17 @@ def test_liveliness_history_and_session_death(
                 # The dead session's token is not in the history of a later watch.
                 assert str(next_sample(after, PUT).key_expr) == own
                 assert get(after, QUIET) is None
+
+
+def test_a_client_gets_few_receiving_threads_and_a_users_choice_is_kept() -> None:
+    # A client has one link: Zenoh's 2 receiving threads do. A value of ours inherited
+    # from the process that started this one (a supervisor, a peer) is replaced; the
+    # user's own ZENOH_RUNTIME never is.
+    from zuav.mesh.session import CLIENT_RX_THREADS, RX_THREADS, runtime_env
+
+    env: dict[str, str] = {}
+    assert runtime_env("peer", env) == f"(rx: (worker_threads: {RX_THREADS}))"
+    assert runtime_env("client", env) == f"(rx: (worker_threads: {CLIENT_RX_THREADS}))"
+    assert runtime_env("router", env) == f"(rx: (worker_threads: {RX_THREADS}))"
+    mine = {"ZENOH_RUNTIME": "(rx: (worker_threads: 7))"}
+    assert runtime_env("client", mine) == "(rx: (worker_threads: 7))"

@@ -381,7 +381,9 @@ def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         # No multicast scouting, so there is nothing to wait for at open (scouting delay 0).
-        return make_config(mode, listen=list(listen) or ["tcp/127.0.0.1:0"],
+        # A client listens nowhere (whatever ZUAV_LISTEN says: its router is its link).
+        default = [] if mode == "client" else ["tcp/127.0.0.1:0"]
+        return make_config(mode, listen=[] if mode == "client" else list(listen) or default,
                            connect=list(connect), lease_ms=lease_ms, scouting_delay_ms=0,
                            base_file=zenoh_config, dial_peers=dial_peers)
     except ValueError as e:
@@ -636,10 +638,14 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
 @click.option("--no-dial", is_flag=True,
               help="Dial only the --connect endpoints, no peer that gossip names: for an "
                    "env every other process connects to (`zuav up` starts it so).")
+@click.option("--hub", is_flag=True,
+              help="Be a Zenoh router on --listen as well: the agents of this host join "
+                   "as its clients, one link each (`zuav up` starts it so; see "
+                   "docs/architecture.md, \"Topology\").")
 @key_option
 @mesh_options
 @user_errors
-def env(run_id: str, first_episode: int, no_dial: bool, key_file: str | None,
+def env(run_id: str, first_episode: int, no_dial: bool, hub: bool, key_file: str | None,
         connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int, log_level: str,
         zenoh_config: str | None) -> None:
     """The environment process: owns the world and steps it tick by tick."""
@@ -647,7 +653,7 @@ def env(run_id: str, first_episode: int, no_dial: bool, key_file: str | None,
 
     ident = load_key(key_file, check_run_id(run_id), "env")
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config,
-                       dial_peers=not no_dial)
+                       dial_peers=not no_dial, mode="router" if hub else "peer")
     node = EnvNode(run_id, conf, first_episode=first_episode)
     node.identity = ident
     raise SystemExit(served(node))
@@ -662,19 +668,24 @@ def env(run_id: str, first_episode: int, no_dial: bool, key_file: str | None,
               help="Do not load torch (about 200 MB and 2 s less): for a run whose agents "
                    "need none, such as greedy DQN agents (the supervisor starts them so); "
                    "refused by a run that needs it.")
+@click.option("--client", is_flag=True,
+              help="Join as a Zenoh client of the first --connect endpoint that answers (a "
+                   "router: the env of this host, started with --hub): one link, no "
+                   "--listen (`zuav up` starts its agents so).")
 @key_option
 @mesh_options
 @user_errors
-def agent(run_id: str, uav: int, restore: bool, no_torch: bool, key_file: str | None,
-          connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int, log_level: str,
-          zenoh_config: str | None) -> None:
+def agent(run_id: str, uav: int, restore: bool, no_torch: bool, client: bool,
+          key_file: str | None, connect: tuple[str, ...], listen: tuple[str, ...],
+          lease_ms: int, log_level: str, zenoh_config: str | None) -> None:
     """One UAV's learner, in its own process."""
     ident = load_key(key_file, check_run_id(run_id), f"uav/{uav}")
     if not no_torch:
         import torch  # noqa: F401  before the Zenoh session: see zuav.nodes.agent
     from zuav.nodes.agent import AgentNode
 
-    conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
+    conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config,
+                       mode="client" if client else "peer")
     node = AgentNode(run_id, uav, conf, restore=restore)
     node.identity = ident
     raise SystemExit(served(node))
@@ -755,6 +766,10 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
 @cli.command()
 @click.option("--listen", multiple=True, metavar="ENDPOINT", default=("tcp/127.0.0.1:7447",),
               show_default=True, help="Endpoint to accept peers on (repeatable).")
+@click.option("--connect", multiple=True, metavar="ENDPOINT",
+              help="A router of the run to join (repeatable): a host's own router joins "
+                   "the run's router and env, and that host's agents are its clients "
+                   "(deploy/README.md, \"Many agents on a host\").")
 @click.option("--lease-ms", type=click.IntRange(100, 60000), default=10000,
               show_default=True,
               help="Zenoh lease the router announces: its peers notice it frozen or cut "
@@ -763,12 +778,12 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
               default="warning", show_default=True, help="Logging to stderr.")
 @zenoh_config_option
 @user_errors
-def router(listen: tuple[str, ...], lease_ms: int, log_level: str,
-           zenoh_config: str | None) -> None:
+def router(listen: tuple[str, ...], connect: tuple[str, ...], lease_ms: int,
+           log_level: str, zenoh_config: str | None) -> None:
     """A Zenoh router (in Python): the meeting point of a run's processes."""
     from zuav.nodes.router import RouterNode
 
-    conf = peer_config((), listen, lease_ms, log_level, mode="router",
+    conf = peer_config(connect, listen, lease_ms, log_level, mode="router",
                        zenoh_config=zenoh_config)
     raise SystemExit(served(RouterNode(conf)))
 

@@ -19,8 +19,11 @@ subscribers whose callbacks only queue samples, DROP publishers, queryables, liv
 tokens).
 
 Topology: a run has one router (any session opened with ``mode="router"`` is a full
-router, no zenohd needed); the other processes are peers that ``connect`` to it and
-learn each other's locators through gossip, then connect directly (a full mesh).
+router, no zenohd needed); the supervisor and the env are peers that ``connect`` to it
+and learn each other's locators through gossip, then connect directly; the env is a
+router too, and the agents `zuav up` starts are its clients (one link each,
+`CLIENT_RX_THREADS`), agents started by hand peers or clients of their host's router
+(docs/architecture.md, "Topology").
 Peers must listen on an address the others can reach for that (``tcp/127.0.0.1:0`` on
 one host; ``tcp/0.0.0.0:0`` or the host's address across hosts: `zuav up
 --listen-host` gives it to every process it starts, see docs/architecture.md).
@@ -184,11 +187,23 @@ peers of a process can be cut at once at no cost to the others; a fleet with mor
 processes on one host sets ``ZENOH_RUNTIME`` itself (see `runtime_env`)."""
 
 
-def runtime_env(environ: dict[str, str] | os._Environ[str] = os.environ) -> str:
-    """Set ``ZENOH_RUNTIME`` in `environ` to `RX_THREADS` receiving threads, unless it is
-    already set (Zenoh's own variable, read once, when its first session opens: a
-    process of ours calls this before it opens one); return the value in force."""
-    return environ.setdefault("ZENOH_RUNTIME", f"(rx: (worker_threads: {RX_THREADS}))")
+CLIENT_RX_THREADS = 2
+"""A client's receiving threads (Zenoh's default): it has one link, to its router."""
+_OURS = {"client": f"(rx: (worker_threads: {CLIENT_RX_THREADS}))",
+         "peer": f"(rx: (worker_threads: {RX_THREADS}))"}
+
+
+def runtime_env(mode: str = "peer",
+                environ: dict[str, str] | os._Environ[str] = os.environ) -> str:
+    """Set ``ZENOH_RUNTIME`` in `environ` to this mode's receiving threads (`RX_THREADS`;
+    a client, with one link, `CLIENT_RX_THREADS`) unless it holds a value of the user's
+    (Zenoh's own variable, read once, when its first session opens: a process of ours
+    calls this before it opens one; a value of ours inherited from the process that
+    started this one is replaced); return the value in force."""
+    ours = _OURS["client" if mode == "client" else "peer"]
+    if environ.get("ZENOH_RUNTIME") in (None, *_OURS.values()):
+        environ["ZENOH_RUNTIME"] = ours
+    return environ["ZENOH_RUNTIME"]
 
 
 def make_config(
@@ -243,7 +258,7 @@ def make_config(
     It also gives this process's Zenoh runtime `RX_THREADS` receiving threads
     (`runtime_env`), which must happen before its first session opens.
     """
-    runtime_env()
+    runtime_env(mode)
     if mode not in MODES:
         raise ValueError(f"invalid mode {mode!r}: expected one of {', '.join(MODES)}")
     if type(lease_ms) is not int or lease_ms < 100:

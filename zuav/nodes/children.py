@@ -147,7 +147,7 @@ class Children:
         assert self.connect, "spawning needs the endpoint children connect to"
         # Every agent and the supervisor connect to the env's own port, so the env need
         # dial no peer, and never redials one whose host was cut off (make_config).
-        listen = ["--listen", self.env_listen, "--no-dial"] if self.env_listen else []
+        listen = ["--listen", self.env_listen, "--no-dial", "--hub"] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
                                         *listen, "--first-episode", str(first_episode),
                                         *self.key_option("env"), *self.config_option()))
@@ -175,8 +175,11 @@ class Children:
 
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
-        connect = [self.connect, *([self.env_local] if self.env_local else [])]
-        cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j),
+        # A client of the env (started with --hub): one link, where a peer of every
+        # process had one each (docs/architecture.md, "Topology").
+        connect, client = ([self.env_local, self.connect], ["--client"]) if self.env_local \
+            else ([self.connect], [])
+        cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j), *client,
                            *(["--restore"] if restore else []), *agent_torch(self.settings),
                            *self.key_option(f"uav/{j}"), *self.config_option())
         self.agents[j] = self._popen(f"agent-{j}", cmd)
