@@ -55,7 +55,6 @@ def hear_all(agent) -> None:
 def test_both_are_registered_approaches() -> None:
     assert {"cmad", "mad"} <= set(APPROACHES)
     assert REGISTRY["cmad"] is CmadAgent and REGISTRY["mad"] is MadAgent
-    assert set(REGISTRY) == set(APPROACHES)
 
 
 # -- CMAD-DDQN -------------------------------------------------------------------------

@@ -337,7 +337,7 @@ def test_sumo_routes_without_a_network_is_an_error(tmp_path: Path) -> None:
 def test_area_with_the_city_is_an_error(tmp_path: Path, key: str) -> None:
     r = invoke("sim", "--out", str(tmp_path / "r"), "--set", f"world.{key}=-5")
     assert r.exit_code == 2
-    assert r.stderr.startswith(f"zuav: error: world.{key} is the SUMO network's")
+    assert r.stderr.startswith(f"zuav: error: world.{key} is the scenario's own area")
     assert not (tmp_path / "r").exists()
 
 

@@ -47,6 +47,24 @@ def test_a_plugin_approach_runs_in_sim(tmp_path: Path) -> None:
     assert "plugins = [\"zuav_toy_plugin\"]" in (tmp_path / "sim" / "config.toml").read_text()
 
 
+def test_a_plugin_scenario_with_its_own_area_runs_in_sim(tmp_path: Path) -> None:
+    # Registered by the plugin alone: its users, and its area, which the settings take
+    # (a size the user gives is refused, as with a SUMO network's).
+    from zuav_toy_plugin import STRIP
+
+    args = ["--uavs", "2", "--episodes", "1", "--steps", "4", "--set",
+            'run.plugins=["zuav_toy_plugin"]', "--set", "scenario.name=toy_strip",
+            "--set", "scenario.users=40", "--set", "world.takeoff=[[100.0, 250.0], [900.0, 250.0]]"]
+    _sim(tmp_path / "sim", *args)
+    config = (tmp_path / "sim" / "config.toml").read_text()
+    assert f"width = {STRIP[0]}" in config and f"height = {STRIP[1]}" in config
+    [line] = [json.loads(x) for x in (tmp_path / "sim" / "episodes.jsonl").read_text().splitlines()]
+    assert line["users_mean"] == 40 and line["connected_mean"] > 0
+    r = CliRunner().invoke(cli, ["sim", "--out", str(tmp_path / "x"), "--quiet", *args,
+                                 "--set", "world.width=5000.0"])
+    assert r.exit_code == 2 and "world.width is the scenario's own area" in r.output
+
+
 def test_a_plugin_that_does_not_import_is_a_one_line_error(tmp_path: Path) -> None:
     r = CliRunner().invoke(cli, ["sim", "--out", str(tmp_path / "x"), "--quiet",
                                  "--set", 'run.plugins=["no_such_zuav_plugin"]'])

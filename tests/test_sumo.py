@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from zuav import registry
 from zuav.config import Settings
 from zuav.errors import ConfigError, InputError
 from zuav.scenarios import build_user_source, city, sumo
@@ -272,7 +273,8 @@ def test_settings_accept_the_sumo_scenarios(tiny_net):
         build_user_source(s)  # a 3000 m world over a 400 m network
     static = Settings()
     static.scenario.name = "clusters"
-    assert sumo.resolve_area(static) is static
+    assert registry.resolve_area(static) is static  # a scenario with no area of its own
+    assert registry.resolve_area(s).world.width == 400.0  # the SUMO scenarios' own
 
 
 def test_settings_errors_name_the_key():

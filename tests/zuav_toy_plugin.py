@@ -1,5 +1,6 @@
-"""A plugin from the tests alone (`run.plugins = ["zuav_toy_plugin"]`): a toy approach
-and a toy message kind, registered on import, with no edit anywhere in zuav/."""
+"""A plugin from the tests alone (`run.plugins = ["zuav_toy_plugin"]`): toy approaches, a
+toy scenario with an area of its own and a toy message kind, registered on import, with
+no edit anywhere in zuav/."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from zuav import registry
 from zuav.agents.base import Agent, LocalObs
 from zuav.config import Settings
 from zuav.mesh.messages import message, nat, nonneg, run_id, text
+from zuav.model.users import StaticUsers, UserSource
 
 
 class EastAgent(Agent):
@@ -79,3 +81,25 @@ class MuteAgent(EastAgent):
 
 
 registry.register_approach("toy_mute", "Toy mute", MuteAgent)
+
+
+STRIP = (2000.0, 500.0)
+"""The toy scenario's own area, metres: a strip of road."""
+
+
+def strip_area(settings: Settings) -> Settings:
+    """The toy scenario's area: `STRIP`, whatever the settings' size."""
+    import dataclasses
+
+    w = dataclasses.replace(settings.world, width=STRIP[0], height=STRIP[1])
+    return dataclasses.replace(settings, world=w)
+
+
+def strip_users(settings: Settings) -> UserSource:
+    """`scenario.users` users in a row along the strip's middle, never moving."""
+    w, n = settings.world, settings.scenario.users
+    xy = np.column_stack([np.linspace(0.0, w.width, n), np.full(n, w.height / 2)])
+    return StaticUsers(xy, w.width, w.height)
+
+
+registry.register_scenario("toy_strip", strip_users, area=strip_area)

@@ -86,7 +86,7 @@ def parallel_env(settings: Settings | None = None, render_mode: str | None = Non
     elif options:
         raise TypeError("give settings or options, not both")
     else:
-        from zuav.scenarios.sumo import resolve_area  # a SUMO network's box is the area
+        from zuav.registry import resolve_area  # a SUMO network's box is the area
 
         settings = resolve_area(settings)
     return ZuavParallelEnv(settings, render_mode=render_mode)

@@ -76,6 +76,11 @@ class Scenario:
     """Offered by `--scenario` (False: it comes with a file option instead)."""
     static: bool = True
     """Its users never move."""
+    area: str | Callable[..., Any] | None = None
+    """``(settings) -> settings`` whose world area (and steps) are the scenario's own,
+    such as a SUMO network's box, or ``"module:function"``; None: the settings' size is
+    the area. A scenario with one refuses a world size the user gave (unless its
+    ``scenario.fit`` is "scale", see `zuav.resolve`)."""
 
 
 APPROACHES: dict[str, Approach] = {}
@@ -100,12 +105,27 @@ def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = F
 
 
 def register_scenario(name: str, build: str | Callable[..., Any], *, option: bool = True,
-                      static: bool = True) -> Scenario:
-    """Add a scenario (ValueError if the name is taken)."""
+                      static: bool = True,
+                      area: str | Callable[..., Any] | None = None) -> Scenario:
+    """Add a scenario (ValueError if the name is taken); `area`: `Scenario.area`."""
     if name in SCENARIOS:
         raise ValueError(f"scenario {name!r} is already registered")
-    SCENARIOS[name] = entry = Scenario(name, build, option, static)
+    SCENARIOS[name] = entry = Scenario(name, build, option, static, area)
     return entry
+
+
+def resolve_area(settings: Any) -> Any:
+    """`settings` with the world area of its scenario (`Scenario.area`), or unchanged."""
+    entry = SCENARIOS.get(settings.scenario.name)
+    if entry is None or entry.area is None:
+        return settings
+    return resolve(entry.area)(settings)
+
+
+def has_own_area(scenario: str) -> bool:
+    """Whether the scenario brings its own world area (`Scenario.area`)."""
+    entry = SCENARIOS.get(scenario)
+    return entry is not None and entry.area is not None
 
 
 def approach_names() -> tuple[str, ...]:
@@ -160,9 +180,11 @@ register_approach("hover", "hover", "zuav.agents.hover:HoverAgent", torch="never
 register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="never")
 
 # A new scenario: its builder in zuav/scenarios/ and one line here.
-register_scenario("city", "zuav.scenarios.sumo:from_settings", static=False)
+register_scenario("city", "zuav.scenarios.sumo:from_settings", static=False,
+                  area="zuav.scenarios.sumo:resolve_area")
 register_scenario("clusters", "zuav.scenarios:static_layout")
 register_scenario("cross", "zuav.scenarios:static_layout")
 register_scenario("edge", "zuav.scenarios:static_layout")
 register_scenario("file", "zuav.scenarios:users_csv", option=False)
-register_scenario("sumo", "zuav.scenarios.sumo:from_settings", option=False, static=False)
+register_scenario("sumo", "zuav.scenarios.sumo:from_settings", option=False, static=False,
+                  area="zuav.scenarios.sumo:resolve_area")

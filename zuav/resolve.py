@@ -57,25 +57,25 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
         s = s.with_chaos(chaos)
     for assignment in overrides:
         s = s.with_override(assignment)
-    from zuav.scenarios.sumo import SUMO_SCENARIOS, resolve_area  # the network's box is the area
+    from zuav import registry
 
     sc = s.scenario
     if sc.sumo_routes and sc.name != "sumo":
         raise ConfigError(f"--sumo-routes (scenario.sumo_routes) needs a network: give "
                         f"--sumo-net too (the scenario is {sc.name!r})")
-    area = resolve_area(s)
+    area = registry.resolve_area(s)  # a SUMO network's box is the area
     if area.run.steps < s.run.steps:
         if note is not None:
             note(f"note: the SUMO scenario ends after {area.run.steps} steps of the "
                  "episode (its end time); run.steps cut to that")
-    if sc.name in SUMO_SCENARIOS and sc.fit != "scale":
+    if registry.has_own_area(sc.name) and sc.fit != "scale":
         # the network's box is the area: a size the user gave would be silently replaced
         for key in ("width", "height"):
             given, net = getattr(s.world, key), getattr(area.world, key)
             if given not in (getattr(DEFAULTS.world, key), net):
-                raise ConfigError(f"world.{key} is the SUMO network's ({net:g} m) with scenario "
-                                f"{sc.name!r}; it cannot be set (got {given:g}) unless "
-                                "scenario.fit = \"scale\"")
+                raise ConfigError(f"world.{key} is the scenario's own area ({net:g} m) with "
+                                f"scenario {sc.name!r}; it cannot be set (got {given:g}) "
+                                "unless scenario.fit = \"scale\"")
     if s.run.tensorboard:  # checked where the run starts (an agent elsewhere needs none)
         from zuav.tensorboard import check
 

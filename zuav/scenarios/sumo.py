@@ -89,7 +89,6 @@ from zuav.scenarios.sumocfg import (
     xml_events,
 )
 
-SUMO_SCENARIOS = ("city", "sumo")
 AREA_MARGIN = 20.0
 """Vehicles up to this many metres outside the area (lanes drawn beside the outermost
 road centre lines) are clipped onto its border; vehicles farther out are not users."""
@@ -724,7 +723,8 @@ def _area_of(settings: Settings, net: Path) -> NetArea:
 
 
 def resolve_area(settings: Settings) -> Settings:
-    """Settings whose world area is the SUMO scenario's (unchanged for other scenarios).
+    """Settings whose world area is the SUMO scenario's (`registry.Scenario.area` of the
+    SUMO scenarios: `registry.resolve_area` calls it for them alone).
 
     With ``scenario.fit = "bbox"`` the network's bounding box, or ``scenario.window``,
     is the area: its size goes into world.width and world.height (with "scale" they
@@ -736,8 +736,6 @@ def resolve_area(settings: Settings) -> Settings:
     positions are checked against (and drawn inside) the area. Raises InputError for an
     unusable network, config, routes file or window.
     """
-    if settings.scenario.name not in SUMO_SCENARIOS:
-        return settings
     _check_vclasses(settings.scenario)
     net, routes, additional, cfg = _inputs_of(settings)
     area = _area_of(settings, net)
