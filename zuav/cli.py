@@ -669,9 +669,9 @@ def env(run_id: str, first_episode: int, no_dial: bool, hub: bool, key_file: str
                    "need none, such as greedy DQN agents (the supervisor starts them so); "
                    "refused by a run that needs it.")
 @click.option("--client", is_flag=True,
-              help="Join as a Zenoh client of the first --connect endpoint that answers (a "
-                   "router: the env of this host, started with --hub): one link, no "
-                   "--listen (`zuav up` starts its agents so).")
+              help="Join as a Zenoh client of the --connect endpoint (a router: the env of "
+                   "this host, started with --hub, or the host's own `zuav router`): one "
+                   "link, no --listen (`zuav up` starts its agents so).")
 @key_option
 @mesh_options
 @user_errors

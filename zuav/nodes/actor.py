@@ -83,6 +83,15 @@ def STOP(reason: Any) -> None:  # noqa: N802 - a sentinel, named as one
     never calls it."""
 
 
+def on_zenoh_thread(callback: Callable[[Any], None]) -> Any:
+    """`callback` as a Zenoh handler that runs on the Zenoh thread that received the item.
+    zenoh-python's default runs each handler in a Python thread of its own, fed through a
+    channel: a thread per subscriber, queryable and query (an agent had some 20), and a
+    hand-off between threads per message. Every callback of a node only queues the item,
+    or files a beacon away, in microseconds (ZENOH-NOTES: never block one)."""
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
 def _kind_of(key: str) -> str:
     try:
         return keys.parse_key(key).kind
@@ -250,7 +259,7 @@ class Node:
         """Samples on `key` go to the inbox and are handled by `handler`."""
         assert self.session is not None
         return self._keep(self.session.declare_subscriber(
-            key, self.later(handler, self.max_message)))
+            key, on_zenoh_thread(self.later(handler, self.max_message))))
 
     def subscribe_direct(self, key: str, callback: Callable[[Any], None]) -> Any:
         """Samples on `key` go straight to `callback`, on Zenoh's thread, not through the
@@ -258,7 +267,7 @@ class Node:
         and need not wake for one by one. The callback must be quick, never block, never
         call Zenoh, and guard what it shares with the node's thread by a lock."""
         assert self.session is not None
-        return self._keep(self.session.declare_subscriber(key, callback))
+        return self._keep(self.session.declare_subscriber(key, on_zenoh_thread(callback)))
 
     def get(self, key: str, handler: Handler | None = None, *, timeout: float,
             **options: Any) -> Any:
@@ -272,8 +281,8 @@ class Node:
         if handler is None:
             return self.session.get(key, timeout=timeout, consolidation=cons, payload=payload,
                                     **options)
-        return self.session.get(key, self.later(handler), timeout=timeout, consolidation=cons,
-                                payload=payload, **options)
+        return self.session.get(key, on_zenoh_thread(self.later(handler)), timeout=timeout,
+                                consolidation=cons, payload=payload, **options)
 
     def reply_body(self, reply: Any, key: str, kind: str) -> bytes | None:
         """The checked body of a reply to a query on `key` (None for an error reply;
@@ -316,7 +325,7 @@ class Node:
                 return
             put((handler, sample))
         return self._keep(self.session.liveliness().declare_subscriber(
-            key, on_token, history=True))
+            key, on_zenoh_thread(on_token), history=True))
 
     def queryable(self, key: str, handler: Handler) -> Any:
         """Queries on `key` that pass the cheap checks (`Identity.admit_query`, on
@@ -353,7 +362,7 @@ class Node:
                     drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
                 return
             put((checked, q))
-        return self._keep(self.session.declare_queryable(key, arrived))
+        return self._keep(self.session.declare_queryable(key, on_zenoh_thread(arrived)))
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""
@@ -480,7 +489,7 @@ class Node:
             if sample.kind == zenoh.SampleKind.PUT:
                 seen.set()
         return seen, self.session.liveliness().declare_subscriber(
-            keys.alive_signed(self.run, "supervisor"), on_token, history=True)
+            keys.alive_signed(self.run, "supervisor"), on_zenoh_thread(on_token), history=True)
 
     def decode(self, sample: Any, expect: type, **checks: Any) -> Any | None:
         """Check and decode a sample: its size, its signature and signer, the message,

@@ -176,8 +176,10 @@ class Children:
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
         # A client of the env (started with --hub): one link, where a peer of every
-        # process had one each (docs/architecture.md, "Topology").
-        connect, client = ([self.env_local, self.connect], ["--client"]) if self.env_local \
+        # process had one each (docs/architecture.md, "Topology"). The env alone: a
+        # client that failed over to the router while the env was frozen would reach it
+        # again only through two routers, after the env's links to them are made again.
+        connect, client = ([self.env_local], ["--client"]) if self.env_local \
             else ([self.connect], [])
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j), *client,
                            *(["--restore"] if restore else []), *agent_torch(self.settings),

@@ -240,7 +240,8 @@ class EnvNode(Node):
 
     def await_lines_written(self) -> None:
         """Stay (serving `episodes`) until a supervisor has written every episode line,
-        up to WRITTEN_WAIT_S; past that, say what may be lost. An env no `zuav up`
+        and its agents have left (their snapshots taken), up to WRITTEN_WAIT_S; past
+        that, say what may be lost. An env no `zuav up`
         started also leaves once the supervisor has been gone ALONE_GONE_S, and says
         how it left on one line."""
         episodes = self.settings.run.episodes
@@ -265,6 +266,9 @@ class EnvNode(Node):
             try:
                 if self.ask_supervisor(key, "written", take, timeout_s=WRITTEN_ASK_S,
                                        supervised_s=WRITTEN_ASK_S, get_s=SETTINGS_GET_S):
+                    # The env is its agents' hub (their Zenoh router): it leaves after
+                    # them, as they wait for their last snapshot to be taken.
+                    self.pump(lambda: not self.live, timeout=max(0.0, end - time.monotonic()))
                     if alone:
                         self.say("the supervisor has written every episode line")
                 return  # (or asked to stop)
