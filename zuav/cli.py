@@ -382,10 +382,15 @@ def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int
     try:
         # No multicast scouting, so there is nothing to wait for at open (scouting delay 0).
         # A client listens nowhere (whatever ZUAV_LISTEN says: its router is its link).
-        default = [] if mode == "client" else ["tcp/127.0.0.1:0"]
-        return make_config(mode, listen=[] if mode == "client" else list(listen) or default,
+        # A client waits for its router (Zenoh's own would fail at once: an agent started
+        # an instant before its env listens), up to CLIENT_OPEN_WAIT_MS.
+        from zuav.mesh.session import CLIENT_OPEN_WAIT_MS
+
+        client = mode == "client"
+        return make_config(mode, listen=[] if client else list(listen) or ["tcp/127.0.0.1:0"],
                            connect=list(connect), lease_ms=lease_ms, scouting_delay_ms=0,
-                           base_file=zenoh_config, dial_peers=dial_peers)
+                           base_file=zenoh_config, dial_peers=dial_peers,
+                           timeout_ms=CLIENT_OPEN_WAIT_MS if client else None)
     except ValueError as e:
         raise UserError(str(e)) from None
 

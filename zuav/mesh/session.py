@@ -187,6 +187,10 @@ peers of a process can be cut at once at no cost to the others; a fleet with mor
 processes on one host sets ``ZENOH_RUNTIME`` itself (see `runtime_env`)."""
 
 
+CLIENT_OPEN_WAIT_MS = 120_000
+"""How long a client's `zenoh.open` waits for its router (`connect/timeout_ms`): an agent
+of `zuav up` may start before its env listens, one on another host before that host's
+router (the run's own start timeout is 120 s by default)."""
 CLIENT_RX_THREADS = 2
 """A client's receiving threads (Zenoh's default): it has one link, to its router."""
 _OURS = {"client": f"(rx: (worker_threads: {CLIENT_RX_THREADS}))",

@@ -3,8 +3,9 @@
 A `Node` opens its session, calls `on_start`, runs `main` (which pulls messages from the
 inbox with `pump`), and always calls `on_stop`, on every exit path, signals included;
 `on_failure` sees an exception from `main` first. Zenoh callbacks do nothing but append
-to the inbox (ZENOH-NOTES: a slow callback stalls the whole session), so every message
-is handled on the node's own thread, in arrival order; the one exception is
+to the inbox (ZENOH-NOTES: a slow callback stalls the whole session), and run on the
+Zenoh thread that received the item (`on_zenoh_thread`), so every message is handled on
+the node's own thread, in arrival order; the one exception is
 `subscribe_direct`, for streams the node only files away (an agent's peers' beacons).
 An inbox item is the pair (handler, what it handles): the handler is named where the
 subscription is declared, so a misspelt one fails there, never as an unhandled item.
@@ -158,7 +159,11 @@ class Node:
             self._check_identity()
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            self.session = zenoh.open(self.conf)
+            try:
+                self.session = zenoh.open(self.conf)
+            except zenoh.ZError as e:  # a client whose router never came: one line
+                raise ZuavError(f"the {self.role} cannot reach the run: "
+                                f"{' '.join(str(e).split(' at ')[0].split())}") from None
             try:
                 self.on_start()
                 return self.main()

@@ -365,9 +365,10 @@ class EnvNode(Node):
     def relink_s(self) -> float:
         """How long after a stall the env's links may still be being made again: every
         peer closed its link a lease in, and dials again within a second or so
-        (`zuav.mesh.session.RECONNECT_MAX_MS`); a token lost meanwhile is a link being
-        made again, not an agent gone."""
-        return 3 * self.settings.mesh.lease_ms / 1000.0 + 2.0
+        (`zuav.mesh.session.RECONNECT_MAX_MS`), a client of the env (its agents) within a
+        few seconds, a loaded machine later; a token lost meanwhile is a link being made
+        again, not an agent gone."""
+        return 4 * self.settings.mesh.lease_ms / 1000.0 + 4.0
 
     def relinking(self) -> bool:
         """A stall of the env's own ended lately: its links may be being made again."""
