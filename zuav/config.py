@@ -310,6 +310,9 @@ class MeshSettings:
                                 "as long as it does, one stopped or idle this long fails "
                                 "the run")
     lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this")
+    hub: bool = _f(False, "zuav up's env is a Zenoh router and its agents its clients, one "
+                   "link each (docs/architecture.md, \"Topology\": for large fleets); "
+                   "false: every agent a peer of every process")
     checkpoint_every: int = _f(1, "the supervisor collects every agent's state every this many "
                                "episodes, and after the first and the last (1: after every "
                                "episode, so --resume reruns no finished episode; N > 1: "

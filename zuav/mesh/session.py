@@ -20,9 +20,10 @@ tokens).
 
 Topology: a run has one router (any session opened with ``mode="router"`` is a full
 router, no zenohd needed); the supervisor and the env are peers that ``connect`` to it
-and learn each other's locators through gossip, then connect directly; the env is a
-router too, and the agents `zuav up` starts are its clients (one link each,
-`CLIENT_RX_THREADS`), agents started by hand peers or clients of their host's router
+and learn each other's locators through gossip, then connect directly, and so do the
+agents; with ``mesh.hub`` the env is a router too, and the agents `zuav up` starts are
+its clients (one link each, `CLIENT_RX_THREADS`); agents started by hand are peers or
+clients of their host's router
 (docs/architecture.md, "Topology").
 Peers must listen on an address the others can reach for that (``tcp/127.0.0.1:0`` on
 one host; ``tcp/0.0.0.0:0`` or the host's address across hosts: `zuav up

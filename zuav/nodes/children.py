@@ -147,7 +147,8 @@ class Children:
         assert self.connect, "spawning needs the endpoint children connect to"
         # Every agent and the supervisor connect to the env's own port, so the env need
         # dial no peer, and never redials one whose host was cut off (make_config).
-        listen = ["--listen", self.env_listen, "--no-dial", "--hub"] if self.env_listen else []
+        hub = ["--hub"] if self.settings.mesh.hub else []
+        listen = ["--listen", self.env_listen, "--no-dial", *hub] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
                                         *listen, "--first-episode", str(first_episode),
                                         *self.key_option("env"), *self.config_option()))
@@ -179,8 +180,10 @@ class Children:
         # process had one each (docs/architecture.md, "Topology"). The env alone: a
         # client that failed over to the router while the env was frozen would reach it
         # again only through two routers, after the env's links to them are made again.
-        connect, client = ([self.env_local], ["--client"]) if self.env_local \
-            else ([self.connect], [])
+        if self.env_local and self.settings.mesh.hub:
+            connect, client = [self.env_local], ["--client"]
+        else:
+            connect, client = [self.connect, *([self.env_local] if self.env_local else [])], []
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j), *client,
                            *(["--restore"] if restore else []), *agent_torch(self.settings),
                            *self.key_option(f"uav/{j}"), *self.config_option())
