@@ -168,6 +168,7 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "latest": "uav",        # an agent's latest beacon or share (queryable)
     "state": "uav",         # an agent's snapshot (queryable)
     "checkpoint": "supervisor",  # a stored checkpoint, for a restarted agent
+    "stored": "supervisor",  # the episode of a UAV's latest stored checkpoint
     "config": "supervisor",  # the run's settings
     "episodes": "env",      # every Episode the env published
     "written": "supervisor",  # how many episode lines it has written
@@ -179,6 +180,7 @@ QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
     "latest": ("any_uav", "supervisor"),  # a neighbour's beacon or share
     "state": "supervisor",  # an agent's snapshot, for its checkpoint
     "checkpoint": "uav",  # the UAV's own, when its agent restarts
+    "stored": "uav",  # the UAV's own, before its agent leaves a run it ended
     "config": ("env", "any_uav"),  # every node but the supervisor, at start
     "episodes": "supervisor",  # the lines a dead supervisor missed
     "written": "env",  # the env, before it leaves a run it ended

@@ -154,6 +154,18 @@ def agent_state(run: str, uav: int) -> str:
     return f"{_base(run)}/uav/{_check_uav(uav)}/state"
 
 
+def stored(run: str, uav: int) -> str:
+    """``zuav/<run>/uav/<uav>/stored``: the supervisor's queryable of the episode of UAV
+    `uav`'s latest stored checkpoint, in decimal (-1 for none): an agent leaves a run
+    it ended once that is its last snapshot's (a reply sent is not a reply received)."""
+    return f"{_base(run)}/uav/{_check_uav(uav)}/stored"
+
+
+def stored_all(run: str) -> str:
+    """The pattern of every UAV's `stored` key (the supervisor's one queryable)."""
+    return f"{_base(run)}/uav/*/stored"
+
+
 def checkpoint(run: str, uav: int) -> str:
     """``zuav/<run>/checkpoint/<uav>``: the supervisor's queryable of UAV `uav`'s latest
     stored checkpoint, which a restarted agent fetches."""
@@ -264,7 +276,7 @@ class ParsedKey(NamedTuple):
     """A liveliness key's last chunk: its node's signature (`zuav.mesh.identity`)."""
 
 
-_UAV_KINDS = {"obs", "action", "stats", "latest", "state", "share"}
+_UAV_KINDS = {"obs", "action", "stats", "latest", "state", "stored", "share"}
 _RUN_KINDS = {"world", "episode", "control", "config", "episodes", "written"}
 _RESERVED = {"uav", "beacon", "checkpoint", "alive"}
 _KIND_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")

@@ -125,7 +125,9 @@ class AgentNode(Node):
         self.restore = restore
         self.snapshot = b""
         self.snapshot_episode = -1
-        self.served_episode = -1
+        self.served_episode = -1  # a reply sent: not yet one received
+        self.stored_episode = -1  # what the supervisor says it stored (`keys.stored`)
+        self.stored_asked = 0.0
         self.done_at = 0.0
         self.restored: tuple[int, int | None] | None = None
         set_torch_threads(1)
@@ -427,7 +429,7 @@ class AgentNode(Node):
         if not (ep >= self.done_episode and last):
             return waited > DONE_GRACE_S
         if self.snapshot_episode < self.done_episode \
-                or self.served_episode >= self.done_episode:
+                or self.stored_episode >= self.done_episode:
             return True
         gone = self.supervisor_gone_since
         if gone is not None and self.alone \
@@ -439,6 +441,28 @@ class AgentNode(Node):
                         SNAPSHOT_STAY_S)
             return True
         return False
+
+    def ask_stored(self) -> None:
+        """Once the last snapshot has been served, ask the supervisor (every
+        DONE_POLL_S) what it stored of this UAV: a reply sent can be lost as this
+        process leaves, or on a router's way, and the supervisor then asks again."""
+        now = time.monotonic()
+        last = self.done_episode if self.done_episode is not None else 0
+        if self.served_episode < last or now - self.stored_asked < DONE_POLL_S:
+            return
+        self.stored_asked = now
+        key = keys.stored(self.run, self.uav)
+
+        def on_reply(reply: Any) -> None:
+            body = self.reply_body(reply, key, "stored")  # the supervisor's, signed
+            try:
+                episode = int(body.decode("ascii")) if body is not None else None
+            except (UnicodeDecodeError, ValueError):
+                self.drops.drop("stored", "bad_reply", key)
+                return
+            if episode is not None:
+                self.stored_episode = max(self.stored_episode, episode)
+        self.get(key, on_reply, timeout=DONE_POLL_S)
 
     # -- cells -------------------------------------------------------------------------
     def follow(self, here: Any, next_xy: Any) -> None:
@@ -493,6 +517,8 @@ class AgentNode(Node):
                 return 1
             while self.pending:
                 self.step(self.pending.pop(0))
+            if self.done_episode is not None:
+                self.ask_stored()
         if self.stopped_by is not None:  # not the run's end: say so, and fail
             print(f"zuav agent {self.uav}: the env stopped the run ({self.stopped_by}); "
                   "leaving", file=sys.stderr, flush=True)

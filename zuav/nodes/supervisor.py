@@ -163,6 +163,7 @@ class SupervisorNode(Node):
         self.scene = SceneFeed(self.rundir.path, self.settings, self.live, self.live_fd)
         self.queryable(keys.config(run), self.on_config_query)
         self.queryable(keys.written(run), self.on_written_query)
+        self.queryable(keys.stored_all(run), self.on_stored_query)
         for j in range(self.settings.world.uavs):
             self.queryable(keys.checkpoint(run, j),
                            lambda q, j=j: self.store.on_checkpoint_query(q, j))
@@ -465,6 +466,20 @@ class SupervisorNode(Node):
             self.told_env = True
         else:  # it has ended the run and has the lines we lack: the main loop fetches them
             self.env_waiting = True
+
+    def on_stored_query(self, query: Any) -> None:
+        """The episode of the asking UAV's latest stored checkpoint, in decimal (-1 for
+        none): its agent leaves a run it ended once that is its last snapshot's."""
+        key = str(query.key_expr)
+        try:
+            j = keys.parse_key(key).uav
+        except ValueError:
+            self.drops.drop("stored", "bad_key", key)
+            return
+        if j is None or j >= self.settings.world.uavs:
+            self.drops.drop("stored", "unknown_uav", key)
+            return
+        query.reply(query.key_expr, str(self.store.latest.get(j, -1)).encode())
 
     def on_alive(self, sample: Any) -> None:
         try:
