@@ -204,3 +204,55 @@ def test_after_a_stall_a_lost_token_is_a_link_made_again_and_the_obs_is_sent_aga
     assert missed == [] and not timed_out
     asked = [decode(p, Obs) for p in sent]
     assert [(o.uav, o.tick, o.again) for o in asked][:1] == [(1, 0, 1)]
+
+
+class StalledAgo:
+    """A `StallWatch` whose last stall ended `ago` seconds back (settable)."""
+
+    stalled = 0.0
+    look_s = 0.01
+
+    def __init__(self, ago: float) -> None:
+        self.ago = ago
+
+    def within(self, seconds: float) -> bool:
+        return self.ago < seconds
+
+    def under_way(self) -> bool:
+        return False
+
+
+def test_a_token_lost_after_a_stall_is_waited_for_past_relink_s_until_it_is_back() -> None:
+    # On a loaded machine a link takes longer than `relink_s` to be made again: the
+    # agent whose token went while the env relinked is waited for until its token is
+    # back (an agent not waited for missed the ticks of that wait: `missed_actions`).
+    from zuav.mesh.messages import Obs
+    from zuav.nodes.env import RELINK_MAX_S
+
+    env = env_of(2)
+    watch = StalledAgo(0.0)
+    env.stalls = watch  # type: ignore[assignment]
+    env.supervisor_gone_since = None
+    env.obs_pub = [SimpleNamespace(put=lambda p: None) for _ in range(2)]  # type: ignore[misc]
+    env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
+    env.tick_obs = {j: Obs("r1", 0, 0, j, x=0.0, y=0.0, h=100.0, connected=0, energy=0.0,
+                           users=0, battery=1.0, last=False, terminal=False,
+                           deadline_ms=200.0, expect=[]) for j in range(2)}
+    act(env, 0, 0)
+    token(env, 1, put=False)  # its link closed while the env was stopped
+
+    def later(_: None) -> None:  # past relink_s, its link is still being made again
+        watch.ago = env.relink_s + 1.0
+        assert env.relinking()
+        env.inbox.put((lambda _: token(env, 1, put=True), None))
+        env.inbox.put((lambda _: act(env, 1, 0), None))
+    env.inbox.put((later, None))
+    missed, timed_out, _ = collect(env, 0)
+    assert missed == [] and not timed_out
+    assert not env.relinking()  # all back: relinking ends with relink_s
+    # An agent that died while the env was stopped is waited for up to RELINK_MAX_S only.
+    watch.ago = 0.0
+    token(env, 1, put=False)
+    env.pump(timeout=0.05)
+    watch.ago = RELINK_MAX_S + 1.0
+    assert not env.relinking()

@@ -23,7 +23,8 @@ come back find the tick they can answer, and the env does not finish the run alo
 A stall of the env itself (SIGSTOP, a suspended VM: `zuav.nodes.stall`) is not a miss:
 the deadline counts only time the env ran. A stall longer than the lease has its agents
 close their links to it (they saw it silent), losing what was in flight; for a while
-after it (`relink_s`), an agent whose token goes is still waited for, and the Obs of the
+after it (`relink_s`, and while a token lost meanwhile is not back, up to
+`RELINK_MAX_S`), an agent whose token goes is still waited for, and the Obs of the
 tick is sent again (`Obs.again`) to each one still silent once its link is back, which
 answers with the same action again. So a freeze of the env costs time, never a tick.
 The env never relays neighbour data; it tells each agent only which UAV ids' beacons of
@@ -82,6 +83,13 @@ one of the last this many ticks (an old action replayed does not bring it back).
 ASK_AGAIN_S = 0.5
 """After a stall, how often the env sends the tick's Obs again to the agents still
 silent (an Obs sent before an agent's subscription is back over its new link is lost)."""
+RELINK_MAX_S = 60.0
+"""After a stall, how long the env waits at most for the links it lost meanwhile to be
+made again: past `EnvNode.relink_s`, only while a token lost since is not back (a link
+made again on a loaded machine: a peer's dial, Zenoh's handshake, the routes). Reached
+only if an agent also died while the env was stopped and no one restarts it."""
+SUPERVISOR = -1
+"""The supervisor, in `EnvNode.relink_lost`."""
 
 
 class EnvNode(Node):
@@ -104,6 +112,7 @@ class EnvNode(Node):
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
         self.supervisor_gone_since: float | None = time.monotonic()  # None: its token is up
+        self.relink_lost: set[int] = set()  # tokens lost after a stall, not back yet
         self.start_deadline = 0.0  # the run's start waits for its agents until this
 
     def on_start(self) -> None:
@@ -135,14 +144,17 @@ class EnvNode(Node):
         except ValueError:
             self.drops.drop("alive", "bad_key", str(sample.key_expr))
             return
+        put = sample.kind == zenoh.SampleKind.PUT
         if role == "supervisor":
-            self.supervisor_gone_since = None if sample.kind == zenoh.SampleKind.PUT \
+            self.supervisor_gone_since = None if put \
                 else (self.supervisor_gone_since or time.monotonic())
-            if sample.kind == zenoh.SampleKind.PUT and self.relinking():
+            self.relinked(SUPERVISOR, put)
+            if put and self.relinking():
                 self.world_again()
         if role != "agent" or uav is None or uav >= self.n:
             return
-        if sample.kind == zenoh.SampleKind.PUT:
+        self.relinked(uav, put)
+        if put:
             self.live.add(uav)
             if uav in self.waiting:  # back after a stall: what it sent may be lost
                 self.ask_again(uav)
@@ -371,8 +383,22 @@ class EnvNode(Node):
         return 4 * self.settings.mesh.lease_ms / 1000.0 + 4.0
 
     def relinking(self) -> bool:
-        """A stall of the env's own ended lately: its links may be being made again."""
-        return self.stalls.within(self.relink_s)
+        """A stall of the env's own ended lately (`relink_s`), or a token lost since is
+        not back yet (up to `RELINK_MAX_S`): its links may be being made again."""
+        if self.stalls.within(self.relink_s):
+            return True
+        if self.relink_lost and self.stalls.within(RELINK_MAX_S):
+            return True
+        self.relink_lost.clear()
+        return False
+
+    def relinked(self, who: int, put: bool) -> None:
+        """A token (`SUPERVISOR` or a UAV's) came or went: one that goes while the
+        env's links are being made again extends that while it is not back."""
+        if put:
+            self.relink_lost.discard(who)
+        elif self.relinking():
+            self.relink_lost.add(who)
 
     def world_again(self) -> None:
         """Publish the last world state again: one put as the env stalled may have been
