@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from zuav.config import Settings
 from zuav.model.world import Tick
 
 COUNTERS = ("missed_actions", "late_actions", "deadline_ticks", "bad_messages",
@@ -22,6 +23,14 @@ COUNTERS = ("missed_actions", "late_actions", "deadline_ticks", "bad_messages",
 counts the first four (``deadline_ticks``: steps it closed at the deadline with a live
 agent still silent, rather than when every live agent had answered); the supervisor
 fills in deaths and restarts of agents."""
+
+
+def fleet_hovered(line: dict[str, Any], s: Settings) -> bool:
+    """Whether no action reached the env in this episode line's ticks: every UAV
+    hovered throughout (the fleet lost the lockstep, or every agent was gone), so the
+    episode measures nothing of the approach."""
+    acted = int(line.get("steps", 0)) - (1 if s.world.pre_move else 0)  # ticks collected
+    return acted > 0 and int(line.get("missed_actions", 0)) >= s.world.uavs * acted
 
 
 class EpisodeMeter:

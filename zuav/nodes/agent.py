@@ -76,7 +76,8 @@ SNAPSHOT_STAY_S = 120.0
 this long (as the env stays for `written`, `env.WRITTEN_WAIT_S`): a supervisor frozen or
 killed over the run's end is replaced, and its successor collects the snapshot the
 run's policies are made of. An agent no `zuav up` started leaves once the supervisor has
-been gone `ALONE_GONE_S` (no one starts a successor)."""
+been gone `ALONE_GONE_S`, counted from `done` at the earliest (no one starts a
+successor)."""
 ALONE_GONE_S = 10.0
 DONE_POLL_S = 0.5
 """After `done`, how often the agent looks whether it may leave."""
@@ -433,8 +434,9 @@ class AgentNode(Node):
             return True
         gone = self.supervisor_gone_since
         if gone is not None and self.alone \
-                and time.monotonic() - gone >= ALONE_GONE_S:
-            return True  # started by hand: no supervisor will take over
+                and time.monotonic() - max(gone, self.done_at) >= ALONE_GONE_S:
+            return True  # started by hand: no supervisor will take over (one whose token
+            # never reached us has the time from `done` to ask for the snapshot)
         if waited > SNAPSHOT_STAY_S:
             log.warning("uav %d: no supervisor took the snapshot of episode %d within "
                         "%.0f s of the run's end; leaving", self.uav, self.snapshot_episode,

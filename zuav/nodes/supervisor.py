@@ -34,11 +34,11 @@ from typing import Any
 
 import zenoh
 
-from zuav.config import Settings
 from zuav.files import describe_os_error, is_storage_error
 from zuav.learning import Collector
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, AgentStats, Control, Episode, Starting, WorldState
+from zuav.model.metrics import fleet_hovered
 from zuav.nodes.actor import Node
 from zuav.nodes.checkpoint_store import CheckpointStore
 from zuav.nodes.children import Children
@@ -74,14 +74,6 @@ PROGRESS_EVERY = 50
 """The progress bar moves every this many ticks (and at each episode line)."""
 
 
-def fleet_hovered(line: dict[str, Any], s: Settings) -> bool:
-    """Whether no action reached the env in this episode line's ticks: every UAV
-    hovered throughout (the fleet lost the lockstep, or every agent was gone), so the
-    episode measures nothing of the approach."""
-    acted = int(line.get("steps", 0)) - (1 if s.world.pre_move else 0)  # ticks collected
-    return acted > 0 and int(line.get("missed_actions", 0)) >= s.world.uavs * acted
-
-
 class SupervisorNode(Node):
     role = "supervisor"
 
@@ -115,6 +107,7 @@ class SupervisorNode(Node):
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
         self.last_world = (-1, -1)
+        self.acted: tuple[int, set[int]] = (-1, set())  # the last step's episode, who acted
         """(episode, tick) of the last world state written."""
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
@@ -420,8 +413,13 @@ class SupervisorNode(Node):
         return {u for role, u in self.members if role == "agent" and u is not None}
 
     def collect(self, episode: int, only: set[int] | None = None) -> None:
-        """Ask every live agent (of `only`) for its snapshot of `episode` or a later one."""
+        """Ask every live agent (of `only`) for its snapshot of `episode` or a later one:
+        those whose tokens are up, and those that acted in its last step seen (a token
+        can reach us later than the agent's actions reach the env, through another
+        host's router)."""
         alive = self.agents_alive()
+        if self.acted[0] == episode:
+            alive |= self.acted[1]
         self.store.collect(episode, alive if only is None else alive & only)
 
     def ask_state(self, j: int) -> None:
@@ -508,6 +506,8 @@ class SupervisorNode(Node):
             self.drops.drop(WorldState.KIND, "out_of_order", str(sample.key_expr))
             return
         self.last_world = (w.episode, w.tick)
+        if w.tick > 0:
+            self.acted = (w.episode, set(range(self.settings.world.uavs)) - set(w.missed))
         if w.tick > 0 and self.records(w.tick - 1):
             self.record_actions(w)  # the actions of the step, before the world after it
         if self.records(w.tick):
