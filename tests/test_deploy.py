@@ -108,10 +108,10 @@ def test_a_process_s_own_acl_refuses_a_peer_that_bypasses_the_router(acl: bool) 
 
 def node_of(pid: int) -> tuple[str, list[str]] | None:
     """(`zuav` node command, its arguments) of a process, None if it runs none."""
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            args = [a.decode() for a in f.read().split(b"\0") if a]
-    except OSError:
+    from zuav.nodes.procgroup import command_line
+
+    args = command_line(pid)
+    if args is None:
         return None
     if "zuav" not in args or args.index("zuav") + 1 >= len(args):
         return None
@@ -131,7 +131,8 @@ def test_up_gives_its_zenoh_config_to_every_process_and_the_run_equals_sim(
     def ended() -> bool:
         for pid in run.members():
             node = node_of(pid)
-            if node is not None and node[0] not in ("up",):
+            # (the agents' zygote opens no session: it forks agents with their own argv)
+            if node is not None and node[0] not in ("up", "zygote"):
                 seen.setdefault(*node)
         return run.proc.poll() is not None
 

@@ -467,6 +467,7 @@ def test_the_supervisor_s_zenoh_config_reaches_every_process_it_starts(tmp_path:
                   zenoh_config="/etc/zuav/acl.json5")
     started: list[tuple[str, list[str]]] = []
     ch._popen = lambda name, cmd: started.append((name, cmd))  # type: ignore[method-assign]
+    ch._spawn_agent = ch._popen  # type: ignore[method-assign]  # (forked or not: the same argv)
     ch.start(0)
     ch.replace_agent(1, "killed")  # a restart
     assert [name for name, _ in started] == ["env", "agent-0", "agent-1", "agent-1"]

@@ -27,13 +27,13 @@ pytestmark = pytest.mark.slow
 def test_agents_as_clients_of_the_env_write_the_same_episodes_as_sim(
         tmp_path: Path, up_runs) -> None:
     # mesh.hub: the env a Zenoh router, the agents its clients (one link each).
-    from zuav.nodes.procgroup import node_pids
+    from zuav.nodes.procgroup import command_line, node_pids
 
     args = [*SMALL, "--set", "mesh.hub=true"]
     run = up_runs(tmp_path / "up", *args)
     pids = wait_for(lambda: node_pids(run.pgid, "agent") or None, 120, "the agents")
-    cmd = Path(f"/proc/{pids[0]}/cmdline").read_bytes().split(b"\0")
-    assert b"--client" in cmd and b"--listen" not in cmd, cmd
+    cmd = command_line(pids[0])
+    assert cmd is not None and "--client" in cmd and "--listen" not in cmd, cmd
     rc, _, err = run.wait(timeout=240)
     assert rc == 0, err[-3000:]
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == \

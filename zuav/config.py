@@ -313,6 +313,9 @@ class MeshSettings:
     hub: bool = _f(False, "zuav up's env is a Zenoh router and its agents its clients, one "
                    "link each (docs/architecture.md, \"Topology\": for large fleets); "
                    "false: every agent a peer of every process")
+    fork_agents: bool = _f(True, "the supervisor forks its agents from one process that has "
+                           "imported torch (zuav.nodes.zygote): a start costs a fork, not "
+                           "2 s of CPU; false: a new interpreter per agent")
     checkpoint_every: int = _f(1, "the supervisor collects every agent's state every this many "
                                "episodes, and after the first and the last (1: after every "
                                "episode, so --resume reruns no finished episode; N > 1: "

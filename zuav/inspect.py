@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from zuav.errors import InputError
+from zuav.nodes.procgroup import command_line
 from zuav.progress import plural
 from zuav.recording import read_messages, segments, tick_report
 from zuav.resume import resume_point
@@ -96,9 +97,8 @@ def run_pids(run_id: str | None, path: Path) -> list[int]:
         pid = int(cmdline.parent.name)
         if pid in mine:
             continue
-        try:
-            args = [a.decode(errors="replace") for a in cmdline.read_bytes().split(b"\0")]
-        except OSError:
+        args = command_line(pid)
+        if args is None:
             continue
         if not _is_zuav(args):
             continue

@@ -1,7 +1,8 @@
 """The supervisor's child processes: start, adopt, restart, inject faults, stop.
 
 With `spawn`, the supervisor starts the env and one agent per local UAV as child
-processes (`subprocess`, never fork after a session is open). An agent that dies (its
+processes (`subprocess`, never fork after a session is open; the agents forked from a
+zygote that has opened none, `zuav.nodes.zygote`). An agent that dies (its
 liveliness token goes, or its process ends) is restarted from its latest checkpoint, up
 to ``mesh.max_restarts`` times; then its UAV hovers. A supervisor that replaces a dead
 one adopts the processes the dead one started, found in the process group
@@ -38,6 +39,7 @@ from zuav.nodes.procgroup import (
     node_pids,
     stopped,
 )
+from zuav.nodes.zygote import Zygote
 from zuav.registry import APPROACHES
 from zuav.runlog import RunDir
 
@@ -135,6 +137,10 @@ class Children:
         self.lost: list[int] = []
         """Agents of ours with no process when we adopted."""
         self.chaos = np.random.default_rng([self.settings.chaos.seed, 0xC4A05])
+        self.zygote: Zygote | None = None
+        """What the local agents are forked from (`warm`)."""
+        self.cold = False
+        """The zygote failed: agents start as new processes."""
 
     @property
     def env_local(self) -> str | None:
@@ -147,6 +153,8 @@ class Children:
         assert self.connect, "spawning needs the endpoint children connect to"
         # Every agent and the supervisor connect to the env's own port, so the env need
         # dial no peer, and never redials one whose host was cut off (make_config).
+        if self.local_agents:
+            self.warm()  # its imports, while the env starts
         hub = ["--hub"] if self.settings.mesh.hub else []
         listen = ["--listen", self.env_listen, "--no-dial", *hub] if self.env_listen else []
         self._popen("env", node_command("env", self.run, [self.connect], self.lease_ms,
@@ -174,6 +182,31 @@ class Children:
                                                 pass_fds=lifeline_fds())
         return p
 
+    def warm(self) -> Zygote | None:
+        """The agents' zygote (`zuav.nodes.zygote`), started if it is not yet: None if
+        ``mesh.fork_agents`` is off or it failed (then agents start as new processes)."""
+        if self.zygote is None and self.settings.mesh.fork_agents and not self.cold:
+            try:
+                self.zygote = Zygote(torch=not agent_torch(self.settings))
+            except OSError as e:
+                self.cold = True
+                log.warning("agents start as new processes: no zygote (%s)", e)
+        return self.zygote
+
+    def _spawn_agent(self, name: str, cmd: list[str]) -> Child:
+        """An agent process: forked from the zygote, or else a new process."""
+        zygote = self.warm()
+        if zygote is not None:
+            try:
+                p = self.procs[name] = zygote.start(cmd, fds=lifeline_fds())
+                return p
+            except OSError as e:
+                log.warning("agents start as new processes from now on: %s", e)
+                self.cold = True
+                self.zygote = None
+                zygote.close()
+        return self._popen(name, cmd)
+
     def start_agent(self, j: int, restore: bool = False) -> None:
         assert self.connect is not None
         # A client of the env (started with --hub): one link, where a peer of every
@@ -187,7 +220,7 @@ class Children:
         cmd = node_command("agent", self.run, connect, self.lease_ms, "--uav", str(j), *client,
                            *(["--restore"] if restore else []), *agent_torch(self.settings),
                            *self.key_option(f"uav/{j}"), *self.config_option())
-        self.agents[j] = self._popen(f"agent-{j}", cmd)
+        self.agents[j] = self._spawn_agent(f"agent-{j}", cmd)
 
     def adopt(self, env_needed: bool) -> str | None:
         """The env and our agents, as the processes of our group that run them; the
@@ -272,7 +305,7 @@ class Children:
             except subprocess.TimeoutExpired:
                 log.warning("agent %d (pid %d) did not end on SIGKILL", j, p.pid)
         if detail is None:
-            detail = (f"exit code {p.returncode}" if isinstance(p, subprocess.Popen)
+            detail = (f"exit code {p.returncode}" if not isinstance(p, Adopted)
                       else "started by an earlier supervisor: exit code unknown")
         self.replace_agent(j, detail)
 
@@ -408,3 +441,6 @@ class Children:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        if self.zygote is not None:
+            self.zygote.close()
+            self.zygote = None

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import shlex
 import signal
 import subprocess
 import threading
@@ -105,14 +106,29 @@ def become_subreaper() -> None:
         pass
 
 
+def command_line(pid: int | str) -> list[str] | None:
+    """A process's arguments, from /proc (None if it is gone). A process forked from the
+    agents' zygote (`zuav.nodes.zygote`) has its command line as one shell-quoted
+    string (setproctitle): split back into its arguments."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            args = [a.decode(errors="replace") for a in f.read().split(b"\0") if a]
+    except OSError:
+        return None
+    if len(args) == 1 and " -m zuav " in args[0]:
+        try:
+            return shlex.split(args[0])
+        except ValueError:
+            return args
+    return args
+
+
 def node_pids(pgid: int, role: str, uav: int | None = None) -> list[int]:
     """Pids of the `zuav <role> [--uav N]` processes in process group `pgid`."""
     out = []
     for pid in group_members(pgid):
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                args = [a.decode() for a in f.read().split(b"\0") if a]
-        except OSError:
+        args = command_line(pid)
+        if args is None:
             continue
         if "zuav" not in args or args[args.index("zuav") + 1:][:1] != [role]:
             continue
