@@ -793,12 +793,12 @@ def router(listen: tuple[str, ...], connect: tuple[str, ...], lease_ms: int,
     raise SystemExit(served(RouterNode(conf)))
 
 
-@cli.command(hidden=True)
+@cli.command()
 @click.option("--fd", type=click.IntRange(min=0), required=True,
               help="The socket the supervisor sends its requests on.")
 @click.option("--no-torch", is_flag=True, help="Agents that need no torch: not imported.")
 def zygote(fd: int, no_torch: bool) -> None:
-    """The agents' zygote: forks the supervisor's agents (zuav.nodes.zygote)."""
+    """Fork the supervisor's agents from one warm process (started by the supervisor)."""
     from zuav.nodes.zygote import serve
 
     raise SystemExit(serve(fd, torch=not no_torch))
