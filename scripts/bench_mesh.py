@@ -199,12 +199,12 @@ def rss_kib(pid: int) -> int:
 
 
 def cmdline(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            parts = f.read().split(b"\0")
-    except OSError:
+    """The zuav role of a process (``agent N`` for an agent), from its command line."""
+    from zuav.nodes.procgroup import command_line
+
+    args = command_line(pid)
+    if args is None:
         return "?"
-    args = [p.decode() for p in parts if p]
     if "zuav" in args:
         rest = args[args.index("zuav") + 1:]
         role = rest[0] if rest else "up"
@@ -247,7 +247,8 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
         sample = {}
         for pid in [proc.pid, *group_members(proc.pid)]:
             name = names.get(pid) or ("up (launcher)" if pid == proc.pid else cmdline(pid))
-            names[pid] = name
+            if name not in ("zygote", "?"):  # (a fork of the zygote: its own name next)
+                names[pid] = name
             peak[name] = max(peak.get(name, 0), rss_kib(pid))
             threads[name] = max(threads.get(name, 0), thread_count(pid))
             c = cpu_s(pid)
