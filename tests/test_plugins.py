@@ -60,6 +60,9 @@ def test_a_plugin_scenario_with_its_own_area_runs_in_sim(tmp_path: Path) -> None
     assert f"width = {STRIP[0]}" in config and f"height = {STRIP[1]}" in config
     [line] = [json.loads(x) for x in (tmp_path / "sim" / "episodes.jsonl").read_text().splitlines()]
     assert line["users_mean"] == 40 and line["connected_mean"] > 0
+    # what its first tick waits for, in its own words, at start-up
+    r = CliRunner().invoke(cli, ["sim", "--out", str(tmp_path / "said"), *args])
+    assert r.exit_code == 0 and "the strip lines up its 40 users" in r.output, r.output
     r = CliRunner().invoke(cli, ["sim", "--out", str(tmp_path / "x"), "--quiet", *args,
                                  "--set", "world.width=5000.0"])
     assert r.exit_code == 2 and "world.width is the scenario's own area" in r.output

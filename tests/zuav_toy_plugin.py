@@ -102,4 +102,10 @@ def strip_users(settings: Settings) -> UserSource:
     return StaticUsers(xy, w.width, w.height)
 
 
-registry.register_scenario("toy_strip", strip_users, area=strip_area)
+def strip_first_tick(settings: Settings) -> str:
+    """What the strip's first tick waits for: said at start-up."""
+    return f"the strip lines up its {settings.scenario.users} users"
+
+
+registry.register_scenario("toy_strip", strip_users, area=strip_area,
+                           first_tick=strip_first_tick)

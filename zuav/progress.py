@@ -124,11 +124,11 @@ def learning_note(settings: Settings) -> str | None:
 
 
 def warmup_note(settings: Settings) -> str | None:
-    """What the first tick of each episode waits for, in a vehicular scenario."""
-    sc = settings.scenario
-    if sc.name not in ("city", "sumo") or sc.sumo_warmup <= 0:
-        return None
-    return f"SUMO warms up {sc.sumo_warmup:g} s of traffic before each episode's first tick"
+    """What the first tick of each episode waits for (the scenario's own word, asked of
+    the registry: a SUMO scenario's warm-up), or None."""
+    from zuav.registry import first_tick_note
+
+    return first_tick_note(settings)
 
 
 class Joining:

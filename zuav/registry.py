@@ -81,6 +81,9 @@ class Scenario:
     such as a SUMO network's box, or ``"module:function"``; None: the settings' size is
     the area. A scenario with one refuses a world size the user gave (unless its
     ``scenario.fit`` is "scale", see `zuav.resolve`)."""
+    first_tick: str | Callable[..., Any] | None = None
+    """``(settings) -> str | None``: what the first tick of each episode waits for (SUMO
+    warming its traffic up), said at start-up; or ``"module:function"``."""
 
 
 APPROACHES: dict[str, Approach] = {}
@@ -105,13 +108,22 @@ def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = F
 
 
 def register_scenario(name: str, build: str | Callable[..., Any], *, option: bool = True,
-                      static: bool = True,
-                      area: str | Callable[..., Any] | None = None) -> Scenario:
-    """Add a scenario (ValueError if the name is taken); `area`: `Scenario.area`."""
+                      static: bool = True, area: str | Callable[..., Any] | None = None,
+                      first_tick: str | Callable[..., Any] | None = None) -> Scenario:
+    """Add a scenario (ValueError if the name is taken); `area`: `Scenario.area`,
+    `first_tick`: `Scenario.first_tick`."""
     if name in SCENARIOS:
         raise ValueError(f"scenario {name!r} is already registered")
-    SCENARIOS[name] = entry = Scenario(name, build, option, static, area)
+    SCENARIOS[name] = entry = Scenario(name, build, option, static, area, first_tick)
     return entry
+
+
+def first_tick_note(settings: Any) -> str | None:
+    """What the first tick of each episode of the run's scenario waits for, or None."""
+    entry = SCENARIOS.get(settings.scenario.name)
+    if entry is None or entry.first_tick is None:
+        return None
+    return resolve(entry.first_tick)(settings)
 
 
 def resolve_area(settings: Any) -> Any:
@@ -181,10 +193,12 @@ register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="ne
 
 # A new scenario: its builder in zuav/scenarios/ and one line here.
 register_scenario("city", "zuav.scenarios.sumo:from_settings", static=False,
-                  area="zuav.scenarios.sumo:resolve_area")
+                  area="zuav.scenarios.sumo:resolve_area",
+                  first_tick="zuav.scenarios.sumo:warmup_note")
 register_scenario("clusters", "zuav.scenarios:static_layout")
 register_scenario("cross", "zuav.scenarios:static_layout")
 register_scenario("edge", "zuav.scenarios:static_layout")
 register_scenario("file", "zuav.scenarios:users_csv", option=False)
 register_scenario("sumo", "zuav.scenarios.sumo:from_settings", option=False, static=False,
-                  area="zuav.scenarios.sumo:resolve_area")
+                  area="zuav.scenarios.sumo:resolve_area",
+                  first_tick="zuav.scenarios.sumo:warmup_note")

@@ -807,3 +807,10 @@ def from_settings(settings: Settings) -> SumoUsers:
     if cfg is not None:
         return SumoUsers(cfg=cfg, speed_cap=None, **common)
     return SumoUsers(net, routes[0] if routes else None, **common)
+
+
+def warmup_note(settings: Settings) -> str | None:
+    """What the first tick of each episode waits for (`registry.Scenario.first_tick` of
+    the SUMO scenarios): SUMO's warm-up of its traffic, if any."""
+    w = settings.scenario.sumo_warmup
+    return f"SUMO warms up {w:g} s of traffic before each episode's first tick" if w > 0 else None
