@@ -25,8 +25,9 @@ reaches a UAV's goal earns it ``goal.reward`` and, with ``goal.terminal``, is a 
 transition (``infos[agent]["terminal"]``; the agent flies on, as in `zuav sim`); with
 ``goal.end_episode``, once every UAV has reached its goal the episode ends at that step
 (``goal.end_at = "hit"``) or the next (``"next"``) and terminates every agent, as `zuav
-sim` ends it early (`zuav.model.episode`). With ``world.pre_move`` `reset` makes the
-episode's random first move itself, so the first observation is of tick 1.
+sim` ends it early (the episode is the same `zuav.model.episode.EpisodeRun`). With
+``world.pre_move`` `reset` makes the episode's random first move itself, so the first
+observation is of tick 1.
 ``goal.hover_after`` is the agent's own policy (zuav's agent hovers), not the env's.
 `reset(seed=S)` starts over at episode 0 with run seed S (the users' layout or traffic,
 the take-off and everything random depend on it); `reset()` starts the next episode (a
@@ -61,8 +62,7 @@ from zuav.agents.maddpg import ACT_DIM, OBS_DIM, MaddpgAgent, to_move
 from zuav.config import Settings
 from zuav.errors import ConfigError
 from zuav.foxglove_scene import GREY, PALETTE
-from zuav.model.episode import EpisodeEnd, start
-from zuav.model.metrics import EpisodeMeter
+from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.users import Users, UserSource
 from zuav.model.world import ACTIONS, Tick, World
 
@@ -174,7 +174,7 @@ class ZuavParallelEnv(ParallelEnv):
         self.episode = -1
         self._observers: list[Any] = []
         self._obs: dict[str, np.ndarray] = {}
-        self._meter: EpisodeMeter | None = None
+        self._run: EpisodeRun | None = None
         self._end = EpisodeEnd(settings)
         """Which tick ends the episode (the step cap, the goals), as `zuav sim` has it."""
         self._goal: dict[str, bool] = {}
@@ -206,17 +206,14 @@ class ZuavParallelEnv(ParallelEnv):
         for o in self._observers:
             o.begin_episode(self.episode)
         self.agents = list(self.possible_agents)
-        self._meter = EpisodeMeter(self.episode)
-        self._end.reset()
-        for st in start(self.world, self.episode, self.settings.world.pre_move):
-            self.tick = st.tick
-            if st.moves is not None:
-                self._meter.add(st.tick)
-        obs, rewards, terminal = self._observe(last=self._end.is_last(self.tick.tick))
+        self._run = EpisodeRun(self.world, self._end, self.episode,
+                               self.settings.world.pre_move)
+        self.tick = self._run.tick
+        obs, rewards, terminal = self._observe(last=self._run.last)
         return obs, self._infos(obs)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        assert self.world is not None and self.tick is not None and self._meter is not None, \
+        assert self.world is not None and self.tick is not None and self._run is not None, \
             "call reset() first"
         moves = np.zeros((self.world.n, 2))
         for name, a in actions.items():
@@ -226,12 +223,13 @@ class ZuavParallelEnv(ParallelEnv):
             moves[j] = self._move(a)
         before = self.tick
         ended = self._end.pending  # every UAV reached its goal at the last tick ("next")
-        self.tick = self.world.step(moves)
-        self._meter.add(self.tick)
+        self.tick = self._run.move(moves)
         timeout = self.tick.tick >= self.settings.run.steps
-        last = timeout or ended
+        last = self._run.last  # timeout or ended
         obs, rewards, terminal = self._observe(last, before, moves)
-        if not last and self._end.after_actions(
+        # The caller's actions at this tick come in the next call; the goals its
+        # observation reached decide now whether it is the last (`zuav sim`'s order).
+        if not last and self._run.ended_by(
                 j for j, name in enumerate(self.possible_agents) if self._goal[name]):
             ended = last = True  # the last UAV reached its goal at this step ("hit")
         live = list(self.agents)
@@ -243,7 +241,7 @@ class ZuavParallelEnv(ParallelEnv):
         for a in live:
             infos[a]["terminal"] = bool(terminal[a])
         if last:
-            line = self._meter.result()
+            line = self._run.line()
             for a in live:
                 infos[a]["episode"] = line
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]

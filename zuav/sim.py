@@ -20,8 +20,7 @@ from zuav import scenarios
 from zuav.agents import Agent, AgentTick, LocalObs, make_agent
 from zuav.config import Settings
 from zuav.learning import learning_line
-from zuav.model.episode import EpisodeEnd, start
-from zuav.model.metrics import EpisodeMeter
+from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.neighbours import link_drops
 from zuav.model.users import UserSource
 from zuav.model.world import Tick, World
@@ -76,26 +75,22 @@ def run(settings: Settings, out: RunDir | None = None,
         for episode in range(first_episode, settings.run.episodes):
             for a in agents:
                 a.begin_episode(episode)
-            meter = EpisodeMeter(episode)
-            end.reset()
-            for st in start(world, episode, pre_move):
-                tick = st.tick
+            ep = EpisodeRun(world, end, episode, pre_move)
+            for st in ep.starts:
                 if st.moves is not None:
-                    meter.add(tick)
                     done_ticks += 1
                 if out:
-                    out.write_tick(tick)
+                    out.write_tick(st.tick)
                 if watch:
-                    watch(tick, world)
+                    watch(st.tick, world)
             while True:
-                last = end.is_last(tick.tick)
-                moves = lockstep_tick(agents, tick, last=last, drop=drop)
+                last = ep.last
+                moves = lockstep_tick(agents, ep.tick, last=last, drop=drop)
                 for a in agents:
                     a.learn()
-                if last or end.after_actions(j for j, a in enumerate(agents) if a.goal_hit):
+                if last or ep.ended_by(j for j, a in enumerate(agents) if a.goal_hit):
                     break
-                tick = world.step(np.array([np.zeros(2) if m is None else m for m in moves]))
-                meter.add(tick)
+                tick = ep.move(np.array([np.zeros(2) if m is None else m for m in moves]))
                 if out:
                     out.write_tick(tick)
                 if watch:
@@ -103,7 +98,7 @@ def run(settings: Settings, out: RunDir | None = None,
                 done_ticks += 1
                 if progress and done_ticks % every == 0:
                     progress(Progress(episode, tick.tick, done_ticks, last_line))
-            line = meter.result()
+            line = ep.line()
             learning = learning_line(episode, {j: a.end_episode() for j, a in enumerate(agents)})
             lines.append(line)
             last_line = line

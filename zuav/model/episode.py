@@ -1,8 +1,20 @@
-"""When an episode starts and when it ends: the schedule every runner's loop shares.
+"""One episode of the world, as every runner drives it: `EpisodeRun`.
 
-`zuav sim`, the env process and the PettingZoo env each drive their own loop (agents in
-process, agents over the mesh, the caller's actions), but when an episode starts and
-which of its ticks is the last is decided here, once:
+`zuav sim`, the env process and the PettingZoo env differ only in how a tick's moves
+are found (agents in process, agents over the mesh, the caller's actions); the episode
+itself (its start, its steps, which tick is its last, its metered line) is one
+`EpisodeRun`, driven by each:
+
+    ep = EpisodeRun(world, end, episode, pre_move)   # the start ticks: ep.starts
+    while True:
+        last = ep.last                  # the agents observe ep.tick, so marked
+        moves, hits = ...               # their moves, and whose reached its goal
+        if last or ep.ended_by(hits):   # an end after the actions makes no move
+            break
+        tick = ep.move(moves)           # the next tick, metered
+    line = ep.line()
+
+When an episode starts and which of its ticks is the last is decided here, once:
 
 - `start(world, episode)`: the world's reset and, with ``world.pre_move``, one random
   move of every UAV that no agent chooses or stores (the authors' code starts every
@@ -31,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from zuav.config import Settings
+from zuav.model.metrics import EpisodeMeter
 from zuav.model.world import Tick, World
 from zuav.registry import APPROACHES
 
@@ -92,3 +105,42 @@ class EpisodeEnd:
     def done(self) -> bool:
         """Every UAV has reached its goal (and the setting ends the episode on it)."""
         return self.active and len(self.reached) >= self.n
+
+
+class EpisodeRun:
+    """One episode of `world`: its start (`starts`, the reset's tick and, with
+    `pre_move`, the pre-move's, metered), then one `move` per tick until its end, which
+    `end` decides (`last` before the agents act, `ended_by` after). `line()` is the
+    episode's line (`EpisodeMeter`); `meter.count` adds a runner's own counters."""
+
+    def __init__(self, world: World, end: EpisodeEnd, episode: int, pre_move: bool) -> None:
+        self.world, self.end = world, end
+        self.meter = EpisodeMeter(episode)
+        end.reset()
+        self.starts = start(world, episode, pre_move)
+        for st in self.starts:
+            if st.moves is not None:  # the pre-move is a step of the episode
+                self.meter.add(st.tick)
+        self.tick = self.starts[-1].tick
+        """The tick the agents observe now."""
+
+    @property
+    def last(self) -> bool:
+        """Whether the agents observe `tick` as the episode's last (the step cap, or every
+        goal reached at the previous tick with ``goal.end_at = "next"``)."""
+        return self.end.is_last(self.tick.tick)
+
+    def ended_by(self, hits: Iterable[int]) -> bool:
+        """The UAVs whose action at `tick` reached their goal: True if the episode ends
+        at this tick, its moves unmade (``goal.end_at = "hit"``)."""
+        return self.end.after_actions(hits)
+
+    def move(self, moves: np.ndarray) -> Tick:
+        """Make the tick's moves ((uavs, 2) displacements): the next tick, metered."""
+        self.tick = self.world.step(moves)
+        self.meter.add(self.tick)
+        return self.tick
+
+    def line(self) -> dict:
+        """The episode's line (episodes.jsonl)."""
+        return self.meter.result()

@@ -6,7 +6,7 @@ world. A UAV whose action is late or missing hovers for that tick and the miss i
 counted: a dead or slow agent never holds the world up for longer than the deadline.
 After each step it publishes the `WorldState` (for the supervisor's recording, the
 actions it applied included), and at
-the end of an episode its `Episode` line, computed by the same `EpisodeMeter` as
+the end of an episode its `Episode` line: the episode is the same `EpisodeRun` as
 `zuav sim`.
 
 Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists,
@@ -50,8 +50,7 @@ from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.codec import encode
 from zuav.mesh.messages import Action, Control, Episode, Obs, Starting, WorldState
-from zuav.model.episode import EpisodeEnd, start
-from zuav.model.metrics import EpisodeMeter
+from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.neighbours import beacon_reach
 from zuav.model.world import Tick, World
 from zuav.nodes import wire
@@ -300,40 +299,36 @@ class EnvNode(Node):
               f"{how}; leaving", file=sys.stderr, flush=True)
 
     def run_episode(self, episode: int) -> bool:
-        meter = EpisodeMeter(episode)
-        self.end.reset()
-        for st in start(self.world, episode, self.settings.world.pre_move):
-            tick = st.tick
+        ep = EpisodeRun(self.world, self.end, episode, self.settings.world.pre_move)
+        for st in ep.starts:
             if st.moves is None:
-                self.publish_world(tick, [], users=True)
+                self.publish_world(st.tick, [], users=True)
             else:  # the pre-move: no agent's, the world's own
-                meter.add(tick)
-                self.publish_world(tick, [], users=self.users.dynamic, moves=st.moves,
+                self.publish_world(st.tick, [], users=self.users.dynamic, moves=st.moves,
                                    actions=st.actions)
         while True:
-            last = self.end.is_last(tick.tick)
-            self.publish_obs(tick, last)
+            last = ep.last
+            self.publish_obs(ep.tick, last)
             if last:
                 break
-            moves, missed, timed_out = self.collect_actions(episode, tick.tick)
+            moves, missed, timed_out = self.collect_actions(episode, ep.tick.tick)
             if self.stop_requested.is_set():
                 return False
             if missed:
-                meter.count("missed_actions", len(missed))
+                ep.meter.count("missed_actions", len(missed))
             if timed_out:
-                meter.count("deadline_ticks")
-            if self.end.after_actions(j for j, a in self.actions.items() if a.goal):
+                ep.meter.count("deadline_ticks")
+            if ep.ended_by(j for j, a in self.actions.items() if a.goal):
                 # The episode ended at this tick, after its actions, which are not made:
                 # the same tick again, marked last, tells the agents so.
-                self.publish_obs(tick, True)
+                self.publish_obs(ep.tick, True)
                 break
-            tick = self.world.step(moves)
-            meter.add(tick)
+            tick = ep.move(moves)
             self.publish_world(tick, missed, users=self.users.dynamic, moves=moves)
-        meter.count("late_actions", self.late)
-        meter.count("bad_messages", self.drops.total - self.drops_before)
+        ep.meter.count("late_actions", self.late)
+        ep.meter.count("bad_messages", self.drops.total - self.drops_before)
         self.late, self.drops_before = 0, self.drops.total
-        line = encode(Episode(self.run, episode, meter.result()))
+        line = encode(Episode(run=self.run, episode=episode, metrics=ep.line()))
         self.episode_lines.append(line)
         self.episode_pub.put(line)
         return True
