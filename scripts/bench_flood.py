@@ -85,7 +85,7 @@ def micro(n: int) -> None:
     creds = identity.generate(BENCH_RUN, 10)
     agent, env = creds["uav/3"], creds["env"]
     key = keys.control(BENCH_RUN)
-    body = encode(Control(BENCH_RUN, "stop", reason="forged"))
+    body = encode(Control(run=BENCH_RUN, command="stop", reason="forged"))
     payloads = [junk(body, list(range(10))) for _ in range(64)]
     i = [0]
 
@@ -175,7 +175,7 @@ def flood(attack: str, out: Path, n: int, seconds: float) -> dict[str, Any]:
             meta = json.loads((out / "run.json").read_text())
             run, uavs = meta["run"], 6
             key = keys.control(run)
-            body = encode(Control(run, "stop", reason="forged"))
+            body = encode(Control(run=run, command="stop", reason="forged"))
             others = [identity.SUPERVISOR, *range(uavs)]
             holder = identity.load(out / "keys" / "uav-1.key") if attack == "holder" else None
             conf = make_config("peer", listen=["tcp/127.0.0.1:0"],

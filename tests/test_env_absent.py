@@ -37,7 +37,8 @@ def env_of(n: int) -> EnvNode:
 
 
 def act(env: EnvNode, uav: int, tick: int, episode: int = 0) -> None:
-    env.inbox.put((env.on_action, Action("r1", episode, tick, uav, 1.0, 0.0, 0)))
+    env.inbox.put((env.on_action, Action(run="r1", episode=episode, tick=tick, uav=uav,
+                                         dx=1.0, dy=0.0, action=0)))
 
 
 def collect(env: EnvNode, tick: int) -> tuple[list[int], bool, float]:
@@ -191,7 +192,8 @@ def test_after_a_stall_a_lost_token_is_a_link_made_again_and_the_obs_is_sent_aga
     sent: list[bytes] = []
     env.obs_pub = [SimpleNamespace(put=sent.append) for _ in range(2)]  # type: ignore[misc]
     env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
-    env.tick_obs = {j: Obs("r1", 0, 0, j, x=0.0, y=0.0, h=100.0, connected=0, energy=0.0,
+    env.tick_obs = {j: Obs(run="r1", episode=0, tick=0, uav=j, x=0.0, y=0.0, h=100.0, connected=0,
+                           energy=0.0,
                            users=0, battery=1.0, last=False, terminal=False,
                            deadline_ms=200.0, expect=[]) for j in range(2)}
     # UAV 1's link closed while the env was stopped (its token goes), and is made again
@@ -235,7 +237,8 @@ def test_a_token_lost_after_a_stall_is_waited_for_past_relink_s_until_it_is_back
     env.supervisor_gone_since = None
     env.obs_pub = [SimpleNamespace(put=lambda p: None) for _ in range(2)]  # type: ignore[misc]
     env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
-    env.tick_obs = {j: Obs("r1", 0, 0, j, x=0.0, y=0.0, h=100.0, connected=0, energy=0.0,
+    env.tick_obs = {j: Obs(run="r1", episode=0, tick=0, uav=j, x=0.0, y=0.0, h=100.0, connected=0,
+                           energy=0.0,
                            users=0, battery=1.0, last=False, terminal=False,
                            deadline_ms=200.0, expect=[]) for j in range(2)}
     act(env, 0, 0)

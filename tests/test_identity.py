@@ -49,7 +49,7 @@ WAIT_S = 30.0
 
 
 def _action(uav: int, tick: int = 1) -> bytes:
-    return encode(Action(RUN, 0, tick, uav, 1.0, 0.0, 1))
+    return encode(Action(run=RUN, episode=0, tick=tick, uav=uav, dx=1.0, dy=0.0, action=1))
 
 
 def _reason(ident: identity.Identity, key: str, payload: bytes) -> str:
@@ -192,7 +192,7 @@ def test_a_flood_costs_a_tag_each_and_a_key_holder_at_most_its_budget() -> None:
     counting = _CountingKey(agent.roster.key(ENV))
     agent.roster._keys[ENV] = counting  # type: ignore[attr-defined]
     ctl = keys.control(RUN)
-    body = encode(Control(RUN, "stop", reason="forged"))
+    body = encode(Control(run=RUN, command="stop", reason="forged"))
     # No credentials: random signature bytes, no tag that can be right.
     for _ in range(500):
         junk = body + (ENV).to_bytes(4, "big") + os.urandom(64) + (1).to_bytes(4, "big") + \
@@ -591,8 +591,9 @@ def test_a_message_absurd_for_the_run_is_dropped_and_counted(router: str) -> Non
                 self.key_expr, self.payload = key, zenoh.ZBytes(fresh["env"].seal(key, encode(m)))
 
         def obs(episode: int, tick: int) -> Obs:
-            return Obs(RUN, episode, tick, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False,
-                       100.0)
+            return Obs(run=RUN, episode=episode, tick=tick, uav=0, x=1.0, y=1.0, h=100.0,
+                       connected=0, energy=0.0, users=0, battery=1.0, last=False, terminal=False,
+                       deadline_ms=100.0)
         assert node.decode(Sample(obs(2, 10)), Obs) == obs(2, 10)
         assert node.decode(Sample(obs(999, 0)), Obs) is None
         assert node.decode(Sample(obs(0, 11)), Obs) is None
@@ -615,7 +616,9 @@ def test_an_obs_episodes_ahead_is_dropped_unless_the_agent_was_away(router: str)
         def __init__(self, episode: int, tick: int = 0) -> None:
             self.key_expr = key
             self.payload = zenoh.ZBytes(fresh["env"].seal(key, encode(Obs(
-                RUN, episode, tick, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0))))
+                run=RUN, episode=episode, tick=tick, uav=0, x=1.0, y=1.0, h=100.0, connected=0,
+                energy=0.0, users=0, battery=1.0, last=False, terminal=False,
+                deadline_ms=100.0))))
     try:
         for episode in (0, 3, 1, 999):
             node.on_obs(Sample(episode))
@@ -700,22 +703,29 @@ def test_rogues_on_the_mesh_are_refused_and_the_run_is_zuav_sims(tmp_path: Path,
         a3, ep, ctl, world = (keys.action(run_id, 3), keys.episode(run_id),
                               keys.control(run_id), keys.world(run_id))
         obs0 = keys.obs(run_id, 0)
-        forged_line = Episode(run_id, 0, {"cdr": 0.999})
+        forged_line = Episode(run=run_id, episode=0, metrics={"cdr": 0.999})
         attacks = [
-            (rogue, a3, two.seal(a3, encode(Action(run_id, 0, 1, 3, 20.0, 0.0, 1)))),
-            (bare, a3, encode(Action(run_id, 0, 1, 3, 20.0, 0.0, 1))),
+            (rogue, a3, two.seal(a3, encode(Action(run=run_id, episode=0, tick=1, uav=3, dx=20.0,
+                                                   dy=0.0, action=1)))),
+            (bare, a3, encode(Action(run=run_id, episode=0, tick=1, uav=3, dx=20.0, dy=0.0,
+                                     action=1))),
             (rogue, ep, two.seal(ep, encode(forged_line))),
             (bare, ep, encode(forged_line)),
-            (rogue, ctl, two.seal(ctl, encode(Control(run_id, "stop", reason="forged")))),
-            (bare, ctl, encode(Control(run_id, "stop", reason="forged"))),
+            (rogue, ctl, two.seal(ctl, encode(Control(run=run_id, command="stop",
+                                                      reason="forged")))),
+            (bare, ctl, encode(Control(run=run_id, command="stop", reason="forged"))),
             (rogue, world, two.seal(world, b"\x80")),
             (rogue, keys.agent_stats(run_id, 3), two.seal(
-                keys.agent_stats(run_id, 3), encode(AgentStats(run_id, 3, 0, {"x": 1}))),),
+                keys.agent_stats(run_id, 3), encode(AgentStats(run=run_id, uav=3, episode=0,
+                                                               stats={"x": 1}))),),
             (rogue, keys.beacon(run_id, 0, 0, 3), two.seal(
-                keys.beacon(run_id, 0, 0, 3), encode(Beacon(run_id, 0, 1, 3, 1.0, 1.0, 5, 1.0,
-                                                            5)))),
+                keys.beacon(run_id, 0, 0, 3), encode(Beacon(run=run_id, episode=0, tick=1, uav=3,
+                                                            x=1.0, y=1.0, connected=5, energy=1.0,
+                                                            neighbourhood=5)))),
             (rogue, obs0, env.seal(obs0, encode(Obs(  # signed by the env, but absurd
-                run_id, 999, 0, 0, 1.0, 1.0, 100.0, 0, 0.0, 0, 1.0, False, False, 100.0)))),
+                run=run_id, episode=999, tick=0, uav=0, x=1.0, y=1.0, h=100.0, connected=0,
+                energy=0.0, users=0, battery=1.0, last=False, terminal=False,
+                deadline_ms=100.0)))),
         ]
         for session, key, payload in attacks:
             pub = session.declare_publisher(key)

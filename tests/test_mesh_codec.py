@@ -51,31 +51,40 @@ def _world(n: int = 4, m: int | None = 6, seed: int = 0) -> WorldState:
 
 
 def _share(uav: int = 3) -> Share:
-    return Share(RUN, 0, 5, uav, np.array([0.1, 0.2, 0.3, 1.0, 0.9, 0.5], dtype=np.float32),
-                 np.array([-1.0, 0.25], dtype=np.float32), np.array([1.0, -0.5], dtype=np.float32))
+    return Share(run=RUN, episode=0, tick=5, uav=uav, obs=np.array([0.1, 0.2, 0.3, 1.0, 0.9, 0.5],
+                                                                   dtype=np.float32),
+                 action=np.array([-1.0, 0.25], dtype=np.float32), target=np.array([1.0, -0.5],
+                                                                                  dtype=np.float32))
 
 
 def samples() -> list[tuple[Any, str | None]]:
     """One message of every kind, with the key it travels on."""
     return [
-        (Obs(RUN, 0, 5, 3, 100.5, 2999.0, 120.0, 17, 168.48, 1000, 1.2787e6, False, False,
-             250.0), keys.obs(RUN, 3)),
-        (Action(RUN, 0, 5, 3, -20.0, 0.0, 1), keys.action(RUN, 3)),
-        (Action(RUN, 1, 0, 0, 12.0, -16.0, -1), keys.action(RUN, 0)),
-        (Beacon(RUN, 0, 5, 3, 1500.0, 200.0, 17, 160.25, 50), keys.beacon(RUN, 1, 0, 3)),
+        (Obs(run=RUN, episode=0, tick=5, uav=3, x=100.5, y=2999.0, h=120.0, connected=17,
+             energy=168.48, users=1000, battery=1.2787e6, last=False, terminal=False,
+             deadline_ms=250.0), keys.obs(RUN, 3)),
+        (Action(run=RUN, episode=0, tick=5, uav=3, dx=-20.0, dy=0.0, action=1), keys.action(RUN,
+                                                                                            3)),
+        (Action(run=RUN, episode=1, tick=0, uav=0, dx=12.0, dy=-16.0, action=-1), keys.action(RUN,
+                                                                                              0)),
+        (Beacon(run=RUN, episode=0, tick=5, uav=3, x=1500.0, y=200.0, connected=17, energy=160.25,
+                neighbourhood=50), keys.beacon(RUN, 1, 0, 3)),
         (_share(), keys.share(RUN, 3)),
-        (Obs(RUN, 1, 0, 2, 0.0, 0.0, 120.0, 0, 0.0, 0, 0.0, True, True, 1.0, [0, 5], 31,
-             0.75, [0, 1, 4]), keys.obs(RUN, 2)),
+        (Obs(run=RUN, episode=1, tick=0, uav=2, x=0.0, y=0.0, h=120.0, connected=0, energy=0.0,
+             users=0, battery=0.0, last=True, terminal=True, deadline_ms=1.0, expect=[0, 5],
+             covered=31, fairness=0.75, live=[0, 1, 4]), keys.obs(RUN, 2)),
         (_world(), keys.world(RUN)),
         (_world(m=None), keys.world(RUN)),
         (_world(n=0, m=0), keys.world(RUN)),
-        (Episode(RUN, 4, {"cdr": 0.51, "ee": 1.5e6, "approach": "dacemad", "users": 1000,
+        (Episode(run=RUN, episode=4, metrics={"cdr": 0.51, "ee": 1.5e6, "approach": "dacemad",
+                                              "users": 1000,
                           "note": None, "learn": True}), keys.episode(RUN)),
-        (AgentStats(RUN, 3, 4, {"loss": 0.02, "epsilon": 0.5, "bytes_sent": 12345}),
+        (AgentStats(run=RUN, uav=3, episode=4, stats={"loss": 0.02, "epsilon": 0.5,
+                                                      "bytes_sent": 12345}),
          keys.agent_stats(RUN, 3)),
-        (Control(RUN, "done", 3), keys.control(RUN)),
-        (Control(RUN, "stop", 12, "battery empty"), keys.control(RUN)),
-        (Starting(RUN, [1, 3], 95.0), keys.message_key("starting", RUN)),
+        (Control(run=RUN, command="done", episode=3), keys.control(RUN)),
+        (Control(run=RUN, command="stop", episode=12, reason="battery empty"), keys.control(RUN)),
+        (Starting(run=RUN, uavs=[1, 3], waited_s=95.0), keys.message_key("starting", RUN)),
     ]
 
 
@@ -137,10 +146,13 @@ def test_scalars_keep_their_python_types() -> None:
 
 
 def test_encode_converts_numpy_scalars_and_lossless_dtypes() -> None:
-    b = Beacon(RUN, np.int64(0), np.int64(5), np.int64(3), np.float64(1500.0),  # type: ignore[arg-type]
-               np.float32(200.5), np.int32(17), 160.0, np.uint8(50))  # type: ignore[arg-type]
+    b = Beacon(run=RUN, episode=np.int64(0), tick=np.int64(5), uav=np.int64(3),  # type: ignore[arg-type]
+               x=np.float64(1500.0), y=np.float32(200.5),  # type: ignore[arg-type]
+               connected=np.int32(17), energy=160.0,  # type: ignore[arg-type]
+               neighbourhood=np.uint8(50))  # type: ignore[arg-type]
     out = decode(encode(b), Beacon, keys.beacon(RUN, 1, 0, 3), cell_size=1000.0)
-    assert out == Beacon(RUN, 0, 5, 3, 1500.0, 200.5, 17, 160.0, 50)
+    assert out == Beacon(run=RUN, episode=0, tick=5, uav=3, x=1500.0, y=200.5, connected=17,
+                         energy=160.0, neighbourhood=50)
     assert type(out.tick) is int and type(out.y) is float
     w = _world()
     w32 = WorldState(**{**{f: getattr(w, f) for f in _names(w)},
@@ -152,7 +164,8 @@ def test_encode_converts_numpy_scalars_and_lossless_dtypes() -> None:
 
 
 def test_ints_are_accepted_for_floats() -> None:
-    out = decode(encode(Action(RUN, 0, 0, 0, 20, 0, 0)), Action)  # type: ignore[arg-type]
+    out = decode(encode(Action(run=RUN, episode=0, tick=0, uav=0, dx=20, dy=0, action=0)),
+                 Action)  # type: ignore[arg-type]
     assert type(out.dx) is float and out.dx == 20.0
 
 
@@ -167,8 +180,9 @@ def test_encode_rejects_what_cannot_be_sent() -> None:
         encode(WorldState(**{**{f: getattr(w, f) for f in _names(w)},
                              "uav_xy": w.uav_xy.reshape(-1)}))
     with pytest.raises(TypeError):
-        encode(Control(RUN, "stop", reason=object()))  # type: ignore[arg-type]
-    bad = Obs(RUN, 0, 0, 0, math.nan, 0.0, 120.0, 0, 0.0, 0, 0.0, False, False, 1.0)
+        encode(Control(run=RUN, command="stop", reason=object()))  # type: ignore[arg-type]
+    bad = Obs(run=RUN, episode=0, tick=0, uav=0, x=math.nan, y=0.0, h=120.0, connected=0,
+              energy=0.0, users=0, battery=0.0, last=False, terminal=False, deadline_ms=1.0)
     encode(bad)  # no check by default: cheap for the sender
     with pytest.raises(ValueError, match="bad_field:x"):
         encode(bad, check=True)
@@ -176,7 +190,7 @@ def test_encode_rejects_what_cannot_be_sent() -> None:
 
 def test_control_commands_are_the_ones_sent() -> None:
     # Nobody sends "start" (the env starts when every agent's token is up).
-    payload = _tamper(encode(Control(RUN, "done")), command="start")
+    payload = _tamper(encode(Control(run=RUN, command="done")), command="start")
     assert _reason(payload, Control) == "bad_field:command"
 
 
@@ -276,13 +290,13 @@ def test_obs_bad_fields(name: str, value: Any) -> None:
     ("action", True), ("action", 1.0), ("tick", -1),
 ])
 def test_action_bad_fields(name: str, value: Any) -> None:
-    msg = Action(RUN, 0, 5, 3, 0.0, 0.0, 4)
+    msg = Action(run=RUN, episode=0, tick=5, uav=3, dx=0.0, dy=0.0, action=4)
     assert _reason(_tamper(encode(msg), **{name: value}), Action) == f"bad_field:{name}"
 
 
 def test_action_range() -> None:
     def act(dx: float, dy: float) -> bytes:
-        return encode(Action(RUN, 0, 0, 0, dx, dy, -1))
+        return encode(Action(run=RUN, episode=0, tick=0, uav=0, dx=dx, dy=dy, action=-1))
 
     for dx, dy in [(20.0, 0.0), (0.0, -20.0), (12.0, 16.0), (20.0 + 5e-10, 0.0), (0.0, 0.0)]:
         decode(act(dx, dy), Action, max_step=20.0)
@@ -322,11 +336,13 @@ def test_beacon_bad_fields(name: str, value: Any) -> None:
 
 def test_uav_id_must_match_the_key() -> None:
     cases = [
-        (Obs(RUN, 0, 0, 3, 1.0, 1.0, 120.0, 0, 0.0, 0, 0.0, False, False, 1.0),
+        (Obs(run=RUN, episode=0, tick=0, uav=3, x=1.0, y=1.0, h=120.0, connected=0, energy=0.0,
+             users=0, battery=0.0, last=False, terminal=False, deadline_ms=1.0),
          keys.obs(RUN, 4)),
-        (Action(RUN, 0, 0, 3, 0.0, 0.0, 4), keys.action(RUN, 2)),
-        (AgentStats(RUN, 3, 0, {}), keys.agent_stats(RUN, 30)),
-        (Beacon(RUN, 0, 0, 3, 10.0, 10.0, 0, 0.0, 0), keys.beacon(RUN, 0, 0, 4)),
+        (Action(run=RUN, episode=0, tick=0, uav=3, dx=0.0, dy=0.0, action=4), keys.action(RUN, 2)),
+        (AgentStats(run=RUN, uav=3, episode=0, stats={}), keys.agent_stats(RUN, 30)),
+        (Beacon(run=RUN, episode=0, tick=0, uav=3, x=10.0, y=10.0, connected=0, energy=0.0,
+                neighbourhood=0), keys.beacon(RUN, 0, 0, 4)),
         (_share(3), keys.share(RUN, 4)),
     ]
     for msg, key in cases:
@@ -341,7 +357,8 @@ def test_key_must_be_of_the_kind_and_run() -> None:
     assert _reason(p, Obs, "some/other/key") == "wrong_key"
     assert _reason(p, Obs, keys.message_all("obs", RUN)) == "wrong_key"  # a pattern, not a key
     assert _reason(p, Obs, keys.obs("r2", 3)) == "wrong_run"
-    assert _reason(encode(Control(RUN, "done")), Control, keys.world(RUN)) == "wrong_key"
+    assert _reason(encode(Control(run=RUN, command="done")), Control,
+                   keys.world(RUN)) == "wrong_key"
     assert _reason(encode(_world()), WorldState, keys.world("r2")) == "wrong_run"
     decode(p, Obs, obs_key)
 
@@ -353,7 +370,8 @@ def test_wrong_run() -> None:
 
 
 def test_beacon_cell_must_match_its_position() -> None:
-    b = Beacon(RUN, 0, 0, 3, 1500.0, 200.0, 1, 1.0, 1)
+    b = Beacon(run=RUN, episode=0, tick=0, uav=3, x=1500.0, y=200.0, connected=1, energy=1.0,
+               neighbourhood=1)
     p = encode(b)
     assert decode(p, Beacon, keys.beacon(RUN, 1, 0, 3), cell_size=1000.0) == b
     assert decode(p, Beacon, keys.beacon(RUN, 3, 0, 3), cell_size=500.0) == b
@@ -420,18 +438,18 @@ def test_world_bad_arrays() -> None:
 
 
 def test_flat_dicts() -> None:
-    ep = encode(Episode(RUN, 0, {"a": 1}))
+    ep = encode(Episode(run=RUN, episode=0, metrics={"a": 1}))
     for value in [{"a": {"b": 1}}, {"a": [1]}, {"a": math.nan}, {"a": math.inf}, [1], None,
                   {b"a": 1}]:
         assert _reason(_tamper(ep, metrics=value), Episode) == "bad_field:metrics", value
-    st = encode(AgentStats(RUN, 0, 0, {"a": 1}))
+    st = encode(AgentStats(run=RUN, uav=0, episode=0, stats={"a": 1}))
     for value in [{"a": True}, {"a": "x"}, {"a": None}, {"a": math.nan}, {"a": {"b": 1}}]:
         assert _reason(_tamper(st, stats=value), AgentStats) == "bad_field:stats", value
     assert decode(_tamper(st, stats={}), AgentStats).stats == {}
 
 
 def test_control_bad_fields() -> None:
-    p = encode(Control(RUN, "stop", 3, "why"))
+    p = encode(Control(run=RUN, command="stop", episode=3, reason="why"))
     for name, value in [("command", "pause"), ("command", None), ("episode", -2),
                         ("episode", True), ("reason", None), ("reason", 3)]:
         assert _reason(_tamper(p, **{name: value}), Control) == f"bad_field:{name}"
@@ -487,3 +505,15 @@ def test_bad_message_is_a_value_error_that_pickles() -> None:
     assert str(BadMessage("not_msgpack")) == "not_msgpack"
     back = pickle.loads(pickle.dumps(e))
     assert (back.reason, back.detail) == ("bad_field:x", "nan")
+
+
+def test_zuav_messages_are_made_by_field_name_only() -> None:
+    # A field inserted mid-class must break a call that relied on the order, not shift
+    # every later value silently into the next field.
+    from zuav.mesh.messages import KINDS
+
+    ours = [c for c in KINDS.values() if c.__module__ == "zuav.mesh.messages"]
+    assert len(ours) >= 9
+    for cls in ours:
+        with pytest.raises(TypeError, match="positional"):
+            cls(RUN)

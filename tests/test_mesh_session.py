@@ -211,7 +211,8 @@ def test_close_session_gives_up_after_its_timeout() -> None:
     assert close_session(s, timeout_s=0.1) is False  # type: ignore[arg-type]
     assert time.monotonic() - t0 < HANG / 2
     s.release.set()
-    assert close_session(_HangingSession(RuntimeError("close operation timed out")),  # type: ignore[arg-type]
+    assert close_session(_HangingSession(RuntimeError("close operation timed out")),
+                          # type: ignore[arg-type]
                          timeout_s=1.0) is False
 
 
@@ -280,7 +281,8 @@ def test_client_without_router_fails_at_once() -> None:
 def test_pub_sub_between_two_peers(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, b = pair
     key = keys.obs(RUN, 2)
-    obs = Obs(RUN, 0, 1, 2, 10.0, 20.0, 120.0, 3, 168.48, 100, 1e6, False, False, 500.0)
+    obs = Obs(run=RUN, episode=0, tick=1, uav=2, x=10.0, y=20.0, h=120.0, connected=3,
+              energy=168.48, users=100, battery=1e6, last=False, terminal=False, deadline_ms=500.0)
     got: queue.Queue[zenoh.Sample] = queue.Queue()
     with b.declare_subscriber(key, got.put), \
             a.declare_publisher(key, congestion_control=DROP) as pub:
@@ -307,7 +309,7 @@ def test_wildcards_deliver_only_matching_keys(
         assert wait_matched(act, WAIT) and wait_matched(bea, WAIT)
         assert not far.matching_status.matching  # nobody listens to cell (2, 1)
         far.put(b"never delivered")  # first: it would arrive before the others
-        act.put(codec.encode(Action(RUN, 0, 0, 4, 20.0, 0.0, 0)))
+        act.put(codec.encode(Action(run=RUN, episode=0, tick=0, uav=4, dx=20.0, dy=0.0, action=0)))
         bea.put(b"beacon")
         samples = {}
         for _ in range(2):

@@ -56,7 +56,7 @@ class Probe(Node):
     def main(self) -> int:
         self.calls.append("main")
         self.pub.put(self.env_seal(b"not msgpack"))  # dropped and counted, never handled
-        self.pub.put(self.env_seal(encode(Control(self.run, "done", 4))))
+        self.pub.put(self.env_seal(encode(Control(run=self.run, command="done", episode=4))))
         assert self.pump(lambda: bool(self.received), timeout=WAIT_S)
         self.in_main.set()
         if self.fail:
@@ -87,7 +87,7 @@ def test_a_node_runs_start_main_stop_and_releases_everything() -> None:
     assert node.serve() == 130  # main ended by the stop request
     stopper.join(WAIT_S)
     assert node.calls == ["start", "main", "stop"]
-    assert node.received == [Control("lifecycle", "done", 4)]
+    assert node.received == [Control(run="lifecycle", command="done", episode=4)]
     assert node.handled_on == {threading.current_thread().name}  # the node's own thread
     assert node.drops.count("control", "not_msgpack") == 1
     assert node.session is None and node._handles == []

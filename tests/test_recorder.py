@@ -14,10 +14,12 @@ from zuav.recording import Recorder, read_messages, to_json
 
 
 def world() -> WorldState:
-    return WorldState("r1", 2, 7, np.array([[10.5, 20.25], [3000.0, 0.0]]), np.array([4, 0]),
-                      np.array([1234.5678, 0.1]), np.array([1e6, 0.0]),
-                      np.array([5e5, 4.99e5]), 30, 4, [1], np.array([3, 9, 11]),
-                      np.array([[0.1, 0.2], [1.5, -3.0], [7.0, 8.0]], dtype=np.float32))
+    return WorldState(run="r1", episode=2, tick=7, uav_xy=np.array([[10.5, 20.25], [3000.0, 0.0]]),
+                      connected=np.array([4, 0]),
+                      energy=np.array([1234.5678, 0.1]), bits=np.array([1e6, 0.0]),
+                      battery=np.array([5e5, 4.99e5]), users=30, connected_total=4, missed=[1],
+                      user_ids=np.array([3, 9, 11]),
+                      user_xy=np.array([[0.1, 0.2], [1.5, -3.0], [7.0, 8.0]], dtype=np.float32))
 
 
 def test_to_json_is_every_field_with_arrays_as_lists() -> None:
@@ -31,7 +33,8 @@ def test_to_json_is_every_field_with_arrays_as_lists() -> None:
     assert d["connected"] == [4, 0] and d["user_ids"] == [3, 9, 11]
     # float32 positions read back as the same float32 values
     assert np.array_equal(np.asarray(d["user_xy"], dtype=np.float32), w.user_xy)
-    assert json.loads(to_json(Action("r1", 0, 3, 1, 20.0, -0.0, 2))) == {
+    assert json.loads(to_json(Action(run="r1", episode=0, tick=3, uav=1, dx=20.0, dy=-0.0,
+                                     action=2))) == {
         "run": "r1", "episode": 0, "tick": 3, "uav": 1, "dx": 20.0, "dy": -0.0, "action": 2,
         "goal": False}
 
@@ -45,8 +48,10 @@ def test_recording_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     rec = Recorder(path, "r1", "[run]\n", [WorldState, Action, AgentStats])
     rec.write("world", world(), log_time_ns=1000)
-    rec.write("action", Action("r1", 2, 7, 0, 1.0, 2.0, 3), log_time_ns=2000)
-    rec.write("stats", AgentStats("r1", 0, 2, {"updates": 5, "loss_sum": 0.25}),
+    rec.write("action", Action(run="r1", episode=2, tick=7, uav=0, dx=1.0, dy=2.0, action=3),
+              log_time_ns=2000)
+    rec.write("stats", AgentStats(run="r1", uav=0, episode=2, stats={"updates": 5,
+                                                                     "loss_sum": 0.25}),
               log_time_ns=3000)
     rec.close()
     got = list(read_messages(path, ["/world", "/action", "/stats"]))

@@ -27,7 +27,7 @@ from zuav.runlog import RunDir, checkpoint_file, read_episodes
 
 
 def episode(e: int) -> Episode:
-    return Episode("r1", e, {"episode": e, "cdr": 0.5})
+    return Episode(run="r1", episode=e, metrics={"episode": e, "cdr": 0.5})
 
 
 def test_the_ledger_writes_each_line_once_and_in_order() -> None:

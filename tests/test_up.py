@@ -125,9 +125,12 @@ def test_neighbours_in_adjacent_cells_are_heard(tmp_path: Path, up_runs) -> None
 
 def _bad_payloads(run: str, uav: int) -> list[tuple[str, bytes]]:
     """One of every kind of malformed message, on every key a node listens to."""
-    good_obs = Obs(run, 0, 1, uav, 10.0, 10.0, 120.0, 1, 1.0, 10, 1.0, False, False, 1000.0, [])
-    good_action = Action(run, 0, 1, uav, 0.0, 0.0, 4)
-    good_beacon = Beacon(run, 0, 1, uav, 10.0, 10.0, 1, 1.0, 1)
+    good_obs = Obs(run=run, episode=0, tick=1, uav=uav, x=10.0, y=10.0, h=120.0, connected=1,
+                   energy=1.0, users=10, battery=1.0, last=False, terminal=False,
+                   deadline_ms=1000.0, expect=[])
+    good_action = Action(run=run, episode=0, tick=1, uav=uav, dx=0.0, dy=0.0, action=4)
+    good_beacon = Beacon(run=run, episode=0, tick=1, uav=uav, x=10.0, y=10.0, connected=1,
+                         energy=1.0, neighbourhood=1)
     rnd = random.Random(uav)
     junk = bytes(rnd.randrange(256) for _ in range(64))
 
@@ -152,8 +155,8 @@ def _bad_payloads(run: str, uav: int) -> list[tuple[str, bytes]]:
     for key in (keys.world(run), keys.episode(run), keys.control(run),
                 keys.agent_stats(run, uav)):
         out += [(key, junk), (key, tweak(good_action, k="world"))]
-    out.append((keys.episode(run), tweak(Episode(run, 0, {"cdr": 0.5}), v=0)))
-    out.append((keys.control(run), tweak(Control(run, "done"), command="explode")))
+    out.append((keys.episode(run), tweak(Episode(run=run, episode=0, metrics={"cdr": 0.5}), v=0)))
+    out.append((keys.control(run), tweak(Control(run=run, command="done"), command="explode")))
     out.append((keys.world(run), msgpack.packb({"k": WorldState.KIND, "v": 1})))
     return out
 

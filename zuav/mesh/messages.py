@@ -7,7 +7,9 @@ and range, which `zuav.mesh.codec` derives its encoder and its strict decoder fr
 Adding a field is one line here (plus its docstring); a rule that spans fields is the
 class's ``check`` method (raise `FieldError`). Scalars are plain Python ``int``,
 ``float``, ``bool`` and ``str``; arrays are numpy arrays (decoded arrays are read-only
-views of the payload). The constructors check nothing, so they stay cheap for senders.
+views of the payload). The constructors check nothing, so they stay cheap for senders,
+and take keyword arguments only (``kw_only``): a field added mid-class breaks a call
+that relied on the order instead of shifting its values into the next fields.
 
 The kinds form one registry, `KINDS`, filled by the `message` decorator: a kind
 registered there (by zuav or by a plugin module, `run.plugins`) gets its key
@@ -230,7 +232,7 @@ def recorded_kinds() -> list[type]:
 
 # -- zuav's kinds ----------------------------------------------------------------------
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class UavTick:
     """The first fields of a message about one UAV at one tick (Obs, Action, Beacon,
     Share): not a kind of its own."""
@@ -247,7 +249,7 @@ class UavTick:
 
 
 @message("uav", sender="env", to="uav")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Obs(UavTick):
     """What the environment tells agent `uav` at the start of tick `tick` (env -> agent)."""
 
@@ -293,7 +295,7 @@ class Obs(UavTick):
 
 
 @message("uav", sender="uav", record=True, to="env", auth="mac")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Action(UavTick):
     """Agent `uav`'s move for tick `tick` (agent -> env). Recorded: the supervisor
     writes the actions the env applied, from the next `WorldState` (it does not
@@ -313,7 +315,7 @@ class Action(UavTick):
 
 
 @message("cell", sender="uav", to="uavs", auth="mac")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Beacon(UavTick):
     """A UAV's neighbour beacon (agent -> agents in the 3 x 3 cells around)."""
 
@@ -332,7 +334,7 @@ class Beacon(UavTick):
 
 
 @message("uav", sender="uav", to="uavs")
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True, eq=False, kw_only=True)
 class Share(UavTick):
     """What a UAV of a centralised-critic approach (MADDPG) tells the whole fleet each
     tick (agent -> agents of the run). Equality compares arrays element-wise."""
@@ -358,7 +360,7 @@ class Share(UavTick):
 
 
 @message("run", sender="env", record=True, to="supervisor")
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True, eq=False, kw_only=True)
 class WorldState:
     """The world after one tick, for the supervisor (env -> supervisor).
 
@@ -448,7 +450,7 @@ class WorldState:
 
 
 @message("run", sender="env", record=True, to="supervisor")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Episode:
     """The summary of one finished episode (env -> supervisor)."""
 
@@ -464,7 +466,7 @@ class Episode:
 
 
 @message("uav", sender="uav", record=True, to="supervisor")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class AgentStats:
     """One agent's statistics of one episode (agent -> supervisor)."""
 
@@ -482,7 +484,7 @@ class AgentStats:
 
 
 @message("run", sender="env", record=True, to=("uavs", "supervisor"))
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Control:
     """The end of the run, said by the env, which owns the world and its clock (env ->
     everyone). The supervisor ends processes with signals; it commands nothing on the
@@ -501,7 +503,7 @@ class Control:
 
 
 @message("run", sender="supervisor", to="env")
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Starting:
     """The agents a supervisor started that have not joined yet but whose processes
     still make progress (their CPU time moves), said by that supervisor every few

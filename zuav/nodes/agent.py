@@ -563,9 +563,9 @@ class AgentNode(Node):
             elif move is not None:
                 self.follow((obs.x, obs.y), self.border((obs.x + move[0], obs.y + move[1])))
         if move is not None:
-            payload = encode(Action(self.run, obs.episode, obs.tick, self.uav,
-                                    float(move[0]), float(move[1]), agent.last_action,
-                                    agent.goal_hit))
+            payload = encode(Action(run=self.run, episode=obs.episode, tick=obs.tick, uav=self.uav,
+                                    dx=float(move[0]), dy=float(move[1]), action=agent.last_action,
+                                    goal=agent.goal_hit))
             self.action_pub.put(payload)
             self.sent = (obs.episode, obs.tick, payload)
             self.count(bytes_sent=len(payload))
@@ -607,7 +607,9 @@ class AgentNode(Node):
                                               uav=self.uav, episode=episode,
                                               approach=s.run.approach)
             self.snapshot_episode = episode
-        self.stats_pub.put(encode(AgentStats(self.run, self.uav, episode, stats)))
+        self.stats_pub.put(
+            encode(AgentStats(run=self.run, uav=self.uav, episode=episode, stats=stats))
+        )
 
     def wait_peers(self, store: str, tick: tuple[int, int],
                    expect: set[int]) -> dict[int, Any]:

@@ -230,7 +230,8 @@ class EnvNode(Node):
             log.error("only %d of %d agents joined within %.0f s (missing: UAVs %s); give "
                       "them more time with --set mesh.start_timeout_s=SECONDS", len(self.live),
                       self.n, time.monotonic() - begun, ", ".join(map(str, missing)) or "none")
-            self.control_pub.put(encode(Control(self.run, "stop", reason="agents missing")))
+            self.control_pub.put(encode(Control(run=self.run, command="stop",
+                                                reason="agents missing")))
             return 1
         for episode in range(self.first_episode, s.run.episodes):
             if not self.run_episode(episode):
@@ -241,7 +242,7 @@ class EnvNode(Node):
     def finish(self, last_episode: int) -> None:
         """Say `done` until every agent has left (they leave on it), up to a few seconds:
         a `done` sent just before the session closes could otherwise be lost."""
-        done = encode(Control(self.run, "done", episode=last_episode))
+        done = encode(Control(run=self.run, command="done", episode=last_episode))
         end = time.monotonic() + DONE_REPEAT_S
         while self.live and time.monotonic() < end and not self.stop_requested.is_set():
             self.control_pub.put(done)

@@ -168,7 +168,8 @@ class SupervisorNode(Node):
         starting = self.publisher(keys.message_key(Starting.KIND, run))
         self.start_watch = StartWatch(
             self.children.agents, self.settings.mesh.start_timeout_s,
-            tell=lambda uavs, waited: starting.put(codec.encode(Starting(run, uavs, waited))),
+            tell=lambda uavs, waited: starting.put(codec.encode(Starting(run=run, uavs=uavs,
+                                                                         waited_s=waited))),
             say=lambda line: phase(line, not self.show_progress))
         record_other_kinds(self, self.recorder.write,  # a plugin's kinds: recorded only
                            (WorldState, Action, Episode, AgentStats, Control))
@@ -560,8 +561,8 @@ class SupervisorNode(Node):
         for j in range(w.moves.shape[0]):
             if j not in missed:
                 self.recorder.write("action", Action(
-                    w.run, w.episode, w.tick - 1, j, float(w.moves[j, 0]),
-                    float(w.moves[j, 1]), int(w.actions[j]), j in goals))
+                    run=w.run, episode=w.episode, tick=w.tick - 1, uav=j, dx=float(w.moves[j, 0]),
+                    dy=float(w.moves[j, 1]), action=int(w.actions[j]), goal=j in goals))
 
     def records(self, tick: int) -> bool:
         """Whether the recording holds this tick's world state and actions
