@@ -474,3 +474,32 @@ def test_the_supervisor_s_zenoh_config_reaches_every_process_it_starts(tmp_path:
     for _, cmd in started:
         assert cmd[cmd.index("--zenoh-config") + 1] == "/etc/zuav/acl.json5"
     assert "--restore" in started[-1][1]
+
+
+def test_the_segment_book_counts_a_killed_writers_segment_and_what_ours_replaced(
+        tmp_path: Path) -> None:
+    # A killed supervisor's segment (not in run.json) is counted from its file; ours
+    # records episode 1 again: 2 of its ticks are replaced, 6 distinct in all.
+    import time
+
+    from zuav.nodes.segments import SegmentBook
+
+    killed = Recorder.for_run(tmp_path, "r1", "[run]\n")
+    for e, t in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1), (1, 2)]:
+        killed.write("world", {"run": "r1", "episode": e, "tick": t})
+    killed.flush()  # and never closed
+    ours = segment_path(tmp_path)
+    book = SegmentBook(tmp_path, {}, 1, ours)
+    Recorder(ours, "r1", "[run]\n", [], {"world": {"title": "W", "type": "object",
+                                                   "properties": {}}}).close()
+    book.count_earlier()
+    end = time.monotonic() + 30
+    while "recording.mcap" not in book.earlier and time.monotonic() < end:
+        time.sleep(0.01)
+    for t in (1, 2, 3):
+        book.add(1, t)
+    got = book.report(closed=True)
+    assert got["ticks_recorded"] == 6 and got["ticks_replaced"] == 2
+    assert got["segments"][ours.name] == {"every": 1, "spans": [[1, 1, 3]], "closed": True}
+    assert "segments_uncounted" not in got
+    killed.close()

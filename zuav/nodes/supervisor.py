@@ -26,7 +26,6 @@ The node wires its parts, each with its own module and `on_*` entry points:
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -45,10 +44,11 @@ from zuav.nodes.children import Children
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
 from zuav.nodes.scene_feed import SceneFeed
+from zuav.nodes.segments import SegmentBook
 from zuav.nodes.start_watch import StartWatch
 from zuav.nodes.wire import record_other_kinds
 from zuav.progress import Bar, Joining, Progress, phase
-from zuav.recording import Recorder, TickSpans, overlap_report, segments, world_ticks
+from zuav.recording import Recorder
 from zuav.runlog import RunDir, read_episodes
 
 log = logging.getLogger("zuav.supervisor")
@@ -101,29 +101,23 @@ class SupervisorNode(Node):
         self.finished = False
         self.failed: str | None = None
         self.unsaved: str | None = None
+        """Why the run, every episode line written, is not `complete` (no policies, or
+        an episode in which no action reached the env)."""
         self.hovered: list[int] = []  # episodes in which no action reached the env
-        """Why the run, every episode line written, has no policies (not `complete`)."""
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
         self.last_world = (-1, -1)
-        self.acted: tuple[int, set[int]] = (-1, set())  # the last step's episode, who acted
         """(episode, tick) of the last world state written."""
+        self.acted: tuple[int, set[int]] = (-1, set())  # the last step's episode, who acted
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
         self.env_ended: str | None = None
+        """How the env ended if its `done` never came (`Children.env_ended`)."""
         self.told_env = False
         """The env was told that every episode line is written (it leaves on that)."""
         self.env_waiting = False
         """The env asked `written` with lines missing here: it ended the run meanwhile."""
-        """How the env ended if its `done` never came (`Children.env_ended`)."""
-        self.spans = TickSpans(s.mesh.record_every)
-        """The ticks our recording segment holds (run.json `segments`)."""
-        self.segments: dict[str, Any] = {  # those their supervisor closed are whole
-            n: d for n, d in (self.rundir.meta.get("segments") or {}).items()
-            if d.get("closed")}
-        """run.json `segments`: per earlier segment the ticks it holds (a killed
-        supervisor's is counted from its file, on a thread: `count_earlier_segments`)."""
         self.faults = FaultLog(lambda kind, msg: self.recorder.write(kind, msg), first_episode)
         self.ledger = EpisodeLedger(first_episode, self.on_line, self.query_episodes)
         self.store = CheckpointStore(self.rundir, self.faults, self.drops, self.ask_state,
@@ -145,7 +139,9 @@ class SupervisorNode(Node):
     def on_start(self) -> None:
         run = self.run
         self.recorder = Recorder.for_run(self.rundir.path, run, self.config_toml)
-        self.count_earlier_segments()
+        self.segments = SegmentBook(self.rundir.path, self.rundir.meta,
+                                    self.settings.mesh.record_every, self.recorder.path)
+        self.segments.count_earlier()
         if not self.adopt and self.first_episode > 0:  # a resumed run: a new part
             meta = self.rundir.meta
             self.rundir.update(**self.children.counters(), episodes_done=self.first_episode,
@@ -310,7 +306,8 @@ class SupervisorNode(Node):
         self.learning.flush()
         if self.bar:
             self.bar.finish()
-        self.rundir.note(bad_messages=self.drops.as_dict(), **self.ticks_recorded(),
+        self.rundir.note(bad_messages=self.drops.as_dict(),
+                         **self.segments.report(self.recorder.closed),
                          **self.children.counters(), **self.asks_answered())
         if self.adoption is not None:  # what was known only later (the entry is run.json's)
             self.adoption["first_tick"] = list(self.first_tick) if self.first_tick else None
@@ -326,47 +323,6 @@ class SupervisorNode(Node):
             total[j] = total.get(j, 0) + n
         return {"checkpoint_asks": {str(j): n for j, n in sorted(total.items())}} \
             if total else {}
-
-    def count_earlier_segments(self) -> None:
-        """The ticks of the earlier segments run.json does not list (their supervisor was
-        killed), read from their files on a thread: about 0.14 ms a tick."""
-        files = [f for f in segments(self.rundir.path)
-                 if f != self.recorder.path and f.name not in self.segments]
-        every = self.settings.mesh.record_every
-
-        def count() -> None:
-            for f in files:
-                try:
-                    self.segments[f.name] = TickSpans.of(world_ticks(f), every).as_json()
-                except Exception as e:  # noqa: BLE001 - a damaged segment: not counted
-                    log.warning("cannot count the ticks of %s: %s", f, e)
-
-        if files:
-            threading.Thread(target=count, name="count-segments", daemon=True).start()
-
-    def segments_now(self, closed: bool = False) -> dict[str, Any]:
-        """run.json `segments`: every segment counted so far, ours included (`closed`
-        once it is finished: before, a successor counts it again from its file)."""
-        return {**self.segments,
-                self.recorder.path.name: {**self.spans.as_json(), "closed": closed}}
-
-    def ticks_recorded(self) -> dict[str, Any]:
-        """run.json's `ticks_recorded`: the distinct ticks of every recording segment,
-        `ticks_replaced`, those of earlier segments that a later one recorded again (a
-        resumed episode), `segments` (per segment its ticks) and, if any, the segments
-        not counted (a damaged one, or one still being read when the run stopped)."""
-        known = self.segments_now(closed=self.recorder.closed)
-        names = [f.name for f in segments(self.rundir.path)]
-        report = overlap_report([(n, TickSpans.from_json(known[n]).ticks())
-                                 for n in names if n in known])
-        out: dict[str, Any] = {
-            "ticks_recorded": len(report["ticks"]),
-            "ticks_replaced": sum(map(len, report["replaced"].values())),
-            "segments": known}
-        uncounted = [n for n in names if n not in known]
-        if uncounted:
-            out["segments_uncounted"] = uncounted
-        return out
 
     def adopt_run(self) -> None:
         """Take over from a dead supervisor: the tokens of what runs, the episode lines
@@ -522,7 +478,7 @@ class SupervisorNode(Node):
         if w.tick > 0:
             if self.records(w.tick):
                 self.ticks += 1
-                self.spans.add(w.episode, w.tick)
+                self.segments.add(w.episode, w.tick)
             self.children.on_tick()
             if self.bar and self.ticks % PROGRESS_EVERY == 0:
                 self.bar(Progress(w.episode, w.tick, self.ticks, self.last_line))
@@ -539,7 +495,7 @@ class SupervisorNode(Node):
         faults = self.faults.take_counts(e.episode)
         line["agent_deaths"] = faults["died"]
         line["agent_restarts"] = faults["restarted"]
-        self.rundir.note(segments=self.segments_now())  # written with the line
+        self.rundir.note(segments=self.segments.now())  # written with the line
         self.rundir.write_episode(line)
         self.recorder.flush()
         self.faults.at_episode(e.episode + 1)
