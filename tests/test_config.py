@@ -258,3 +258,32 @@ def test_chaos_spec_sets_the_chaos_settings_and_rejects_nonsense() -> None:
             Settings().with_chaos(bad)
     with pytest.raises(ConfigError, match="chaos.drop_beacon"):
         Settings().with_chaos("drop:beacon:1.5").validate()
+
+
+def test_every_field_rule_is_checked_and_names_its_key() -> None:
+    # A field's own rule (`_f`: ge, gt, le, choices) is checked by the one pass of
+    # `validate`, for every field that has one: a value that breaks it names the key.
+    import dataclasses
+
+    from zuav.config import _sections
+
+    broken = 0
+    for sec in _sections():
+        for f in dataclasses.fields(getattr(Settings(), sec.name)):
+            m = f.metadata
+            if "choices" in m:
+                bad: object = "no-such-" + f.name
+            elif "ge" in m or "gt" in m:
+                lo = m["ge"] if "ge" in m else m["gt"]
+                bad = type(f.default)(lo - 1) if "ge" in m else type(f.default)(lo)
+            elif "le" in m:
+                bad = type(f.default)(m["le"] + 1)
+            else:
+                continue
+            s = Settings()
+            setattr(getattr(s, sec.name), f.name, bad)
+            with pytest.raises(ConfigError) as e:
+                s.validate()
+            assert str(e.value).startswith(f"{sec.name}.{f.name} "), (f.name, str(e.value))
+            broken += 1
+    assert broken >= 50

@@ -1,7 +1,9 @@
 """Every setting of a zuav run in one object, with the paper's defaults.
 
 `Settings` is a tree of dataclasses, one section per concern. Each field carries its
-help text in ``metadata["help"]``; `zuav config` prints the whole tree as TOML with that
+help text in ``metadata["help"]`` and its own rule beside it (``ge``, ``gt``, ``le``,
+``choices``: `_f`), which `Settings.validate` checks for every field in one pass before
+the rules across fields; `zuav config` prints the whole tree as TOML with the help
 text as comments, and a TOML file with the same sections overrides any of it. Loading
 is strict: an unknown section or key, or a value of the wrong type, is a `ConfigError`
 naming the key, so a typo never silently falls back to a default.
@@ -57,7 +59,9 @@ AUTHORS_AREA = 1000.0
 
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
-    """A dataclass field with its help text (shown by `zuav config`)."""
+    """A dataclass field with its help text (shown by `zuav config`) and its own rule,
+    checked by `Settings.validate` for every field alike (`_check_field`): ``ge``, ``gt``,
+    ``le`` (a range), ``choices`` (a tuple of values), ``note`` (said with a breach)."""
     if isinstance(default, list):
         return field(default_factory=lambda: list(default), metadata={"help": help, **kw})
     return field(default=default, metadata={"help": help, **kw})
@@ -69,18 +73,19 @@ class RunSettings:
 
     approach: str = _f("dacemad", "learning approach: " + ", ".join(registry.approach_names())
                        + ", or one a plugin registers")
-    episodes: int = _f(250, "training episodes")
-    steps: int = _f(1500, "steps (ticks of dt) per episode")
-    seed: int = _f(0, "seed of every random choice of the run (users, agents, exploration)")
+    episodes: int = _f(250, "training episodes", ge=1)
+    steps: int = _f(1500, "steps (ticks of dt) per episode", ge=1)
+    seed: int = _f(0, "seed of every random choice of the run (users, agents, exploration)", ge=0)
     learn: bool = _f(True, "train the agents; false runs the policies greedily (no learning)")
     plugins: list = _f([], "modules every process of the run imports when it checks the "
                        "settings, e.g. [\"mypkg.zuav_plugin\"]: they may register "
                        "approaches, scenarios and message kinds (zuav.registry); pick a "
                        "plugin's approach with --set run.approach=NAME")
     preset: str = _f("paper", "the preset the settings started from (--preset): "
-                     + ", ".join(PRESETS) + "; a record only, setting it here changes nothing")
+                     + ", ".join(PRESETS) + "; a record only, setting it here changes nothing",
+                     choices=PRESETS)
     threads: int = _f(1, "torch threads per process (zuav sim, and each agent of zuav up); "
-                      "1 keeps a run's numbers the same in both runners")
+                      "1 keeps a run's numbers the same in both runners", ge=1)
     tensorboard: str = _f("", "directory for TensorBoard scalars of every episode's figures "
                           "(needs the tensorboard extra); empty = none")
 
@@ -89,12 +94,12 @@ class RunSettings:
 class WorldSettings:
     """The area and the fleet."""
 
-    width: float = _f(3000.0, "area width in metres (x in [0, width])")
-    height: float = _f(3000.0, "area height in metres (y in [0, height])")
-    altitude: float = _f(120.0, "fixed flight altitude h of every UAV, metres")
-    dt: float = _f(1.0, "length of one step, seconds (one SUMO step)")
-    step_size: float = _f(20.0, "distance s of one move action, metres (0-20 m in the paper)")
-    uavs: int = _f(10, "number of UAVs")
+    width: float = _f(3000.0, "area width in metres (x in [0, width])", gt=0)
+    height: float = _f(3000.0, "area height in metres (y in [0, height])", gt=0)
+    altitude: float = _f(120.0, "fixed flight altitude h of every UAV, metres", gt=0)
+    dt: float = _f(1.0, "length of one step, seconds (one SUMO step)", gt=0)
+    step_size: float = _f(20.0, "distance s of one move action, metres (0-20 m in the paper)", ge=0)
+    uavs: int = _f(10, "number of UAVs", ge=1)
     takeoff: list = _f(
         [],
         "take-off positions [[x, y], ...], one per UAV, the same at every episode start; "
@@ -106,13 +111,13 @@ class WorldSettings:
                              "(seeded, uniform over the central 20 % x 20 %) or authors (the "
                              "ten fixed positions of the authors' runs, scaled from their "
                              "1 km area to this one; UAVs past the tenth drawn within their "
-                             "bounding box)")
+                             "bounding box)", choices=TAKEOFF_LAYOUTS)
     box: list = _f([], "[x0, y0, x1, y1]: the box the UAVs are kept within, as shares of "
                    "width and height (the authors': [0.1, 0.1, 0.99, 0.9], i.e. [100, 990] "
                    "x [100, 900] m of their 1 km area); empty = the whole area")
     border: str = _f("clip", "a move that would leave the box: clip (it ends on the border) "
                      "or reflect (it bounces back off the border by the overshoot, the "
-                     "authors')")
+                     "authors')", choices=("clip", "reflect"))
     pre_move: bool = _f(False, "each episode starts with one random move of every UAV that "
                         "no agent chooses or stores (seeded by run.seed and the episode; "
                         "it counts as the episode's first step), as the authors' code does")
@@ -131,13 +136,14 @@ class RadioSettings:
     coverage_radius: float = _f(0.0, "distance-only coverage (MADDPG's reward, Liu et al.): a "
                                 "user this close to a UAV, horizontally, counts as covered; "
                                 "0 = sqrt(width x height / (pi x uavs)), a fair share of the "
-                                "area per UAV. Never used by the SINR metrics")
+                                "area per UAV. Never used by the SINR metrics",
+                                ge=0, note="0: a fair share of the area per UAV")
     coverage: str = _f("sinr", "who is connected: sinr (the best SINR exceeds "
                        "sinr_threshold_db; paper eq. 1-3) or disc (horizontal distance to "
                        "the nearest UAV within disc_radius, served by it; the authors' "
-                       "rule). Rates are Bw log2(1 + SINR) in both")
+                       "rule). Rates are Bw log2(1 + SINR) in both", choices=("sinr", "disc"))
     disc_radius: float = _f(0.0, "radius of the disc rule, metres; 0 = sqrt((1.8 h)^2 - h^2), "
-                            "180 m at h = 120 m")
+                            "180 m at h = 120 m", ge=0, note="0: sqrt((1.8 h)^2 - h^2)")
 
 
 @dataclass
@@ -153,12 +159,12 @@ class EnergySettings:
     battery_volts: float = _f(22.2, "battery voltage (6S pack), V")
     induced_sign: str = _f("minus", "sign before V^2 / (2 v0^2) in the induced-power term: "
                            "minus (Zeng et al., the physical model) or plus (as the paper "
-                           "prints eq. 5)")
+                           "prints eq. 5)", choices=("minus", "plus"))
     move_j: float = _f(0.0, "fixed energy of a step with a move, J, instead of the power "
                        "model (the authors' runs: 2603.948); 0 = the power model. Set with "
-                       "hover_j")
+                       "hover_j", ge=0)
     hover_j: float = _f(0.0, "fixed energy of a step of hovering, J (the authors' runs: "
-                        "1.75); 0 = the power model. Set with move_j")
+                        "1.75); 0 = the power model. Set with move_j", ge=0)
 
 
 @dataclass
@@ -169,7 +175,7 @@ class ScenarioSettings:
                    + ", ".join(registry.scenario_names(option=True, static=True))
                    + ", file (a CSV), city (SUMO vehicles in the embedded 3 km city), "
                    "sumo (SUMO vehicles on sumo_net, or of sumo_cfg)")
-    users: int = _f(1000, "number of static users in a generated layout")
+    users: int = _f(1000, "number of static users in a generated layout", ge=1)
     users_file: str = _f("", "CSV of static users (x,y per line); used when name = 'file'")
     sumo_net: str = _f("", "SUMO network (.net.xml or .net.xml.gz) of scenario 'sumo'; its "
                        "bounding box becomes the area (world.width, world.height)")
@@ -192,13 +198,14 @@ class ScenarioSettings:
                              "[\"passenger\", \"bus\"]; empty = every vehicle (persons "
                              "and containers are never users)")
     sumo_route_rate: float = _f(1800.0, "a routes file with named routes and no vehicles: "
-                                "seeded vehicles per hour, spread evenly over its routes")
+                                "seeded vehicles per hour, spread evenly over its routes", gt=0)
     traffic: str = _f("fresh", "SUMO traffic per episode: fresh (new seeded traffic, or the "
                       "next window of a scenario's timeline) or replay (episode 0's trace "
-                      "from the same start every episode, the authors' way)")
+                      "from the same start every episode, the authors' way)",
+                      choices=("fresh", "replay"))
     fit: str = _f("bbox", "SUMO area: bbox (the network's bounding box or window, in metres, "
                   "becomes world.width x world.height) or scale (it is scaled into "
-                  "world.width x world.height)")
+                  "world.width x world.height)", choices=("bbox", "scale"))
     window: list = _f([], "SUMO area: [x0, y0, x1, y1] in network coordinates, a part of a "
                       "large network; empty = the whole bounding box")
     trace: str = _f("", "a recorded trace of this scenario (a directory `zuav trace record` "
@@ -211,9 +218,9 @@ class ScenarioSettings:
 class NeighbourSettings:
     """The ANR-like neighbour table each agent keeps from beacons."""
 
-    comm_range: float = _f(1000.0, "UAV-to-UAV communication range, metres")
-    k: int = _f(6, "number K of nearest neighbours in the state")
-    timeout_ticks: int = _f(3, "a neighbour not heard for this many ticks is dropped")
+    comm_range: float = _f(1000.0, "UAV-to-UAV communication range, metres", gt=0)
+    k: int = _f(6, "number K of nearest neighbours in the state", ge=0)
+    timeout_ticks: int = _f(3, "a neighbour not heard for this many ticks is dropped", ge=1)
 
 
 @dataclass
@@ -221,18 +228,19 @@ class AgentSettings:
     """The Double-DQN learner of every UAV (paper section III, Algorithm 1)."""
 
     hidden: list = _f([128, 64], "hidden layer widths of the Q-network (ReLU)")
-    lr: float = _f(1e-4, "RMSprop learning rate")
-    gamma: float = _f(0.95, "discount factor")
+    lr: float = _f(1e-4, "RMSprop learning rate", gt=0)
+    gamma: float = _f(0.95, "discount factor", ge=0, le=1)
     buffer_size: int = _f(10000, "replay buffer capacity, transitions")
-    batch_size: int = _f(1024, "minibatch size; learning starts once the buffer holds a batch")
-    target_update: int = _f(1000, "replace the target network every this many updates")
+    batch_size: int = _f(1024, "minibatch size; learning starts once the buffer holds a batch",
+                         ge=1)
+    target_update: int = _f(1000, "replace the target network every this many updates", ge=1)
     eps_start: float = _f(1.0, "epsilon at the first episode")
     eps_end: float = _f(0.01, "epsilon at the last training episode")
-    eps_episodes: int = _f(0, "episodes over which epsilon decays linearly; 0 = run.episodes")
-    train_every: int = _f(1, "one update every this many steps")
-    rmsprop_eps: float = _f(1e-8, "RMSprop's eps (torch's default 1e-8; the authors' 0.01)")
+    eps_episodes: int = _f(0, "episodes over which epsilon decays linearly; 0 = run.episodes", ge=0)
+    train_every: int = _f(1, "one update every this many steps", ge=1)
+    rmsprop_eps: float = _f(1e-8, "RMSprop's eps (torch's default 1e-8; the authors' 0.01)", gt=0)
     greedy_net: str = _f("online", "network the greedy action comes from: online (Double "
-                         "DQN) or target (the authors' code)")
+                         "DQN) or target (the authors' code)", choices=("online", "target"))
 
 
 @dataclass
@@ -241,22 +249,27 @@ class RewardSettings:
 
     coop_unchanged: str = _f("negative", "cooperative factor when the neighbourhood total C_o is "
                              "unchanged: negative (-C_o/C_o*, the paper's literal 'otherwise') "
-                             "or zero (the authors'); CMAD-DDQN's neighbour factor alike")
+                             "or zero (the authors'); CMAD-DDQN's neighbour factor alike",
+                             choices=("negative", "zero"))
     own_term: str = _f("ratio", "DACEMAD-DDQN's own term: ratio (+-C_j/C_j* by the sign of "
-                       "the change, eq. 8) or sign (+1 / 0 / -1, the authors')")
+                       "the change, eq. 8) or sign (+1 / 0 / -1, the authors')",
+                       choices=("ratio", "sign"))
     bests: str = _f("after", "when C_j*, x*, y*, C_o* are updated: after (the reward and "
                     "state of tick t use the bests before tick t; ratios C/C* may exceed 1) "
-                    "or before (updated first, ties move x*, y*, ratios (C+1)/(C*+1) <= 1)")
+                    "or before (updated first, ties move x*, y*, ratios (C+1)/(C*+1) <= 1)",
+                    choices=("after", "before"))
     neighbourhood: str = _f("range", "C_o: range (own C_j plus every neighbour heard within "
                             "comm_range; C_o* its best) or nearest (the summed C_z of the K "
                             "nearest others, no C_o*: the cooperative factor is +-the own "
-                            "ratio; needs comm_range covering the whole area)")
+                            "ratio; needs comm_range covering the whole area)",
+                            choices=("range", "nearest"))
     energy_term: str = _f("step", "omega's energies (the DQN approaches): step (the last "
                           "step's e^{t-1} against this step's e^t, eq. 8) or running (the "
                           "authors': the episode's first step's energy / (t - 1) against "
-                          "the mean energy of its t steps so far)")
+                          "the mean energy of its t steps so far)", choices=("step", "running"))
     start_c: int = _f(-1, "C_j^{t-1} of an episode's first reward (the DQN approaches): -1 = "
-                      "the measured one; the authors' code starts from 50")
+                      "the measured one; the authors' code starts from 50",
+                      ge=-1, note="-1: measured")
 
 
 @dataclass
@@ -265,19 +278,19 @@ class GoalSettings:
 
     enabled: bool = _f(False, "a DACEMAD-DDQN UAV reaches its goal when it is within radius "
                        "of (x*, y*) on each axis, with energy left, after a step")
-    radius: float = _f(40.0, "half side of the goal square around (x*, y*), metres")
+    radius: float = _f(40.0, "half side of the goal square around (x*, y*), metres", gt=0)
     strict: bool = _f(False, "the square is open: |x - x*| < radius (the authors': 3 x 3 "
                       "cells of the 20 m lattice at 40 m); false: <= radius (5 x 5)")
     reward: float = _f(150.0, "the reward of a step that reaches the goal")
     terminal: bool = _f(True, "store a goal step as a terminal transition")
     hover_after: int = _f(7, "after this many goal hits in an episode the UAV hovers for the "
-                          "rest of it; 0 = never")
+                          "rest of it; 0 = never", ge=0, note="0: never")
     end_episode: bool = _f(True, "end the episode once every UAV has reached its goal (in "
                            "zuav sim and zuav up alike)")
     end_at: str = _f("next", "where that end falls: hit (the tick at which the last UAV "
                      "first reaches its goal is the episode's last, its moves are not "
                      "made: the authors') or next (the world makes one more step with that "
-                     "tick's moves, and the tick after it is the last)")
+                     "tick's moves, and the tick after it is the last)", choices=("hit", "next"))
 
 
 @dataclass
@@ -287,13 +300,13 @@ class MaddpgSettings:
 
     actor_hidden: list = _f([64, 64], "hidden layer widths of each actor (ReLU; tanh out)")
     critic_hidden: list = _f([128, 64], "hidden layer widths of each centralised critic")
-    actor_lr: float = _f(1e-4, "Adam learning rate of the actor")
-    critic_lr: float = _f(1e-3, "Adam learning rate of the critic")
-    tau: float = _f(0.01, "soft update of the target networks after every update")
+    actor_lr: float = _f(1e-4, "Adam learning rate of the actor", gt=0)
+    critic_lr: float = _f(1e-3, "Adam learning rate of the critic", gt=0)
+    tau: float = _f(0.01, "soft update of the target networks after every update", gt=0, le=1)
     noise_start: float = _f(0.5, "std of the Gaussian exploration noise at the first episode "
                             "(actions live in [-1, 1]^2)")
     noise_end: float = _f(0.05, "noise std at the last decay episode")
-    border_penalty: float = _f(10.0, "reward lost for a move that would leave the area")
+    border_penalty: float = _f(10.0, "reward lost for a move that would leave the area", ge=0)
 
 
 @dataclass
@@ -301,15 +314,16 @@ class MeshSettings:
     """The distributed runtime (`zuav up`): lockstep deadlines and failure detection."""
 
     deadline_ms: float = _f(2000.0, "the env waits this long for a tick's actions; a late or "
-                            "missing action hovers and is counted")
+                            "missing action hovers and is counted", gt=0)
     beacon_wait_ms: float = _f(1500.0, "an agent waits this long for its neighbours' beacons "
                                "(while its env is reachable: longer than the lease, so "
-                               "that a frozen env is noticed first)")
+                               "that a frozen env is noticed first)", gt=0)
     start_timeout_s: float = _f(120.0, "the env waits this long for every agent to join; "
                                 "one still starting (its process uses CPU) is waited for "
                                 "as long as it does, one stopped or idle this long fails "
-                                "the run")
-    lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this")
+                                "the run", gt=0)
+    lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this",
+                       ge=100, le=60000)
     hub: bool = _f(False, "zuav up's env is a Zenoh router and its agents its clients, one "
                    "link each (docs/architecture.md, \"Topology\": for large fleets); "
                    "false: every agent a peer of every process")
@@ -319,19 +333,19 @@ class MeshSettings:
     checkpoint_every: int = _f(1, "the supervisor collects every agent's state every this many "
                                "episodes, and after the first and the last (1: after every "
                                "episode, so --resume reruns no finished episode; N > 1: "
-                               "--resume reruns the episodes since the last one)")
+                               "--resume reruns the episodes since the last one)", ge=1)
     keep_checkpoints: int = _f(2, "checkpoints kept per UAV (the newest), plus the newest "
                                "episode every UAV has one of (where --resume continues); "
-                               "older ones are deleted")
+                               "older ones are deleted", ge=1)
     max_restarts: int = _f(3, "the supervisor restarts an agent it started at most this many "
-                           "times; after that its UAV hovers for the rest of the run")
+                           "times; after that its UAV hovers for the rest of the run", ge=0)
     record_every: int = _f(1, "zuav up's supervisor records the world state and the actions "
                            "of every this many ticks in recording.mcap (1: every tick; 0: "
                            "none, only episode lines, statistics, faults); the CSV files "
-                           "keep every tick")
+                           "keep every tick", ge=0)
     scene_every: int = _f(10, "zuav up's supervisor and zuav sim record the Foxglove 3-D "
                           "scene (scene.mcap, docs/foxglove.md) every this many ticks; 0: no "
-                          "scene.mcap")
+                          "scene.mcap", ge=0)
 
 
 @dataclass
@@ -339,12 +353,13 @@ class ChaosSettings:
     """Fault injection for experiments (`zuav up --chaos`); all off by default."""
 
     kill_agent: float = _f(0.0, "probability per agent per tick that the supervisor SIGKILLs "
-                           "it (it is then restarted from its checkpoint)")
+                           "it (it is then restarted from its checkpoint)", ge=0, le=1)
     stop_agent: float = _f(0.0, "probability per agent per tick that the supervisor freezes "
-                           "it (SIGSTOP) for stop_seconds, then lets it go on (SIGCONT)")
-    stop_seconds: float = _f(0.5, "how long a frozen agent stays frozen, seconds")
+                           "it (SIGSTOP) for stop_seconds, then lets it go on (SIGCONT)",
+                           ge=0, le=1)
+    stop_seconds: float = _f(0.5, "how long a frozen agent stays frozen, seconds", gt=0)
     drop_beacon: float = _f(0.0, "share of beacons lost on the link, drawn per (receiver, "
-                            "sender, tick); applied alike by zuav sim and zuav up")
+                            "sender, tick); applied alike by zuav sim and zuav up", ge=0, le=1)
     seed: int = _f(0, "seed of every chaos draw")
 
 
@@ -409,23 +424,20 @@ class Settings:
         return out
 
     def validate(self) -> Settings:
-        """Check ranges and cross-field rules; raise ConfigError naming the key."""
+        """Check every field's own rule (`_f`: its range or choices, finite floats), then
+        the rules across fields and those of the registries; raise ConfigError naming
+        the key."""
         r, w, a, n, s = self.run, self.world, self.agent, self.neighbours, self.scenario
         _check(all(isinstance(p, str) and p for p in r.plugins), "run.plugins",
                "must be a list of module names")
         registry.load_plugins(r.plugins)
+        for sec in _sections():  # every field's own rule (`_f`); then those across fields
+            for f in dataclasses.fields(getattr(self, sec.name)):
+                _check_field(f"{sec.name}.{f.name}", getattr(getattr(self, sec.name), f.name),
+                             f.metadata)
         approaches = registry.approach_names()
         _check(r.approach in approaches, "run.approach",
                f"unknown approach {r.approach!r} (choose from {', '.join(approaches)})")
-        _check(r.episodes >= 1, "run.episodes", f"must be at least 1, got {r.episodes}")
-        _check(r.steps >= 1, "run.steps", f"must be at least 1, got {r.steps}")
-        _check(r.seed >= 0, "run.seed", f"must be non-negative, got {r.seed}")
-        _check(r.threads >= 1, "run.threads", f"must be at least 1, got {r.threads}")
-        _check(w.uavs >= 1, "world.uavs", f"must be at least 1, got {w.uavs}")
-        for key in ("width", "height", "altitude", "dt"):
-            v = getattr(w, key)
-            _check(math.isfinite(v) and v > 0, f"world.{key}", f"must be positive, got {v}")
-        _check(0 <= w.step_size, "world.step_size", f"must be >= 0, got {w.step_size}")
         if w.takeoff:
             pos = _takeoff_array(w.takeoff)
             _check(len(pos) == w.uavs, "world.takeoff",
@@ -437,52 +449,30 @@ class Settings:
         scenarios = registry.scenario_names()
         _check(s.name in scenarios, "scenario.name",
                f"unknown scenario {s.name!r} (choose from {', '.join(scenarios)})")
-        _check(s.users >= 1, "scenario.users", f"must be at least 1, got {s.users}")
-        _check(s.traffic in ("fresh", "replay"), "scenario.traffic",
-               f"must be fresh or replay, got {s.traffic!r}")
-        _check(s.fit in ("bbox", "scale"), "scenario.fit", f"must be bbox or scale, got {s.fit!r}")
         _check(not s.window or (len(s.window) == 4 and all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in s.window)
             and s.window[0] < s.window[2] and s.window[1] < s.window[3]), "scenario.window",
             f"must be empty or [x0, y0, x1, y1] with x0 < x1 and y0 < y1, got {s.window}")
         _check(all(isinstance(v, str) for v in s.sumo_vclasses), "scenario.sumo_vclasses",
                "must be a list of SUMO vehicle class names")
-        _check(s.sumo_route_rate > 0, "scenario.sumo_route_rate", "must be positive")
         _check(not (s.sumo_cfg and (s.sumo_net or s.sumo_routes)), "scenario.sumo_cfg",
                "and scenario.sumo_net / sumo_routes exclude each other (the config names "
                "its own network and routes)")
         _check(s.name != "file" or bool(s.users_file), "scenario.users_file",
                "is required when scenario.name = 'file'")
-        _check(n.comm_range > 0, "neighbours.comm_range", "must be positive")
-        _check(n.k >= 0, "neighbours.k", f"must be >= 0, got {n.k}")
-        _check(n.timeout_ticks >= 1, "neighbours.timeout_ticks", "must be at least 1")
         _check(bool(a.hidden) and all(isinstance(h, int) and h > 0 for h in a.hidden),
                "agent.hidden", "must be a non-empty list of positive integers")
-        _check(a.lr > 0, "agent.lr", "must be positive")
-        _check(0 <= a.gamma <= 1, "agent.gamma", "must be in [0, 1]")
-        _check(a.batch_size >= 1, "agent.batch_size", "must be at least 1")
         _check(a.buffer_size >= a.batch_size, "agent.buffer_size",
                f"must hold at least one batch ({a.batch_size})")
-        _check(a.target_update >= 1, "agent.target_update", "must be at least 1")
-        _check(a.train_every >= 1, "agent.train_every", "must be at least 1")
         _check(0 <= a.eps_end <= a.eps_start <= 1, "agent.eps_start",
                "need 0 <= eps_end <= eps_start <= 1")
-        _check(a.eps_episodes >= 0, "agent.eps_episodes", "must be >= 0")
         dd = self.maddpg
         for key in ("actor_hidden", "critic_hidden"):
             v = getattr(dd, key)
             _check(bool(v) and all(isinstance(h, int) and h > 0 for h in v), f"maddpg.{key}",
                    "must be a non-empty list of positive integers")
-        for key in ("actor_lr", "critic_lr"):
-            _check(getattr(dd, key) > 0, f"maddpg.{key}", "must be positive")
-        _check(0 < dd.tau <= 1, "maddpg.tau", "must be in (0, 1]")
         _check(0 <= dd.noise_end <= dd.noise_start, "maddpg.noise_start",
                "need 0 <= noise_end <= noise_start")
-        _check(dd.border_penalty >= 0, "maddpg.border_penalty", "must be >= 0")
-        _check(self.radio.coverage_radius >= 0, "radio.coverage_radius",
-               "must be >= 0 (0: a fair share of the area per UAV)")
-        _choice(w.takeoff_layout, "world.takeoff_layout", TAKEOFF_LAYOUTS)
-        _choice(w.border, "world.border", ("clip", "reflect"))
         if w.box:
             b = w.box
             _check(len(b) == 4 and all(isinstance(v, int | float) and not isinstance(v, bool)
@@ -498,56 +488,21 @@ class Settings:
                 _check(x0 <= x <= x1 and y0 <= y <= y1, key,
                        f"puts UAV {j} at ({x:g}, {y:g}), outside world.box ([{x0:g}, "
                        f"{x1:g}] x [{y0:g}, {y1:g}] m)")
-        _choice(self.radio.coverage, "radio.coverage", ("sinr", "disc"))
-        _check(self.radio.disc_radius >= 0, "radio.disc_radius",
-               "must be >= 0 (0: sqrt((1.8 h)^2 - h^2))")
         en = self.energy
-        _choice(en.induced_sign, "energy.induced_sign", ("minus", "plus"))
-        _check(en.move_j >= 0 and en.hover_j >= 0, "energy.move_j",
-               "and energy.hover_j must be >= 0")
         _check((en.move_j > 0) == (en.hover_j > 0), "energy.move_j",
                "and energy.hover_j are set together (both > 0) or not at all (both 0)")
-        _check(a.rmsprop_eps > 0, "agent.rmsprop_eps", "must be positive")
-        _choice(a.greedy_net, "agent.greedy_net", ("online", "target"))
-        rw, g = self.reward, self.goal
-        _choice(rw.coop_unchanged, "reward.coop_unchanged", ("negative", "zero"))
-        _choice(rw.own_term, "reward.own_term", ("ratio", "sign"))
-        _choice(rw.bests, "reward.bests", ("after", "before"))
-        _choice(rw.neighbourhood, "reward.neighbourhood", ("range", "nearest"))
-        _choice(rw.energy_term, "reward.energy_term", ("step", "running"))
-        _check(rw.start_c >= -1, "reward.start_c", f"must be -1 (measured) or >= 0, got "
-               f"{rw.start_c}")
-        _choice(g.end_at, "goal.end_at", ("hit", "next"))
+        rw = self.reward
         diagonal = math.hypot(w.width, w.height)
         _check(rw.neighbourhood != "nearest" or n.comm_range >= diagonal,
                "reward.neighbourhood", f"= 'nearest' needs neighbours.comm_range >= the "
                f"area's diagonal ({diagonal:.0f} m), got {n.comm_range:g}")
-        _check(g.radius > 0, "goal.radius", "must be positive")
-        _check(g.hover_after >= 0, "goal.hover_after", "must be >= 0 (0: never)")
-        _choice(r.preset, "run.preset", PRESETS)
         m = self.mesh
-        for key in ("deadline_ms", "beacon_wait_ms", "start_timeout_s"):
-            _check(getattr(m, key) > 0, f"mesh.{key}", "must be positive")
-        _check(100 <= m.lease_ms <= 60000, "mesh.lease_ms", "must be in [100, 60000]")
         c = self.chaos
-        for key in ("kill_agent", "stop_agent", "drop_beacon"):
-            _check(0.0 <= getattr(c, key) <= 1.0, f"chaos.{key}", "must be in [0, 1]")
         _check(c.kill_agent + c.stop_agent <= 1.0, "chaos.kill_agent",
                "plus chaos.stop_agent must be at most 1")
-        _check(c.stop_seconds > 0, "chaos.stop_seconds", "must be positive")
-        _check(m.checkpoint_every >= 1, "mesh.checkpoint_every", "must be at least 1")
-        _check(m.max_restarts >= 0, "mesh.max_restarts", "must be >= 0")
-        _check(m.scene_every >= 0, "mesh.scene_every", "must be >= 0")
-        _check(m.record_every >= 0, "mesh.record_every", "must be >= 0")
-        _check(m.keep_checkpoints >= 1, "mesh.keep_checkpoints", "must be at least 1")
         _check(m.beacon_wait_ms < m.deadline_ms, "mesh.beacon_wait_ms",
                f"must be shorter than mesh.deadline_ms ({m.deadline_ms:g}): an agent "
                "still waiting for beacons would miss the tick")
-        for sec in _sections():
-            for f in dataclasses.fields(getattr(self, sec.name)):
-                v = getattr(getattr(self, sec.name), f.name)
-                if isinstance(v, float):
-                    _check(math.isfinite(v), f"{sec.name}.{f.name}", f"must be finite, got {v}")
         return self
 
     # -- TOML ----------------------------------------------------------------------
@@ -655,6 +610,30 @@ def _sections() -> tuple[dataclasses.Field, ...]:
 
 def _first_line(doc: str | None) -> str:
     return (doc or "").strip().splitlines()[0] if doc else ""
+
+
+def _range_text(meta: Any) -> str:
+    """What a field's range rule asks for, in words."""
+    ge, gt, le = meta.get("ge"), meta.get("gt"), meta.get("le")
+    if le is not None:
+        return f"must be in [{ge:g}, {le:g}]" if gt is None else f"must be in ({gt:g}, {le:g}]"
+    if gt is not None:
+        return "must be positive" if gt == 0 else f"must be more than {gt:g}"
+    return "must be >= 0" if ge == 0 else f"must be at least {ge:g}"
+
+
+def _check_field(key: str, value: Any, meta: Any) -> None:
+    """A field's own rule (`_f`): finite if a float, one of its choices, in its range."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{key} must be finite, got {value}")
+    choices = meta.get("choices")
+    if choices is not None:
+        _choice(value, key, tuple(choices))
+    ge, gt, le = meta.get("ge"), meta.get("gt"), meta.get("le")
+    if (ge is not None and value < ge) or (gt is not None and value <= gt) \
+            or (le is not None and value > le):
+        note = f" ({meta['note']})" if meta.get("note") else ""
+        raise ConfigError(f"{key} {_range_text(meta)}{note}, got {value!r}")
 
 
 def _check(ok: bool, key: str, message: str) -> None:
