@@ -308,7 +308,8 @@ def test_a_websocket_client_watches_a_live_run(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "zuav", "sim", "--live", "127.0.0.1:0", "--quiet", "--out",
-         str(out), "--episodes", "50", "--steps", "100", *SMALL],
+         # a run that only the SIGINT below ends, however slow the watching is
+         str(out), "--episodes", "100000", "--steps", "100", *SMALL],
         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
