@@ -22,8 +22,8 @@ import timeit
 
 from zuav import sim
 from zuav.cli import resolve_settings
-from zuav.foxglove_feed import scene_state, watcher
-from zuav.foxglove_sink import FoxgloveSink
+from zuav.foxglove.feed import scene_state, watcher
+from zuav.foxglove.sink import FoxgloveSink
 from zuav.pettingzoo import parallel_env
 
 

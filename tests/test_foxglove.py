@@ -26,9 +26,9 @@ from mcap.reader import make_reader
 
 from zuav import sim
 from zuav.cli import cli, resolve_settings
-from zuav.foxglove_feed import scene_state, watcher
-from zuav.foxglove_scene import GREY, PALETTE, SceneState
-from zuav.foxglove_sink import FoxgloveSink, parse_address
+from zuav.foxglove.feed import scene_state, watcher
+from zuav.foxglove.scene import GREY, PALETTE, SceneState
+from zuav.foxglove.sink import FoxgloveSink, parse_address
 
 SMALL = ["--uavs", "3", "--scenario", "clusters", "--seed", "2", "--set", "scenario.users=80",
          "--set", "world.width=800", "--set", "world.height=800", "--set", "agent.hidden=[16]",
@@ -179,7 +179,7 @@ async def _hello(url: str, subprotocols: list[str] | None) -> tuple[str | None, 
 
 @pytest.fixture
 def live_sink(monkeypatch):
-    from zuav import foxglove_sink
+    from zuav.foxglove import sink as foxglove_sink
 
     monkeypatch.setattr(foxglove_sink, "REFUSALS", foxglove_sink._Refusals())
     monkeypatch.setattr(foxglove_sink._Front.__init__, "__defaults__",
@@ -205,7 +205,7 @@ def test_live_serves_the_subprotocols_of_the_app_and_the_sdk_clients(live_sink, 
 def test_a_refused_handshake_is_one_line_once(live_sink, capsys):
     import socket
 
-    from zuav import foxglove_sink
+    from zuav.foxglove import sink as foxglove_sink
 
     sink, url = live_sink
     for offer in (["ros1"], None):

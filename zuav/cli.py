@@ -310,8 +310,8 @@ def start_live(address: str | None, settings: Settings) -> tuple[Any, Any]:
     """(sink, watch) of `--live`, or (None, None) without it."""
     if address is None:
         return None, None
-    from zuav.foxglove_feed import watcher
-    from zuav.foxglove_sink import FoxgloveSink, live_line, parse_address
+    from zuav.foxglove.feed import watcher
+    from zuav.foxglove.sink import FoxgloveSink, live_line, parse_address
 
     host, port = parse_address(address)
     sink = FoxgloveSink(live=(host, port))  # a taken port: one line, exit code 2
@@ -546,7 +546,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     from zuav.runlog import prepare_mesh_run
 
     if live is not None:
-        from zuav.foxglove_sink import parse_address
+        from zuav.foxglove.sink import parse_address
 
         parse_address(live)  # a bad address is bad input: nothing starts
     first_episode = 0
@@ -576,7 +576,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                                   zenoh_config=zenoh_config)
     live_sock = None
     if live is not None:  # as zuav sim: a taken port is bad input, before anything starts
-        from zuav.foxglove_sink import listen_socket, live_line, parse_address
+        from zuav.foxglove.sink import listen_socket, live_line, parse_address
 
         live_host, live_port = parse_address(live)
         live_sock = listen_socket(live_host, live_port)

@@ -61,7 +61,7 @@ from zuav.agents.dqn_agent import DQNAgent
 from zuav.agents.maddpg import ACT_DIM, OBS_DIM, MaddpgAgent, to_move
 from zuav.config import Settings
 from zuav.errors import ConfigError
-from zuav.foxglove_scene import GREY, PALETTE
+from zuav.foxglove.scene import GREY, PALETTE
 from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.users import Users, UserSource
 from zuav.model.world import ACTIONS, Tick, World

@@ -124,7 +124,7 @@ def train(settings: Settings, out: str | Path | None = None, show_progress: bool
     file, a SUMO network) raises before anything is written; the run directory's status
     is how the run ended (see `RunDir`). `watch` sees every tick (`run`; `--live`);
     every `mesh.scene_every`-th tick goes to the run directory's scene.mcap."""
-    from zuav.foxglove_feed import SceneFile, chain
+    from zuav.foxglove.feed import SceneFile, chain
     from zuav.policies import save_policies
 
     quiet = not show_progress

@@ -18,8 +18,8 @@ import numpy as np
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.foxglove_scene import SceneState
-from zuav.foxglove_sink import FoxgloveSink, live_line, parse_address
+from zuav.foxglove.scene import SceneState
+from zuav.foxglove.sink import FoxgloveSink, live_line, parse_address
 from zuav.mesh.messages import WorldState
 from zuav.model.coverage import auto_radius
 from zuav.model.radio import Radio

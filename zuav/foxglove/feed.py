@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from zuav.config import Settings
-from zuav.foxglove_scene import SceneState
-from zuav.foxglove_sink import FoxgloveSink
+from zuav.foxglove.scene import SceneState
+from zuav.foxglove.sink import FoxgloveSink
 from zuav.model.world import Tick, World
 
 

@@ -1,7 +1,7 @@
 """Where the Foxglove scene goes: an MCAP file, a live WebSocket server, or both.
 
 One `FoxgloveSink` owns a foxglove-sdk `Context` with a channel per topic of
-`zuav.foxglove_scene` and the sinks attached to it: ``open_mcap`` (the SDK's MCAP writer;
+`zuav.foxglove.scene` and the sinks attached to it: ``open_mcap`` (the SDK's MCAP writer;
 the file stays readable by the plain `mcap` reader) and ``start_server`` (the Foxglove
 WebSocket protocol, which the Foxglove app opens as "Foxglove WebSocket"). `publish`
 builds the messages of a tick only when some sink takes them: a live server nobody
@@ -35,7 +35,7 @@ import foxglove
 from foxglove.channels import FrameTransformsChannel, PointCloudChannel, SceneUpdateChannel
 
 from zuav.errors import InputError
-from zuav.foxglove_scene import (
+from zuav.foxglove.scene import (
     FLEET_SCHEMA,
     UAVS_SCHEMA,
     SceneState,
