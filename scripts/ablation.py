@@ -323,7 +323,7 @@ def adopt_old_trace(folder: Path, job: Job, scale: Scale, smoke: bool) -> bool:
     """A trace the script recorded before `zuav trace record` existed (key.txt, then one
     .npz per episode, no trace.json): given its trace.json when every episode is there and
     its key is the job's, so that it is kept, not recorded again."""
-    from zuav.files import write_atomic
+    from zuav.run.files import write_atomic
     from zuav.scenarios.trace import FORMAT, TRACE_FILE, made_for
 
     if (folder / TRACE_FILE).exists() or not (folder / "key.txt").is_file():

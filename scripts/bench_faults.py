@@ -100,9 +100,9 @@ def checkpoint_cost() -> dict:
     import numpy as np
     import torch
 
-    from zuav import checkpoint
     from zuav.agents import make_agent
     from zuav.config import Settings
+    from zuav.run import checkpoint
 
     torch.set_num_threads(1)
     s = Settings()

@@ -13,10 +13,10 @@ import pytest
 import torch
 from conftest import make_settings
 
-from zuav import checkpoint, statefile
 from zuav.agents import make_agent
 from zuav.agents.base import LocalObs
 from zuav.errors import InputError
+from zuav.run import checkpoint, statefile
 
 
 def trained_agent(uav: int = 1):
@@ -176,9 +176,9 @@ def test_schema_1_policies_still_load(tmp_path: Path) -> None:
     """A run directory saved before schema 2 (uav-<j>.pt, torch.save) evaluates alike."""
     import json
 
-    from zuav import policies
     from zuav.evaluate import eval_settings
-    from zuav.runlog import RunDir
+    from zuav.run import policies
+    from zuav.run.runlog import RunDir
 
     s, a = trained_agent(uav=0)
     s.world.uavs = 1

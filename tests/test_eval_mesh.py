@@ -15,9 +15,9 @@ from pathlib import Path
 from click.testing import CliRunner
 from meshrun import SMALL, end_group, records, sim
 
-from zuav import checkpoint
 from zuav.cli import cli
-from zuav.policies import read_manifest, read_policy
+from zuav.run import checkpoint
+from zuav.run.policies import read_manifest, read_policy
 
 
 def _eval_mesh(train: Path, out: Path, timeout: float = 300.0) -> tuple[int, str]:

@@ -13,10 +13,10 @@ import pytest
 from click.testing import CliRunner
 from meshrun import SMALL, ZuavUp, records, sim, wait_for
 
-from zuav import checkpoint
 from zuav.cli import cli
 from zuav.nodes.procgroup import node_pids
-from zuav.recording import read_messages
+from zuav.run import checkpoint
+from zuav.run.recording import read_messages
 
 pytestmark = pytest.mark.slow
 

@@ -15,8 +15,8 @@ from conftest import make_settings
 
 from zuav.cli import cli
 from zuav.config import Settings
-from zuav.learning import Collector, learning_line
 from zuav.progress import Bar, Progress
+from zuav.run.learning import Collector, learning_line
 
 SMALL = ["--uavs", "2", "--episodes", "2", "--steps", "6", "--seed", "3",
          "--scenario", "clusters", "--set", "scenario.users=30",
@@ -246,7 +246,7 @@ def test_tensorboard_scalars_read_back(tmp_path: Path) -> None:
 
 def test_a_run_failing_before_its_first_episode_leaves_no_event_file(tmp_path: Path) -> None:
     from zuav.config import Settings as S
-    from zuav.runlog import RunDir
+    from zuav.run.runlog import RunDir
 
     s = S()
     s.run.tensorboard = str(tmp_path / "tb")
@@ -256,9 +256,9 @@ def test_a_run_failing_before_its_first_episode_leaves_no_event_file(tmp_path: P
 
 
 def test_tensorboard_without_tensorboardx_is_one_line(monkeypatch, tmp_path: Path) -> None:
-    import zuav.tensorboard
+    import zuav.run.tensorboard
 
-    monkeypatch.setattr(zuav.tensorboard, "available", lambda: False)
+    monkeypatch.setattr(zuav.run.tensorboard, "available", lambda: False)
     r = invoke("sim", "--out", str(tmp_path / "r"), *SMALL, "--tensorboard", str(tmp_path))
     assert r.exit_code == 2
     assert r.stderr.strip() == ("zuav: error: run.tensorboard needs tensorboardX: "
@@ -432,8 +432,8 @@ def test_a_resumed_run_keeps_the_learning_lines_up_to_its_resume_point(sim_run,
                                                                         tmp_path) -> None:
     import shutil
 
-    from zuav.resume import truncate_to
-    from zuav.runlog import read_learning
+    from zuav.run.resume import truncate_to
+    from zuav.run.runlog import read_learning
 
     run = tmp_path / "run"
     shutil.copytree(sim_run[0], run)
@@ -493,7 +493,7 @@ def test_a_script_beside_a_clone_named_zuav_works(tmp_path: Path) -> None:
     beside.mkdir()
     (beside / "zuav").symlink_to(repo, target_is_directory=True)
     (beside / "mine.py").write_text(
-        "from zuav.recording import Recorder\n"
+        "from zuav.run.recording import Recorder\n"
         "from zuav.cli import cli\n"
         "from zuav.version import __version__\n"
         "print('ok', __version__, Recorder.__module__)\n")

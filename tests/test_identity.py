@@ -415,7 +415,7 @@ def test_run_credentials_are_private_files_and_load_one_line_errors(tmp_path: Pa
 
 
 def test_zuav_keys_writes_one_nodes_credentials_for_another_machine(tmp_path: Path) -> None:
-    from zuav.runlog import prepare
+    from zuav.run.runlog import prepare
 
     s = Settings().validate()
     prepare(tmp_path / "run", s, RUN)

@@ -18,7 +18,7 @@ from meshrun import SMALL, sim, wait_for
 
 from zuav.cli import cli
 from zuav.nodes.procgroup import node_pids
-from zuav.recording import read_messages
+from zuav.run.recording import read_messages
 
 # Each test runs zuav up twice (fault, then --resume) and zuav sim once: on a loaded
 # 2-core machine that can take longer than the suite's default timeout.
@@ -355,9 +355,9 @@ def test_resume_never_starts_past_the_last_episode_line(tmp_path: Path) -> None:
     # frozen when episode 1's came): the run goes on at episode 1, not 2.
     from conftest import make_settings
 
-    from zuav.files import write_atomic
-    from zuav.resume import Resume
-    from zuav.runlog import RunDir, checkpoint_file
+    from zuav.run.files import write_atomic
+    from zuav.run.resume import Resume
+    from zuav.run.runlog import RunDir, checkpoint_file
 
     path = tmp_path / "run"
     run = RunDir.create(path, make_settings(world__uavs=2), "r1")

@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 
 from zuav.mesh import codec
 from zuav.mesh.messages import Action, AgentStats, WorldState
-from zuav.recording import Recorder, read_messages, to_json
+from zuav.run.recording import Recorder, read_messages, to_json
 
 
 def world() -> WorldState:

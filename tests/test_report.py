@@ -14,14 +14,15 @@ import torch
 from click.testing import CliRunner
 from conftest import make_settings
 
-from zuav import report, sim, statefile
+from zuav import report, sim
 from zuav.agents import make_agent
 from zuav.cli import cli
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.evaluate import eval_settings, evaluate
-from zuav.policies import load_policies, save_policies
-from zuav.runlog import RunDir, read_episodes
+from zuav.run import statefile
+from zuav.run.policies import load_policies, save_policies
+from zuav.run.runlog import RunDir, read_episodes
 
 EPISODES, STEPS = 12, 6
 SMALL = [
@@ -342,7 +343,7 @@ def test_report_bad_input(args: list[str], message: str, runs: dict[str, Path],
 
 def test_users_from_a_recording(tmp_path: Path) -> None:
     from zuav.mesh.messages import Episode, WorldState
-    from zuav.recording import Recorder
+    from zuav.run.recording import Recorder
 
     rec = Recorder(tmp_path / "recording.mcap", "r", "", [WorldState, Episode])
     t = 1_000_000_000_000

@@ -410,7 +410,7 @@ def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
 
 
 def test_inspect_prints_a_failed_runs_error(tmp_path: Path) -> None:
-    from zuav.runlog import set_status
+    from zuav.run.runlog import set_status
 
     run = tmp_path / "run"
     r = CliRunner().invoke(cli, ["sim", "--uavs", "2", "--episodes", "1", "--steps", "3",

@@ -16,14 +16,14 @@ from click.testing import CliRunner
 from zuav.cli import cli
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.files import remove_torn_temps, temp_name, write_atomic
 from zuav.inspect import format_summary, summarize
 from zuav.mesh.messages import Episode
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
-from zuav.recording import Recorder, read_messages, segment_path, segments
-from zuav.resume import Resume
-from zuav.runlog import RunDir, checkpoint_file, read_episodes
+from zuav.run.files import remove_torn_temps, temp_name, write_atomic
+from zuav.run.recording import Recorder, read_messages, segment_path, segments
+from zuav.run.resume import Resume
+from zuav.run.runlog import RunDir, checkpoint_file, read_episodes
 
 
 def episode(e: int) -> Episode:
@@ -387,9 +387,9 @@ def test_no_policies_without_every_uavs_last_checkpoint_is_a_fault_per_uav(
     # A supervisor frozen over the run's end and then killed: its successor found UAV 1's
     # agent gone with its last snapshot. No policies, and a `checkpoint_missed` for UAV 1
     # (the run is then not `complete`: the supervisor says so).
-    from zuav import checkpoint
     from zuav.mesh.codec import DropCounter
     from zuav.nodes.checkpoint_store import CheckpointStore
+    from zuav.run import checkpoint
 
     s = Settings()
     s.world.uavs, s.run.episodes, s.mesh.checkpoint_every = 2, 2, 1
@@ -417,7 +417,7 @@ def test_inspect_counts_distinct_ticks_and_names_those_a_resume_replaced(
     # Segment 0 (its writer killed) holds episode 0 and ticks 1-2 of episode 1; the
     # resumed part's segment 1 holds all of episode 1: those two ticks were replaced.
     from zuav.inspect import format_summary, summarize
-    from zuav.recording import TickSpans, tick_report, world_ticks
+    from zuav.run.recording import TickSpans, tick_report, world_ticks
 
     path = tmp_path / "run"
     settings = small_settings()

@@ -16,14 +16,14 @@ import zenoh
 from click.testing import CliRunner
 from meshrun import SMALL, ZuavUp, episode_lines, records, sim, wait_for
 
-from zuav import checkpoint
 from zuav.cli import cli
 from zuav.mesh import codec, keys
 from zuav.mesh.identity import unverified_body
 from zuav.mesh.messages import Episode, WorldState
 from zuav.mesh.session import make_config
 from zuav.nodes.procgroup import in_group, node_pids
-from zuav.recording import read_messages
+from zuav.run import checkpoint
+from zuav.run.recording import read_messages
 
 pytestmark = pytest.mark.slow
 

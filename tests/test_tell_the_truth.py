@@ -1,6 +1,6 @@
 """Issue #13, items 6 and 9: run.json and `zuav inspect` tell the truth over a run's
 parts (a restart, a kill of everything, a resume), the segments of a killed supervisor
-read with zuav.recording and with the plain `mcap` library, and `mesh.record_every`
+read with zuav.run.recording and with the plain `mcap` library, and `mesh.record_every`
 records less. Real processes; each test kills only processes of the run it started."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from zuav.cli import cli
 from zuav.mesh import identity, keys
 from zuav.mesh.session import make_config
 from zuav.nodes.procgroup import node_pids
-from zuav.recording import read_messages
+from zuav.run.recording import read_messages
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 

@@ -64,10 +64,10 @@ BLOCK_TORCH = textwrap.dedent("""
 """)
 NO_TORCH = textwrap.dedent("""
     import sys
-    from zuav import checkpoint
+    from zuav.run import checkpoint
     from zuav.evaluate import eval_settings
-    from zuav.policies import load_policies
-    from zuav.runlog import read_run
+    from zuav.run.policies import load_policies
+    from zuav.run.runlog import read_run
 
     settings, _ = read_run(sys.argv[1])
     agents = load_policies(sys.argv[1], eval_settings(settings, 1))
@@ -83,9 +83,9 @@ NO_TORCH = textwrap.dedent("""
 def test_trained_policies_load_and_fly_without_torch(tmp_path: Path) -> None:
     """A trained run's policies, loaded, flown and checkpointed in a process that never
     imports torch: the same actions and weights as with torch."""
-    from zuav import checkpoint
     from zuav.evaluate import eval_settings
-    from zuav.policies import load_policies
+    from zuav.run import checkpoint
+    from zuav.run.policies import load_policies
 
     args = ["--uavs", "3", "--episodes", "2", "--steps", "12", "--scenario", "clusters",
             "--set", "world.width=1000.0", "--set", "world.height=1000.0",
@@ -98,7 +98,7 @@ def test_trained_policies_load_and_fly_without_torch(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     *actions, crc, loaded = r.stdout.split()
     assert loaded == "False"
-    from zuav.runlog import read_run
+    from zuav.run.runlog import read_run
 
     settings, _ = read_run(tmp_path / "run")
     trained = load_policies(tmp_path / "run", settings)  # torch learners, learning on

@@ -213,7 +213,7 @@ def resolve_settings(**opts: Any) -> Settings:
 def exit_unless_complete(path: Path, rc: int, what: str) -> None:
     """After a mesh run (`launcher.up`'s exit code `rc`): unless it completed, one line
     with its status and exit with its code (killed by signal N: 128 + N)."""
-    from zuav.runlog import read_run
+    from zuav.run.runlog import read_run
 
     _, meta = read_run(path)
     if rc != 0 or meta.get("status") != "complete":
@@ -433,7 +433,7 @@ def uav_list(ctx: click.Context, param: click.Parameter, value: str | None) -> l
 def new_run(out: str | None, opts: dict[str, Any]) -> tuple[Path, Settings, str]:
     """A new run's directory, settings and id from the run options; bad input (the
     settings, the users or SUMO files) is reported here, before anything is written."""
-    from zuav.runlog import default_run_dir, new_run_id
+    from zuav.run.runlog import default_run_dir, new_run_id
     from zuav.scenarios import build_user_source
 
     settings = resolve_settings(**opts)
@@ -445,7 +445,7 @@ def new_run(out: str | None, opts: dict[str, Any]) -> tuple[Path, Settings, str]
 @contextlib.contextmanager
 def storage_errors(command: str, path: Path) -> Iterator[None]:
     """A full disk or a refused write: one line naming the path, exit code 1."""
-    from zuav.files import describe_os_error, is_storage_error
+    from zuav.run.files import describe_os_error, is_storage_error
 
     try:
         yield
@@ -476,7 +476,7 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
     from zuav.mesh.session import parse_endpoint
     from zuav.nodes.children import agent_torch
     from zuav.nodes.launcher import hand_commands
-    from zuav.runlog import prepare_mesh_run
+    from zuav.run.runlog import prepare_mesh_run
 
     try:
         endpoint = parse_endpoint(router)
@@ -543,7 +543,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     --steps 100 --scenario clusters --set agent.batch_size=64` is a one-minute try
     that learns (the README's)."""
     from zuav.nodes import launcher
-    from zuav.runlog import prepare_mesh_run
+    from zuav.run.runlog import prepare_mesh_run
 
     if live is not None:
         from zuav.foxglove.sink import parse_address
@@ -555,7 +555,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         if given or out:
             raise UserError("--resume continues a run with its own settings: give no "
                             f"other run option (got {', '.join(given + (['out'] if out else []))})")
-        from zuav.resume import Resume
+        from zuav.run.resume import Resume
 
         resume = Resume.plan(resume_dir)
         path, settings, run_id = resume.path, resume.settings, resume.run_id
@@ -630,7 +630,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                        "is back as it found it", err=True)
     if undone:
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
-    from zuav.runlog import read_episodes
+    from zuav.run.runlog import read_episodes
 
     exit_unless_complete(path, rc, "run")
     echo_summary(path, read_episodes(path))
@@ -743,8 +743,8 @@ def supervisor(run_dir: str, spawn: bool, agents: list[int] | None, progress: bo
     ident = identity.load(key_file or identity.credential_path(run_dir, "supervisor"),
                           principal="supervisor")
     conf = peer_config(connect, listen, lease_ms, log_level, zenoh_config=zenoh_config)
-    from zuav.files import describe_os_error, is_storage_error
     from zuav.nodes.launcher import EXIT_UNRECOVERABLE
+    from zuav.run.files import describe_os_error, is_storage_error
 
     try:  # a full disk or a refused write: one line (the node's), and no restart
         node = SupervisorNode(Path(run_dir), conf, connect=connect[0] if connect else None,
@@ -816,7 +816,7 @@ def keys_cmd(run_dir: str, uav: int | None, env_key: bool, out: str) -> None:
     """Write one node's credentials, for a node started by hand on another machine
     (`zuav agent --key FILE`). Anyone who holds them can speak for that node."""
     from zuav.mesh import identity
-    from zuav.runlog import read_run
+    from zuav.run.runlog import read_run
 
     if (uav is None) == (not env_key):
         raise UserError("give exactly one of --uav N and --env")
@@ -870,7 +870,7 @@ def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
               "(--out DIR picks another)", quiet)
     out = str(target)
     if mesh:
-        from zuav.runlog import read_episodes
+        from zuav.run.runlog import read_episodes
 
         with storage_errors("zuav eval", target):
             rc = evaluate_mesh(run_dir, episodes, out, show_progress=not quiet,

@@ -1,6 +1,6 @@
 """`zuav eval`: run a trained run's policies greedily and record the same metrics.
 
-The run's config.toml and saved policies (`zuav.policies`) are loaded; the settings
+The run's config.toml and saved policies (`zuav.run.policies`) are loaded; the settings
 change only in ``run.learn = False`` (so epsilon is 0 and nothing is stored or trained)
 and ``run.episodes``. The episodes are numbered from 0 again, so the world replays the
 training run's episodes 0, 1, ... (the same users, the same SUMO traffic). The output is
@@ -26,9 +26,9 @@ from typing import Any
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.policies import DIRNAME, check_manifest, load_policies, read_manifest
 from zuav.progress import Bar
-from zuav.runlog import RunDir, new_run_id, read_run
+from zuav.run.policies import DIRNAME, check_manifest, load_policies, read_manifest
+from zuav.run.runlog import RunDir, new_run_id, read_run
 
 EVAL_DIRNAME = "eval"
 
@@ -80,7 +80,7 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     start from RUN_DIR's policies; its exit code (0: complete). Raises InputError, before
     anything is written, as `evaluate` does."""
     from zuav.nodes import launcher
-    from zuav.runlog import prepare_mesh_run
+    from zuav.run.runlog import prepare_mesh_run
 
     run_dir = Path(run_dir)
     settings, _ = read_run(run_dir)

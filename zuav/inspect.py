@@ -22,9 +22,9 @@ from typing import Any
 from zuav.errors import InputError
 from zuav.nodes.procgroup import command_line
 from zuav.progress import plural
-from zuav.recording import read_messages, segments, tick_report
-from zuav.resume import resume_point
-from zuav.runlog import latest_checkpoint, read_episodes, read_run
+from zuav.run.recording import read_messages, segments, tick_report
+from zuav.run.resume import resume_point
+from zuav.run.runlog import latest_checkpoint, read_episodes, read_run
 
 
 def _ticks_from_recordings(files: list[Path]) -> tuple[dict[str, Any],

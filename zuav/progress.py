@@ -12,7 +12,7 @@ from typing import Any, TextIO
 import click
 
 from zuav.config import Settings
-from zuav.learning import summary
+from zuav.run.learning import summary
 
 
 @dataclass

@@ -64,7 +64,7 @@ import numpy as np
 from zuav import registry
 from zuav.config import Settings
 from zuav.errors import InputError, ZuavError
-from zuav.runlog import read_episodes, read_run
+from zuav.run.runlog import read_episodes, read_run
 
 DPI = 100
 CURVE_SIZE = (9.0, 5.0)
@@ -478,7 +478,7 @@ def users_from_recording(run_dir: Path, episode: int, steps: int,
                          snapshots: int = 4) -> np.ndarray | None:
     """Users of a few ticks of `episode` (0-based) from the recording's /world
     messages (`user_xy`), stacked; None when there is no recording or no users in it."""
-    from zuav.recording import read_records, segments
+    from zuav.run.recording import read_records, segments
 
     if not (found_segments := segments(run_dir)):
         return None

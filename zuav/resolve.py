@@ -77,7 +77,7 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
                                 f"scenario {sc.name!r}; it cannot be set (got {given:g}) "
                                 "unless scenario.fit = \"scale\"")
     if s.run.tensorboard:  # checked where the run starts (an agent elsewhere needs none)
-        from zuav.tensorboard import check
+        from zuav.run.tensorboard import check
 
         check(s.run.tensorboard)
     return area.validate()

@@ -19,13 +19,13 @@ import torch
 from zuav import scenarios
 from zuav.agents import Agent, AgentTick, LocalObs, make_agent
 from zuav.config import Settings
-from zuav.learning import learning_line
 from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.neighbours import link_drops
 from zuav.model.users import UserSource
 from zuav.model.world import Tick, World
 from zuav.progress import Bar, Progress, learning_note, phase, plural, warmup_note, what_runs
-from zuav.runlog import RunDir, default_run_dir, new_run_id
+from zuav.run.learning import learning_line
+from zuav.run.runlog import RunDir, default_run_dir, new_run_id
 
 
 def lockstep_tick(agents: list[Agent], tick: Tick, last: bool,
@@ -125,7 +125,7 @@ def train(settings: Settings, out: str | Path | None = None, show_progress: bool
     is how the run ended (see `RunDir`). `watch` sees every tick (`run`; `--live`);
     every `mesh.scene_every`-th tick goes to the run directory's scene.mcap."""
     from zuav.foxglove.feed import SceneFile, chain
-    from zuav.policies import save_policies
+    from zuav.run.policies import save_policies
 
     quiet = not show_progress
     # looked up when called, so that a caller may stand in its own user source (a

@@ -59,8 +59,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from zuav.files import write_atomic
 from zuav.progress import duration
+from zuav.run.files import write_atomic
 
 STUDY_FILE = "study.json"
 LOG_MARK = "\n--- the run's log, from its worker ---\n"

@@ -77,7 +77,7 @@ def double_dqn_targets(rewards: torch.Tensor, next_obs: torch.Tensor, terminals:
 
 def as_tensors(value: Any) -> Any:
     """`value` with every numpy array a tensor (a copy), for `load_state_dict`: a state
-    read from a checkpoint or policy file holds arrays (`zuav.statefile`), one made by
+    read from a checkpoint or policy file holds arrays (`zuav.run.statefile`), one made by
     `get_state` in this process tensors, which pass unchanged."""
     if isinstance(value, np.ndarray):
         return torch.from_numpy(np.array(value, copy=True))

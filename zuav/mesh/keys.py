@@ -150,7 +150,7 @@ def latest_beacon(run: str, uav: int) -> str:
 
 def agent_state(run: str, uav: int) -> str:
     """``zuav/<run>/uav/<uav>/state``: the agent's queryable of its last snapshot (a
-    checkpoint, `zuav.checkpoint`), which the supervisor collects."""
+    checkpoint, `zuav.run.checkpoint`), which the supervisor collects."""
     return f"{_base(run)}/uav/{_check_uav(uav)}/state"
 
 

@@ -42,7 +42,6 @@ from typing import Any
 
 import zenoh
 
-from zuav import checkpoint
 from zuav.agents import AgentTick, make_agent
 from zuav.agents.base import Shared
 from zuav.config import Settings
@@ -57,6 +56,7 @@ from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.nodes.procgroup import lifeline_fd
 from zuav.registry import APPROACHES
+from zuav.run import checkpoint
 
 log = logging.getLogger("zuav.agent")
 

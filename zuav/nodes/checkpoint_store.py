@@ -2,9 +2,9 @@
 (``checkpoints/uav-<j>/ep-<e>.pt`` and ``latest``), serves a restarted agent its latest,
 records what agents say they restored, and saves the run's policies at the end.
 
-Checking a snapshot (`zuav.checkpoint`) needs no torch: checkpoints of schema 2 are
+Checking a snapshot (`zuav.run.checkpoint`) needs no torch: checkpoints of schema 2 are
 msgpack and raw arrays. (Until schema 2 it imported torch, on a thread of its own.)
-Clean-up of the temporary files of a write a crash cut short uses `zuav.files`' naming.
+Clean-up of the temporary files of a write a crash cut short uses `zuav.run.files`' naming.
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from zuav import checkpoint
 from zuav.errors import ZuavError
-from zuav.files import remove_torn_temps, write_atomic
 from zuav.mesh import codec, keys
 from zuav.nodes.faults import FaultLog
-from zuav.resume import resume_point
-from zuav.runlog import (
+from zuav.run import checkpoint
+from zuav.run.files import remove_torn_temps, write_atomic
+from zuav.run.resume import resume_point
+from zuav.run.runlog import (
     RunDir,
     checkpoint_dir,
     checkpoint_episodes,
@@ -193,9 +193,9 @@ class CheckpointStore:
         self.rundir.update(restored=[*(self.rundir.meta.get("restored") or []), entry])
 
     def policy_checkpoint(self, policies: Path, j: int) -> bytes:
-        """UAV j's saved policy (`zuav.policies`) as a checkpoint of this run, of
+        """UAV j's saved policy (`zuav.run.policies`) as a checkpoint of this run, of
         episode -1 (before the first): what an evaluation's agents start from."""
-        from zuav.policies import read_manifest, read_policy
+        from zuav.run.policies import read_manifest, read_policy
 
         m = read_manifest(policies.parent)
         state = read_policy(policies / str(m["files"][j]), m["schema"])
@@ -206,7 +206,7 @@ class CheckpointStore:
         """The last checkpoint of every UAV as the run's policies (for `zuav eval`); the
         UAVs without one (then nothing is saved, and each is a `checkpoint_missed`
         fault: its agent left before any supervisor took its last snapshot)."""
-        from zuav.policies import save_states
+        from zuav.run.policies import save_states
 
         s = self.settings
         last = s.run.episodes - 1

@@ -41,7 +41,7 @@ from zuav.nodes.procgroup import (
 )
 from zuav.nodes.zygote import Zygote
 from zuav.registry import APPROACHES
-from zuav.runlog import RunDir
+from zuav.run.runlog import RunDir
 
 log = logging.getLogger("zuav.supervisor")
 

@@ -358,8 +358,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
 
 def _mark(run_dir: Path, status: str, error: str) -> None:
     """Set run.json's status, or leave it as it is if it cannot be written (full disk)."""
-    from zuav.files import describe_os_error
-    from zuav.runlog import set_status
+    from zuav.run.files import describe_os_error
+    from zuav.run.runlog import set_status
 
     try:
         set_status(run_dir, status, error)

@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from zuav.recording import TickSpans, overlap_report, segments, world_ticks
+from zuav.run.recording import TickSpans, overlap_report, segments, world_ticks
 
 log = logging.getLogger("zuav.supervisor")
 

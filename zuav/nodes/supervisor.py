@@ -20,7 +20,7 @@ The node wires its parts, each with its own module and `on_*` entry points:
     checkpoint_store.CheckpointStore  collect, store, serve checkpoints; save policies
     ledger.EpisodeLedger           each episode line written once, in order
     faults.FaultLog                faults, recorded and counted per episode
-    zuav.recording.Recorder        the MCAP recording
+    zuav.run.recording.Recorder        the MCAP recording
 """
 
 from __future__ import annotations
@@ -33,8 +33,6 @@ from typing import Any
 
 import zenoh
 
-from zuav.files import describe_os_error, is_storage_error
-from zuav.learning import Collector
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, AgentStats, Control, Episode, Starting, WorldState
 from zuav.model.metrics import fleet_hovered
@@ -48,8 +46,10 @@ from zuav.nodes.segments import SegmentBook
 from zuav.nodes.start_watch import StartWatch
 from zuav.nodes.wire import record_other_kinds
 from zuav.progress import Bar, Joining, Progress, phase
-from zuav.recording import Recorder
-from zuav.runlog import RunDir, read_episodes
+from zuav.run.files import describe_os_error, is_storage_error
+from zuav.run.learning import Collector
+from zuav.run.recording import Recorder
+from zuav.run.runlog import RunDir, read_episodes
 
 log = logging.getLogger("zuav.supervisor")
 

@@ -27,8 +27,8 @@ import numpy as np
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.files import write_atomic
 from zuav.model.users import Users, UserSource
+from zuav.run.files import write_atomic
 
 TRACE_FILE = "trace.json"
 FORMAT = 1

@@ -14,7 +14,7 @@ complete with fewer finished episodes than it found, or having finished none, is
 back as it was found (`Resume.finish`; a later `--resume` does it if the resuming
 launcher itself was killed). A run still going
 (a process of it on this machine) is refused before anything is read or written.
-Beside `zuav.runlog`, which writes the directory.
+Beside `zuav.run.runlog`, which writes the directory.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from pathlib import Path
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.files import write_atomic
-from zuav.runlog import (
+from zuav.run.files import write_atomic
+from zuav.run.runlog import (
     CSV_FILES,
     checkpoint_episodes,
     read_episodes,

@@ -1,7 +1,7 @@
 """Checkpoints: one agent's complete state as bytes that travel over the mesh and sit on
-disk, written with `zuav.files.write_atomic` so that the latest is always readable.
+disk, written with `zuav.run.files.write_atomic` so that the latest is always readable.
 
-A checkpoint is a `zuav.statefile` (schema 2): a header (schema version, run id, UAV,
+A checkpoint is a `zuav.run.statefile` (schema 2): a header (schema version, run id, UAV,
 episode, approach) and the agent's `get_state()`; for a DQN agent the online and target
 networks, the optimiser, the replay buffer, the generator state, the counters and the
 bests C*, x*, y*, C_o*. It is read without torch (tensors come back as numpy arrays,
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from zuav import statefile
 from zuav.errors import InputError
-from zuav.files import write_atomic  # noqa: F401 - the one writer, named here too
+from zuav.run import statefile
+from zuav.run.files import write_atomic  # noqa: F401 - the one writer, named here too
 
 SCHEMA_VERSION = 2
 READS = (1, 2)

@@ -6,7 +6,7 @@
 
 A DQN agent's state is its learner (online and target networks, optimizer, replay buffer,
 generator state, counters) and its bests (C_j*, x*, y*, C_o*); an agent that keeps
-nothing (hover) saves an empty dict. A policy file is a `zuav.statefile` (a msgpack
+nothing (hover) saves an empty dict. A policy file is a `zuav.run.statefile` (a msgpack
 header and the state, arrays as raw little-endian bytes): it is read without torch (a
 greedy agent flies it with numpy, `zuav.agents.greedy`) and reading it never runs code
 from the file.
@@ -22,11 +22,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from zuav import statefile
 from zuav.agents import Agent, make_agent
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.files import write_atomic
+from zuav.run import statefile
+from zuav.run.files import write_atomic
 
 SCHEMA_VERSION = 2
 READS = (1, 2)

@@ -4,7 +4,7 @@
     run.json             run id, status (running / complete / interrupted / failed)
     episodes.jsonl       one JSON line per finished episode (see EpisodeMeter.result)
     learning.jsonl       one JSON line per episode: the agents' learning figures, per UAV
-                         and for the fleet (see zuav.learning)
+                         and for the fleet (see zuav.run.learning)
     steps.csv.gz         one row per step: episode, tick, users, connected, cdr, bits, energy_j
     trajectory.csv.gz    one row per UAV per tick: episode, tick, uav, x, y, connected,
                          energy_j, bits, battery_j
@@ -33,8 +33,8 @@ from typing import Any
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.files import write_atomic
 from zuav.model.world import Tick
+from zuav.run.files import write_atomic
 
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
 TRAJECTORY_HEADER = "episode,tick,uav,x,y,connected,energy_j,bits,battery_j\n"
@@ -99,7 +99,7 @@ class RunDir:
         self._learning = open(path / "learning.jsonl", "a", encoding="utf-8")
         self._tb = None
         if settings.run.tensorboard:  # optional: scalars beside the run directory's lines
-            from zuav.tensorboard import TensorBoard
+            from zuav.run.tensorboard import TensorBoard
 
             self._tb = TensorBoard(settings.run.tensorboard)
         self._steps = GzCsv(path / "steps.csv.gz", STEPS_HEADER)
@@ -187,7 +187,7 @@ class RunDir:
             self._tb.episode(line)
 
     def write_learning(self, line: dict[str, Any]) -> None:
-        """An episode's learning record (`zuav.learning.learning_line`)."""
+        """An episode's learning record (`zuav.run.learning.learning_line`)."""
         self._learning.write(json.dumps(line) + "\n")
         self._learning.flush()
         if self._tb:
