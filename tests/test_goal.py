@@ -150,3 +150,28 @@ def test_a_new_approach_has_the_goal_by_its_registry_entry_alone() -> None:
         assert a.goal is not None and EpisodeEnd(s).active
     finally:
         del registry.APPROACHES["cmad_goal"]
+
+
+@pytest.mark.parametrize("end_at", ["next", "hit"])
+def test_an_episode_run_meters_its_steps_and_ends_where_its_end_says(end_at: str) -> None:
+    # The one episode driver of every runner: the start (reset, pre-move) metered as
+    # steps, `last` before the agents act, `ended_by` after, a move per step between.
+    import numpy as np
+    from conftest import make_world
+
+    from zuav.model.episode import EpisodeRun
+
+    s = make_settings(world__uavs=2, run__steps=10, goal__enabled=True, goal__end_at=end_at,
+                      world__pre_move=True)
+    world = make_world(s, [[100.0, 100.0], [900.0, 900.0]])
+    ep = EpisodeRun(world, EpisodeEnd(s), 0, pre_move=True)
+    assert [st.moves is None for st in ep.starts] == [True, False] and ep.tick.tick == 1
+    hits = {3: [0], 5: [1]}  # UAV 0 reaches its goal at tick 3, UAV 1 at tick 5
+    while not ep.last:
+        if ep.ended_by(hits.get(ep.tick.tick, [])):
+            break
+        ep.move(np.zeros((2, 2)))
+    line = ep.line()
+    # "hit": the episode ends at tick 5, its moves unmade; "next": tick 6 is the last.
+    assert ep.tick.tick == (5 if end_at == "hit" else 6)
+    assert line["steps"] == ep.tick.tick  # the pre-move's step counted, the reset's not
