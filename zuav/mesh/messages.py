@@ -408,6 +408,12 @@ class WorldState:
     """UAVs whose applied action said they reached their goal (`Action.goal`): distinct
     ids in [0, n)."""
 
+    @property
+    def n_users(self) -> int:
+        """`users`, under the name a world `Tick` gives it (the run directory's rows are
+        written from either: `zuav.run.runlog.TickRows`)."""
+        return self.users
+
     def check(self) -> None:
         """Cross-field rules: every per-UAV array has n rows, and so on."""
         n = self.uav_xy.shape[0]

@@ -473,8 +473,7 @@ class SupervisorNode(Node):
         if self.first_tick is None:
             self.first_tick = (w.episode, w.tick)
         self.faults.at_episode(w.episode)
-        self.rundir.write_rows(w.episode, w.tick, w.users, w.uav_xy, w.connected, w.energy,
-                               w.bits, w.battery)
+        self.rundir.write_tick(w)
         if w.tick > 0:
             if self.records(w.tick):
                 self.ticks += 1

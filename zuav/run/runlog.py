@@ -29,16 +29,28 @@ import secrets
 import time
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.model.world import Tick
 from zuav.run.files import write_atomic
 
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
 TRAJECTORY_HEADER = "episode,tick,uav,x,y,connected,energy_j,bits,battery_j\n"
 CSV_FILES = ("steps.csv.gz", "trajectory.csv.gz")
+
+
+class TickRows(Protocol):
+    """What the CSV rows of a tick are made of: a world `Tick` and a `WorldState` alike."""
+
+    episode: int
+    tick: int
+    n_users: int
+    uav_xy: Any
+    connected: Any
+    energy: Any
+    bits: Any
+    battery: Any
 
 
 def new_run_id() -> str:
@@ -150,15 +162,13 @@ class RunDir:
     def _write_meta(self) -> None:
         write_atomic(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
 
-    def write_tick(self, tick: Tick) -> None:
-        """A world `Tick`'s rows (see `write_rows`)."""
-        self.write_rows(tick.episode, tick.tick, tick.n_users, tick.uav_xy, tick.connected,
-                        tick.energy, tick.bits, tick.battery)
-
-    def write_rows(self, episode: int, tick: int, n_users: int, uav_xy: Any, connected: Any,
-                   energy: Any, bits: Any, battery: Any) -> None:
-        """One tick: a steps row (not for the reset tick 0) and a trajectory row per UAV."""
-        ep, t = episode, tick
+    def write_tick(self, state: TickRows) -> None:
+        """One tick of the world (a `Tick` in `zuav sim`, the env's `WorldState` in the
+        supervisor: the same fields): a steps row (not for the reset tick 0) and a
+        trajectory row per UAV."""
+        ep, t, n_users = state.episode, state.tick, state.n_users
+        uav_xy, connected, energy, bits, battery = (state.uav_xy, state.connected,
+                                                    state.energy, state.bits, state.battery)
         if t > 0:
             total = int(connected.sum())
             cdr = repr(total / n_users) if n_users else ""  # no users: no CDR (as episodes)
