@@ -332,11 +332,12 @@ def test_a_websocket_client_watches_a_live_run(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(timeout=60)
+            proc.wait(timeout=180)  # a loaded machine: 1 s alone
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=30)
-    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+    status = json.loads((out / "run.json").read_text())["status"]
+    assert status == "interrupted", (status, proc.returncode)  # -9: it did not stop
 
 
 async def _watch_when_up(url: str, want: int, timeout: float = 180.0, **kw):

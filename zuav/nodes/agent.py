@@ -127,6 +127,7 @@ class AgentNode(Node):
         self.snapshot = b""
         self.snapshot_episode = -1
         self.served_episode = -1  # a reply sent: not yet one received
+        self.held_again: float | None = None  # when the env last asked again (`wait_peers`)
         self.stored_episode = -1  # what the supervisor says it stored (`keys.stored`)
         self.stored_asked = 0.0
         self.done_at = 0.0
@@ -228,6 +229,9 @@ class AgentNode(Node):
             return
         self.heard = (max(self.heard[0], obs.episode), now)
         self.count(bytes_received=len(sample.payload))
+        if obs.again and self.waiting is not None and self.waiting[1] == (obs.episode,
+                                                                          obs.tick):
+            self.held_again = now  # the env still holds this tick (`wait_peers`)
         self.pending.append(obs)
 
     def count(self, **n: int) -> None:
@@ -625,10 +629,14 @@ class AgentNode(Node):
 
         While the env is unreachable the wait does not run out (it ends `ENV_GONE_S`
         later at most): a sender whose Obs was lost with the env's links gets it again
-        when the env is back (`Obs.again`), and its beacon then comes.
+        when the env is back (`Obs.again`), and its beacon then comes. Nor while the env
+        asks this agent again for the tick (an `Obs.again` of it): the env holds the tick
+        while its links are made again after a stall, and a sender whose link is not
+        back yet gets the Obs later than this one; each ask is a full wait more.
         """
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
         end, pause = time.monotonic() + wait_s, wait_s / 10
+        self.held_again = None
         held = getattr(self, store)
         with self.lock:
             self.missing = expect - self.dead_peers - held.get(tick, {}).keys()
@@ -645,6 +653,8 @@ class AgentNode(Node):
                 # back, it sends the tick's Obs again to whoever lost it. A sender still
                 # missing may be one of those: waited for, a full wait from its return.
                 end = max(end, time.monotonic() + wait_s)
+            if self.held_again is not None:  # the env asked again: it holds the tick
+                end = max(end, self.held_again + wait_s)
             if time.monotonic() >= end:
                 self.count(beacon_timeouts=1)
                 log.warning("uav %d: %s of %s missing after %.0f ms", self.uav, store,

@@ -344,14 +344,14 @@ class EnvNode(Node):
         made again (`relinking`), asking the silent agents again."""
         self.current = (episode, t)
         self.actions = {}
-        self.waiting = (self.live - self.absent) or set(self.live)
+        self.waiting = (self.expected() - self.absent) or set(self.live)
 
         def answered() -> bool:
             return not self.waiting and bool(self.live) and (
                 not self.relinking() or self.supervisor_gone_since is None)
         self.pump(answered, timeout=self.deadline_s)
         while not answered() and self.relinking() and not self.stop_requested.is_set():
-            for j in sorted(self.waiting & self.live):
+            for j in sorted(self.waiting):
                 self.ask_again(j)
             self.world_again()
             self.pump(answered, timeout=ASK_AGAIN_S)
@@ -387,6 +387,15 @@ class EnvNode(Node):
             return True
         self.relink_lost.clear()
         return False
+
+    def expected(self) -> set[int]:
+        """The agents a tick waits for and names to their neighbours: the live ones and,
+        while the env relinks, those whose token it lost meanwhile (each a link being
+        made again: not waited for, it would miss the tick, and its neighbours would act
+        without its beacon)."""
+        if not self.relinking():
+            return set(self.live)
+        return self.live | {j for j in self.relink_lost if j != SUPERVISOR}
 
     def relinked(self, who: int, put: bool) -> None:
         """A token (`SUPERVISOR` or a UAV's) came or went: one that goes while the
@@ -425,7 +434,7 @@ class EnvNode(Node):
         return [np.flatnonzero(row).tolist() for row in near]
 
     def publish_obs(self, tick: Tick, last: bool) -> None:
-        awaited = sorted(self.live - self.absent)
+        awaited = sorted(self.expected() - self.absent)
         expect = self.expected_beacons(tick, awaited)
         deadline_ms = self.settings.mesh.deadline_ms
         live = awaited if self.names_live else []
