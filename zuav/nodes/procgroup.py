@@ -211,12 +211,13 @@ def watch_lifeline(delay_s: float = 0.0, grace_s: float = LIFELINE_GRACE_S) -> b
     return True
 
 
-class Adopted:
-    """A process of this run that an earlier supervisor started, found by its command line
-    in our process group. It is not our child: its exit code is unknown (`UNKNOWN`).
-    It answers what a `subprocess.Popen` answers (poll, wait, signals)."""
+class NotOurChild:
+    """A process of our group that is not our child (we cannot wait for it): what a
+    `subprocess.Popen` answers (pid, poll, wait, signals, returncode), by polling.
+    A subclass says how `poll` learns that it ended, and with which code."""
 
     UNKNOWN = 255
+    """The exit code of one that ended when it is not ours to see."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
@@ -224,9 +225,7 @@ class Adopted:
         self.returncode: int | None = None
 
     def poll(self) -> int | None:
-        if self.returncode is None and not in_group(self.pid, self.pgid):
-            self.returncode = self.UNKNOWN
-        return self.returncode
+        raise NotImplementedError
 
     def wait(self, timeout: float | None = None) -> int:
         end = None if timeout is None else time.monotonic() + timeout
@@ -248,5 +247,15 @@ class Adopted:
         self.send_signal(signal.SIGTERM)
 
 
-Child = subprocess.Popen[bytes] | Adopted
+class Adopted(NotOurChild):
+    """A process of this run that an earlier supervisor started, found by its command line
+    in our process group. Its exit code is unknown (`UNKNOWN`)."""
+
+    def poll(self) -> int | None:
+        if self.returncode is None and not in_group(self.pid, self.pgid):
+            self.returncode = self.UNKNOWN
+        return self.returncode
+
+
+Child = subprocess.Popen[bytes] | NotOurChild
 """A process the supervisor drives: one it started, or one it adopted."""

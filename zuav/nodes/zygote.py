@@ -38,10 +38,9 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from typing import Any
 
-from zuav.nodes.procgroup import POLL_S, Adopted, in_group, send
+from zuav.nodes.procgroup import NotOurChild, in_group
 
 log = logging.getLogger("zuav.zygote")
 
@@ -128,16 +127,13 @@ class Zygote:
             self.proc.wait()
 
 
-class Forked:
-    """A process the zygote forked for us: what a `subprocess.Popen` answers (pid,
-    poll, wait, signals, returncode), its exit code from the zygote; `Adopted.UNKNOWN`
-    if the zygote ended before it did."""
+class Forked(NotOurChild):
+    """A process the zygote forked for us, its exit code from the zygote;
+    `NotOurChild.UNKNOWN` if the zygote ended before it did."""
 
     def __init__(self, pid: int, zygote: Zygote) -> None:
-        self.pid = pid
+        super().__init__(pid)
         self.zygote = zygote
-        self.pgid = os.getpgrp()
-        self.returncode: int | None = None
 
     def poll(self) -> int | None:
         if self.returncode is None:
@@ -145,27 +141,8 @@ class Forked:
             if code is not None:
                 self.returncode = code
             elif self.zygote.gone.is_set() and not in_group(self.pid, self.pgid):
-                self.returncode = self.zygote.codes.get(self.pid, Adopted.UNKNOWN)
+                self.returncode = self.zygote.codes.get(self.pid, self.UNKNOWN)
         return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        end = None if timeout is None else time.monotonic() + timeout
-        while self.poll() is None:
-            if end is not None and time.monotonic() >= end:
-                raise subprocess.TimeoutExpired(str(self.pid), timeout or 0.0)
-            time.sleep(POLL_S)
-        assert self.returncode is not None
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            send(self.pid, sig)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
-
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
 
 
 # -- the zygote process ----------------------------------------------------------------
