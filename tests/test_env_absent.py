@@ -159,17 +159,36 @@ def test_with_no_agent_live_a_tick_still_waits_the_deadline() -> None:
     assert missed == [0, 1] and not timed_out and took >= DEADLINE_S * 0.9
 
 
-class Stalled:
-    """A `StallWatch` that has just seen this process stall."""
+class StalledAgo:
+    """A `StallWatch` whose last stall ended `ago` seconds back (settable; 0: just now)."""
 
     stalled = 0.0
     look_s = 0.01
 
+    def __init__(self, ago: float = 0.0) -> None:
+        self.ago = ago
+
     def within(self, seconds: float) -> bool:
-        return True
+        return self.ago < seconds
 
     def under_way(self) -> bool:
         return False
+
+
+def stalled_env(n: int, watch: StalledAgo, sent: list[bytes]) -> EnvNode:
+    """An env of `n` UAVs after a stall (`watch`), its supervisor there, collecting tick 0
+    of episode 0: the Obs it sends go to `sent`, its world states nowhere."""
+    from zuav.mesh.messages import Obs
+
+    env = env_of(n)
+    env.stalls = watch  # type: ignore[assignment]
+    env.supervisor_gone_since = None
+    env.obs_pub = [SimpleNamespace(put=sent.append) for _ in range(n)]  # type: ignore[misc]
+    env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
+    env.tick_obs = {j: Obs(run="r1", episode=0, tick=0, uav=j, x=0.0, y=0.0, h=100.0,
+                           connected=0, energy=0.0, users=0, battery=1.0, last=False,
+                           terminal=False, deadline_ms=200.0, expect=[]) for j in range(n)}
+    return env
 
 
 def token(env: EnvNode, uav: int, put: bool) -> None:
@@ -186,16 +205,8 @@ def test_after_a_stall_a_lost_token_is_a_link_made_again_and_the_obs_is_sent_aga
     from zuav.mesh.codec import decode
     from zuav.mesh.messages import Obs
 
-    env = env_of(2)
-    env.stalls = Stalled()  # type: ignore[assignment]
-    env.supervisor_gone_since = None
     sent: list[bytes] = []
-    env.obs_pub = [SimpleNamespace(put=sent.append) for _ in range(2)]  # type: ignore[misc]
-    env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
-    env.tick_obs = {j: Obs(run="r1", episode=0, tick=0, uav=j, x=0.0, y=0.0, h=100.0, connected=0,
-                           energy=0.0,
-                           users=0, battery=1.0, last=False, terminal=False,
-                           deadline_ms=200.0, expect=[]) for j in range(2)}
+    env = stalled_env(2, StalledAgo(), sent)
     # UAV 1's link closed while the env was stopped (its token goes), and is made again
     # (it comes back): it is asked again, with the same tick, and answers.
     act(env, 0, 0)
@@ -208,39 +219,14 @@ def test_after_a_stall_a_lost_token_is_a_link_made_again_and_the_obs_is_sent_aga
     assert [(o.uav, o.tick, o.again) for o in asked][:1] == [(1, 0, 1)]
 
 
-class StalledAgo:
-    """A `StallWatch` whose last stall ended `ago` seconds back (settable)."""
-
-    stalled = 0.0
-    look_s = 0.01
-
-    def __init__(self, ago: float) -> None:
-        self.ago = ago
-
-    def within(self, seconds: float) -> bool:
-        return self.ago < seconds
-
-    def under_way(self) -> bool:
-        return False
-
-
 def test_a_token_lost_after_a_stall_is_waited_for_past_relink_s_until_it_is_back() -> None:
     # On a loaded machine a link takes longer than `relink_s` to be made again: the
     # agent whose token went while the env relinked is waited for until its token is
     # back (an agent not waited for missed the ticks of that wait: `missed_actions`).
-    from zuav.mesh.messages import Obs
     from zuav.nodes.env import RELINK_MAX_S
 
-    env = env_of(2)
-    watch = StalledAgo(0.0)
-    env.stalls = watch  # type: ignore[assignment]
-    env.supervisor_gone_since = None
-    env.obs_pub = [SimpleNamespace(put=lambda p: None) for _ in range(2)]  # type: ignore[misc]
-    env.world_pub = SimpleNamespace(put=lambda p: None)  # type: ignore[assignment]
-    env.tick_obs = {j: Obs(run="r1", episode=0, tick=0, uav=j, x=0.0, y=0.0, h=100.0, connected=0,
-                           energy=0.0,
-                           users=0, battery=1.0, last=False, terminal=False,
-                           deadline_ms=200.0, expect=[]) for j in range(2)}
+    watch = StalledAgo()
+    env = stalled_env(2, watch, [])
     act(env, 0, 0)
     token(env, 1, put=False)  # its link closed while the env was stopped
 
