@@ -43,94 +43,26 @@ def main() -> None:
     env, uav = creds["env"], creds["uav/3"]
     rng = np.random.default_rng(0)
     world = lambda m: WorldState(  # noqa: E731
-        run=RUN,
-        episode=0,
-        tick=5,
-        uav_xy=rng.random((10, 2)) * 1000,
-        connected=np.arange(10),
-        energy=rng.random(10),
-        bits=rng.random(10),
-        battery=rng.random(10),
-        users=m,
-        connected_total=50,
-        missed=[],
+        run=RUN, episode=0, tick=5, uav_xy=rng.random((10, 2)) * 1000,
+        connected=np.arange(10), energy=rng.random(10), bits=rng.random(10),
+        battery=rng.random(10), users=m, connected_total=50, missed=[],
         user_ids=np.arange(m) if m else None,
-        user_xy=(rng.random((m, 2)) * 1000).astype(np.float32) if m else None,
-    )
+        user_xy=(rng.random((m, 2)) * 1000).astype(np.float32) if m else None)
+    obs = Obs(run=RUN, episode=0, tick=5, uav=3, x=100.0, y=200.0, h=100.0, connected=12,
+              energy=3.5, users=300, battery=1e5, last=False, terminal=False,
+              deadline_ms=2000.0, expect=[1, 2, 4], covered=20, fairness=0.5,
+              live=[0, 1, 2, 4, 5, 6, 7, 8, 9])
+    action = Action(run=RUN, episode=0, tick=5, uav=3, dx=20.0, dy=0.0, action=1)
+    beacon = Beacon(run=RUN, episode=0, tick=5, uav=3, x=10.0, y=10.0, connected=12,
+                    energy=3.5, neighbourhood=40)
     cases = [
-        (
-            "Obs",
-            keys.obs(RUN, 3),
-            encode(
-                Obs(
-                    run=RUN,
-                    episode=0,
-                    tick=5,
-                    uav=3,
-                    x=100.0,
-                    y=200.0,
-                    h=100.0,
-                    connected=12,
-                    energy=3.5,
-                    users=300,
-                    battery=1e5,
-                    last=False,
-                    terminal=False,
-                    deadline_ms=2000.0,
-                    expect=[1, 2, 4],
-                    covered=20,
-                    fairness=0.5,
-                    live=[0, 1, 2, 4, 5, 6, 7, 8, 9],
-                )
-            ),
-            env,
-            uav,
-            Obs,
-        ),
-        (
-            "Action",
-            keys.action(RUN, 3),
-            encode(Action(run=RUN, episode=0, tick=5, uav=3, dx=20.0, dy=0.0, action=1)),
-            uav,
-            env,
-            Action,
-        ),
-        (
-            "Beacon",
-            keys.beacon(RUN, 0, 0, 3),
-            encode(
-                Beacon(
-                    run=RUN,
-                    episode=0,
-                    tick=5,
-                    uav=3,
-                    x=10.0,
-                    y=10.0,
-                    connected=12,
-                    energy=3.5,
-                    neighbourhood=40,
-                )
-            ),
-            uav,
-            creds["uav/4"],
-            Beacon,
-        ),
-        (
-            "WorldState, static users",
-            keys.world(RUN),
-            encode(world(0)),
-            env,
-            creds["supervisor"],
-            WorldState,
-        ),
-        (
-            "WorldState, 1000 moving users",
-            keys.world(RUN),
-            encode(world(1000)),
-            env,
-            creds["supervisor"],
-            WorldState,
-        ),
+        ("Obs", keys.obs(RUN, 3), encode(obs), env, uav, Obs),
+        ("Action", keys.action(RUN, 3), encode(action), uav, env, Action),
+        ("Beacon", keys.beacon(RUN, 0, 0, 3), encode(beacon), uav, creds["uav/4"], Beacon),
+        ("WorldState, static users", keys.world(RUN), encode(world(0)), env, creds["supervisor"],
+         WorldState),
+        ("WorldState, 1000 moving users", keys.world(RUN), encode(world(1000)), env,
+         creds["supervisor"], WorldState),
     ]
     print("| message | bytes | seal (us) | check (us) | decode alone (us) |")
     print("|---|---:|---:|---:|---:|")

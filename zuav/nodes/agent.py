@@ -453,8 +453,8 @@ class AgentNode(Node):
         DONE_POLL_S) what it stored of this UAV: a reply sent can be lost as this
         process leaves, or on a router's way, and the supervisor then asks again."""
         now = time.monotonic()
-        last = self.done_episode if self.done_episode is not None else 0
-        if self.served_episode < last or now - self.stored_asked < DONE_POLL_S:
+        assert self.done_episode is not None  # called after `done` only
+        if self.served_episode < self.done_episode or now - self.stored_asked < DONE_POLL_S:
             return
         self.stored_asked = now
         key = keys.stored(self.run, self.uav)
@@ -611,9 +611,8 @@ class AgentNode(Node):
                                               uav=self.uav, episode=episode,
                                               approach=s.run.approach)
             self.snapshot_episode = episode
-        self.stats_pub.put(
-            encode(AgentStats(run=self.run, uav=self.uav, episode=episode, stats=stats))
-        )
+        self.stats_pub.put(encode(AgentStats(run=self.run, uav=self.uav, episode=episode,
+                                             stats=stats)))
 
     def wait_peers(self, store: str, tick: tuple[int, int],
                    expect: set[int]) -> dict[int, Any]:
