@@ -27,7 +27,7 @@ def test_to_json_is_every_field_with_arrays_as_lists() -> None:
     d = json.loads(to_json(w))
     assert list(d) == ["run", "episode", "tick", "uav_xy", "connected", "energy", "bits",
                        "battery", "users", "connected_total", "missed", "user_ids", "user_xy",
-                       "moves", "actions", "goals"]
+                       "moves", "actions", "goals", "previous"]
     assert d["uav_xy"] == [[10.5, 20.25], [3000.0, 0.0]]
     assert d["energy"] == [1234.5678, 0.1]  # float64: exact
     assert d["connected"] == [4, 0] and d["user_ids"] == [3, 9, 11]

@@ -171,6 +171,7 @@ KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
     "stored": "supervisor",  # the episode of a UAV's latest stored checkpoint
     "config": "supervisor",  # the run's settings
     "episodes": "env",      # every Episode the env published
+    "worlds": "env",        # an episode's world states the env still holds
     "written": "supervisor",  # how many episode lines it has written
 }
 """Who may answer on the keys that carry no message kind (queryables): also whom a
@@ -183,6 +184,7 @@ QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
     "stored": "uav",  # the UAV's own, before its agent leaves a run it ended
     "config": ("env", "any_uav"),  # every node but the supervisor, at start
     "episodes": "supervisor",  # the lines a dead supervisor missed
+    "worlds": "supervisor",  # the world states its subscription missed
     "written": "env",  # the env, before it leaves a run it ended
 }
 """Who may ask on each queryable's keys (``uav``: the UAV in the key; ``any_uav``: any

@@ -21,6 +21,8 @@ key                                       what                                 d
 ``zuav/<run>/control``                    run lifecycle (stop / done)          any
 ``zuav/<run>/config``                     the run's settings (a queryable)     sup. -> any
 ``zuav/<run>/episodes``                   queryable: every Episode published   sup. -> env
+``zuav/<run>/worlds/<episode>``           queryable: the episode's world       sup. -> env
+                                          states the env still holds
 ``zuav/<run>/alive/<role>[/<uav>]/<p>``   liveliness tokens; <p>: the node's   every node
                                           signature (zuav.mesh.identity)
 ========================================  ===================================  ============
@@ -73,10 +75,14 @@ def is_valid_run(run: object) -> bool:
     return isinstance(run, str) and _RUN_RE.fullmatch(run) is not None
 
 
+def _check_nat(n: int, what: str) -> int:
+    if type(n) is not int or n < 0:
+        raise ValueError(f"invalid {what} {n!r}: expected an int >= 0")
+    return n
+
+
 def _check_uav(uav: int) -> int:
-    if type(uav) is not int or uav < 0:
-        raise ValueError(f"invalid UAV id {uav!r}: expected an int >= 0")
-    return uav
+    return _check_nat(uav, "UAV id")
 
 
 def _check_cell(c: int, name: str) -> int:
@@ -221,6 +227,19 @@ def episodes(run: str) -> str:
     return f"{_base(run)}/episodes"
 
 
+def worlds(run: str, episode: int) -> str:
+    """``zuav/<run>/worlds/<episode>``: the env's queryable of the world states of
+    `episode` it still holds, in order: a supervisor that missed one (a link being made
+    again, or its subscription not yet at the env) records it from there
+    (`zuav.nodes.world_ledger`)."""
+    return f"{_base(run)}/worlds/{_check_nat(episode, 'episode')}"
+
+
+def worlds_all(run: str) -> str:
+    """The pattern of every episode's `worlds` key (the env's one queryable)."""
+    return f"{_base(run)}/worlds/*"
+
+
 def written(run: str) -> str:
     """``zuav/<run>/written``: the supervisor's queryable of how many episode lines it has
     written (the env, having ended the run, waits until that is all of them)."""
@@ -267,10 +286,12 @@ class ParsedKey(NamedTuple):
 
     run: str
     kind: str
-    """obs, action, stats, latest, state, share, beacon, checkpoint, world, episode,
-    control, config or alive."""
+    """obs, action, stats, latest, state, share, beacon, checkpoint, world, worlds,
+    episode, control, config or alive (or a registered kind)."""
     uav: int | None = None
     cell: tuple[int, int] | None = None
+    episode: int | None = None
+    """A ``worlds`` key's episode."""
     role: str | None = None
     proof: str | None = None
     """A liveliness key's last chunk: its node's signature (`zuav.mesh.identity`)."""
@@ -278,7 +299,7 @@ class ParsedKey(NamedTuple):
 
 _UAV_KINDS = {"obs", "action", "stats", "latest", "state", "stored", "share"}
 _RUN_KINDS = {"world", "episode", "control", "config", "episodes", "written"}
-_RESERVED = {"uav", "beacon", "checkpoint", "alive"}
+_RESERVED = {"uav", "beacon", "checkpoint", "worlds", "alive"}
 _KIND_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
 _PROOF_RE = re.compile(r"[A-Za-z0-9_-]{86}")
 """An Ed25519 signature in unpadded base64url: a liveliness token's proof chunk."""
@@ -351,6 +372,8 @@ def parse_key(key: str) -> ParsedKey:
         return ParsedKey(run, what)
     if what == "checkpoint" and n == 4:
         return ParsedKey(run, "checkpoint", uav=_nat(parts[3], key))
+    if what == "worlds" and n == 4:
+        return ParsedKey(run, "worlds", episode=_nat(parts[3], key))
     if what == "alive":
         proof = None
         if n >= 5 and _PROOF_RE.fullmatch(parts[-1]) is not None:
@@ -361,12 +384,6 @@ def parse_key(key: str) -> ParsedKey:
             return ParsedKey(run, "alive", uav=_nat(parts[4], key), role="agent",
                              proof=proof)
     raise ValueError(f"not a zuav key: {key!r}")
-
-
-
-
-
-
 
 
 def parse_alive(key: str) -> tuple[str, int | None]:

@@ -33,7 +33,7 @@ import numpy as np
 
 from zuav.mesh import keys
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 """Version of every message schema in this module (the ``"v"`` entry on the wire).
 4: every payload is signed by its sender (`zuav.mesh.identity`). 5: the world state
 carries the actions the env applied (`WorldState.moves`, ``actions``, ``goals``), so
@@ -407,6 +407,11 @@ class WorldState:
     goals: list[int] = natlist()
     """UAVs whose applied action said they reached their goal (`Action.goal`): distinct
     ids in [0, n)."""
+    previous: int = integer(lo=-1, default=-1)
+    """The tick of the world state this env published before this one: ``tick - 1``, or
+    at tick 0 the previous episode's last tick; -1 for the env's first (a new env, or
+    one restarted within the run). A receiver knows by it that it missed one
+    (`zuav.nodes.world_ledger`)."""
 
     @property
     def n_users(self) -> int:
@@ -438,6 +443,8 @@ class WorldState:
         goals = self.goals
         if len(set(goals)) != len(goals) or any(j >= n for j in goals):
             raise FieldError("goals", "ids must be distinct and < n")
+        if self.tick > 0 and self.previous not in (-1, self.tick - 1):
+            raise FieldError("previous", "after tick 0, -1 or the tick before")
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, WorldState):

@@ -310,6 +310,27 @@ class Node:
             self.refused(kind, key, e, len(payload))
             return None
 
+    def fetch(self, key: str, expect: type, *, timeout: float) -> list[Any]:
+        """Every reply to a query on `key` (the queryable's sender's, signed), decoded
+        as `expect` and fitting the run (`absurd`); a bad one is dropped, counted and
+        logged. Replies are not consolidated: one key can give many."""
+        got = []
+        for reply in self.get(key, timeout=timeout):
+            body = self.reply_body(reply, key, expect.KIND)
+            if body is None:
+                continue
+            try:
+                msg = codec.decode(body, expect, run=self.run)
+            except codec.BadMessage as err:
+                self.drops.drop(expect.KIND, err.reason, key)
+                continue
+            why = self.absurd(msg)
+            if why is not None:
+                self.drops.drop(expect.KIND, why, key)
+            else:
+                got.append(msg)
+        return got
+
     def unsubscribe(self, sub: Any) -> None:
         self._handles.remove(sub)
         sub.undeclare()

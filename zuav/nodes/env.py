@@ -56,6 +56,7 @@ from zuav.model.world import Tick, World
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_GET_S, Node
 from zuav.nodes.procgroup import lifeline_fd
+from zuav.nodes.world_ledger import WorldHistory
 from zuav.registry import APPROACHES
 from zuav.scenarios import build_user_source
 
@@ -106,7 +107,8 @@ class EnvNode(Node):
         self.waiting: set[int] = set()
         self.actions: dict[int, Action] = {}
         self.tick_obs: dict[int, Obs] = {}  # the Obs of the tick being collected
-        self.last_world = b""  # the last world state published
+        self.worlds = WorldHistory()  # the world states published, for `worlds`
+        self.world_tick = -1  # the tick of the last one (WorldState.previous)
         self.late = 0
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
@@ -131,6 +133,7 @@ class EnvNode(Node):
         self.episode_pub = self.publisher(keys.episode(run))
         self.control_pub = self.publisher(keys.control(run))
         self.queryable(keys.episodes(run), self.on_episodes_query)
+        self.queryable(keys.worlds_all(run), self.on_worlds_query)
         self.subscribe(keys.action_all(run), self.on_action)
         self.subscribe(keys.message_key(Starting.KIND, run), self.on_starting)
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
@@ -175,6 +178,13 @@ class EnvNode(Node):
         replaced one that died writes the episode lines it did not receive."""
         for line in self.episode_lines:
             query.reply(query.key_expr, line)
+
+    def on_worlds_query(self, query: Any) -> None:
+        """The world states of the key's episode still held, one reply each, in order:
+        a supervisor that missed one (`zuav.nodes.world_ledger`) records it from here."""
+        episode = keys.parse_key(str(query.key_expr)).episode
+        for data in self.worlds.of(episode if episode is not None else -1):
+            query.reply(query.key_expr, data)
 
     def on_action(self, sample: Any) -> None:
         a = self.decode(sample, Action, max_step=self.settings.world.step_size)
@@ -408,8 +418,8 @@ class EnvNode(Node):
     def world_again(self) -> None:
         """Publish the last world state again: one put as the env stalled may have been
         lost with the supervisor's link (a copy that came is ignored as one)."""
-        if self.last_world:
-            self.world_pub.put(self.last_world)
+        if self.worlds.last is not None:
+            self.world_pub.put(self.worlds.last)
 
     def ask_again(self, uav: int) -> None:
         """Send UAV `uav` the Obs of the tick being collected again (`Obs.again`): the
@@ -463,15 +473,17 @@ class EnvNode(Node):
             for j, a in self.actions.items():
                 actions[j] = a.action
             goals = sorted(j for j, a in self.actions.items() if a.goal)
-        self.last_world = encode(WorldState(
+        data = encode(WorldState(
             run=self.run, episode=tick.episode, tick=tick.tick, uav_xy=tick.uav_xy,
             connected=tick.connected, energy=tick.energy, bits=tick.bits,
             battery=tick.battery, users=tick.n_users, connected_total=tick.connected_total,
             missed=missed,
             user_ids=tick.users.ids if users else None,
             user_xy=tick.users.xy.astype(np.float32) if users else None,
-            moves=moves, actions=actions, goals=goals))
-        self.world_pub.put(self.last_world)
+            moves=moves, actions=actions, goals=goals, previous=self.world_tick))
+        self.world_tick = tick.tick
+        self.worlds.add(tick.episode, data)
+        self.world_pub.put(data)
 
     def on_stop(self) -> None:
         users = getattr(self, "users", None)

@@ -19,6 +19,7 @@ The node wires its parts, each with its own module and `on_*` entry points:
                                    chaos, stop
     checkpoint_store.CheckpointStore  collect, store, serve checkpoints; save policies
     ledger.EpisodeLedger           each episode line written once, in order
+    world_ledger.WorldLedger       each world state handled once, in order, gaps fetched
     faults.FaultLog                faults, recorded and counted per episode
     zuav.run.recording.Recorder        the MCAP recording
 """
@@ -45,6 +46,7 @@ from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.segments import SegmentBook
 from zuav.nodes.start_watch import StartWatch
 from zuav.nodes.wire import record_other_kinds
+from zuav.nodes.world_ledger import WorldLedger
 from zuav.progress import Bar, Joining, Progress, phase
 from zuav.run.files import describe_os_error, is_storage_error
 from zuav.run.learning import Collector
@@ -62,6 +64,8 @@ STATE_QUERY_S = 5.0
 """Timeout of one query for an agent's snapshot."""
 EPISODES_QUERY_S = 2.0
 """Timeout of the query for the env's episode lines."""
+WORLDS_QUERY_S = 2.0
+"""Timeout of a query for the world states of an episode the env still holds."""
 ADOPT_WAIT_S = 5.0
 """How long a supervisor that takes over waits for the tokens of what it adopted."""
 FIRST_TICK_WAIT_S = 2.0
@@ -107,8 +111,8 @@ class SupervisorNode(Node):
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
         self.first_tick: tuple[int, int] | None = None
-        self.last_world = (-1, -1)
-        """(episode, tick) of the last world state written."""
+        self.worlds = WorldLedger(self.on_state, self.query_worlds,
+                                  None if adopt else (first_episode, -1))
         self.acted: tuple[int, set[int]] = (-1, set())  # the last step's episode, who acted
         self.stats_seen: defaultdict[int, set[int]] = defaultdict(set)
         self.adoption: dict[str, Any] | None = None
@@ -198,7 +202,7 @@ class SupervisorNode(Node):
                 if self.stop_requested.is_set():
                     return 130
                 self.failed = self.children.check(self.agents_alive()) or self.failed
-                if self.last_world == (-1, -1) and not self.adopt:  # the run's start
+                if self.first_tick is None and not self.adopt:  # the run's start
                     self.failed = self.start_watch.look(self.agents_alive()) or self.failed
                 ended = None if self.failed else self.children.env_ended()
                 if ended is not None:
@@ -307,7 +311,7 @@ class SupervisorNode(Node):
         if self.bar:
             self.bar.finish()
         self.rundir.note(bad_messages=self.drops.as_dict(),
-                         **self.segments.report(self.recorder.closed),
+                         **self.segments.report(self.recorder.closed), **self.worlds.report(),
                          **self.children.counters(), **self.asks_answered())
         if self.adoption is not None:  # what was known only later (the entry is run.json's)
             self.adoption["first_tick"] = list(self.first_tick) if self.first_tick else None
@@ -389,25 +393,18 @@ class SupervisorNode(Node):
         self.get(key, on_reply, timeout=STATE_QUERY_S)
 
     def query_episodes(self) -> list[Episode]:
-        """Every episode line the env published (one reply per line, all on one key: no
-        consolidation, which would keep the last)."""
-        key = keys.episodes(self.run)
-        got = []
-        for reply in self.get(key, timeout=EPISODES_QUERY_S):
-            body = self.reply_body(reply, key, Episode.KIND)  # the env's, signed
-            if body is None:
-                continue
-            try:
-                e = codec.decode(body, Episode, run=self.run)
-            except codec.BadMessage as err:
-                self.drops.drop(Episode.KIND, err.reason, key)
-                continue
-            why = self.absurd(e)
-            if why is not None:
-                self.drops.drop(Episode.KIND, why, key)
-            else:
-                got.append(e)
-        return got
+        """Every episode line the env published (one reply per line, all on one key)."""
+        return self.fetch(keys.episodes(self.run), Episode, timeout=EPISODES_QUERY_S)
+
+    def query_worlds(self, episode: int) -> list[WorldState]:
+        """The world states of `episode` the env still holds (those of another episode
+        are dropped)."""
+        key = keys.worlds(self.run, episode)
+        got = self.fetch(key, WorldState, timeout=WORLDS_QUERY_S)
+        for w in got:
+            if w.episode != episode:
+                self.drops.drop(WorldState.KIND, "wrong_episode", key)
+        return [w for w in got if w.episode == episode]
 
     # -- handlers ----------------------------------------------------------------------
     def on_config_query(self, query: Any) -> None:
@@ -455,14 +452,13 @@ class SupervisorNode(Node):
 
     def on_world(self, sample: Any) -> None:
         w = self.decode(sample, WorldState)
-        if w is None:
-            return
-        if w.episode < self.last_world[0] or (w.episode, w.tick) == self.last_world:
-            # an older episode or a repeat (a replay): never rewritten. An env restarted
-            # within the episode replays its ticks from 0: those are recorded again.
-            self.drops.drop(WorldState.KIND, "out_of_order", str(sample.key_expr))
-            return
-        self.last_world = (w.episode, w.tick)
+        if w is not None:
+            why = self.worlds.on_world(w)
+            if why is not None:
+                self.drops.drop(WorldState.KIND, why, str(sample.key_expr))
+
+    def on_state(self, w: WorldState) -> None:
+        """The world ledger's next world state: recorded, shown, counted."""
         if w.tick > 0:
             self.acted = (w.episode, set(range(self.settings.world.uavs)) - set(w.missed))
         if w.tick > 0 and self.records(w.tick - 1):
