@@ -17,6 +17,7 @@ from typing import Any
 
 from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
+from zuav.mesh.messages import AgentStats
 from zuav.nodes.faults import FaultLog
 from zuav.run import checkpoint
 from zuav.run.files import remove_torn_temps, write_atomic
@@ -178,6 +179,37 @@ class CheckpointStore:
         # Counted only (run.json `checkpoint_asks`, written with the run's end); what
         # was restored is the agent's own word (`on_restored`).
         self.asks[j] = self.asks.get(j, 0) + 1
+
+    def on_stored_query(self, query: Any) -> None:
+        """The episode of the asking UAV's latest stored checkpoint, in decimal (-1 for
+        none): its agent leaves a run it ended once that is its last snapshot's."""
+        key = str(query.key_expr)
+        try:
+            j = keys.parse_key(key).uav
+        except ValueError:
+            self.drops.drop("stored", "bad_key", key)
+            return
+        if j is None or j >= self.settings.world.uavs:
+            self.drops.drop("stored", "unknown_uav", key)
+            return
+        query.reply(query.key_expr, str(self.latest.get(j, -1)).encode())
+
+    def asks_report(self, meta: dict[str, Any]) -> dict[str, Any]:
+        """run.json `checkpoint_asks`: per UAV, the checkpoint asks answered over the
+        run's parts (`meta`'s, and ours; asks, not restores: `restored` says what was
+        loaded)."""
+        total = {int(j): int(n) for j, n in (meta.get("checkpoint_asks") or {}).items()}
+        for j, n in self.asks.items():
+            total[j] = total.get(j, 0) + n
+        return {"checkpoint_asks": {str(j): n for j, n in sorted(total.items())}} \
+            if total else {}
+
+    def on_stats(self, st: AgentStats) -> None:
+        """An agent's statistics: its first since it started says what it restored."""
+        if "restored_episode" in st.stats:
+            digest = st.stats.get("restored_digest")
+            self.on_restored(st.uav, int(st.stats["restored_episode"]),
+                             None if digest is None else int(digest))
 
     def on_restored(self, j: int, episode: int, digest: int | None) -> None:
         """UAV j's agent says (its first statistics since it started with --restore)

@@ -153,6 +153,10 @@ class Recorder:
         self._w.add_message(self._channels[kind], t, data, t, sequence=self._seq[kind])
         self.messages += 1
 
+    def write_message(self, msg: Any) -> None:
+        """A message on its kind's channel (``/<KIND>``)."""
+        self.write(msg.KIND, msg)
+
     def flush(self) -> None:
         """End the chunk being filled and hand everything to the OS: a writer killed
         after this loses nothing written before it (mcap >= 1.6, which has
