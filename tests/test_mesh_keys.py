@@ -194,3 +194,28 @@ def test_mesh_does_not_import_the_model() -> None:
             "'torch'))]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_a_queryable_is_one_entry_its_key_parsing_and_rights_follow(monkeypatch) -> None:
+    from zuav.mesh import identity
+
+    q = keys.Queryable("lineage", "by_episode", "env", ("supervisor", "any_uav"), "a test's")
+    monkeypatch.setitem(keys.QUERYABLES, "lineage", q)
+    k = keys.query_key("lineage", RUN, 4)
+    assert k == f"zuav/{RUN}/lineage/4"
+    assert keys.parse_key(k) == keys.ParsedKey(RUN, "lineage", episode=4)
+    assert keys.query_all("lineage", RUN) == f"zuav/{RUN}/lineage/*"
+    assert identity.query_answerer("lineage") == "env"
+    assert identity.query_askers("lineage") == ("supervisor", "any_uav")
+    with pytest.raises(ValueError, match="needs its episode"):
+        keys.query_key("lineage", RUN)
+    with pytest.raises(ValueError, match="taken"):
+        keys.register_kind("lineage", "run")  # no message kind on a queryable's name
+    # The shapes of zuav's own, as their keys have always been.
+    assert keys.config(RUN) == f"zuav/{RUN}/config"
+    assert keys.checkpoint(RUN, 3) == f"zuav/{RUN}/checkpoint/3"
+    assert keys.parse_key(keys.checkpoint(RUN, 3)) == keys.ParsedKey(RUN, "checkpoint", uav=3)
+    assert keys.stored(RUN, 2) == f"zuav/{RUN}/uav/2/stored"
+    assert keys.parse_key(keys.stored(RUN, 2)) == keys.ParsedKey(RUN, "stored", uav=2)
+    assert keys.query_all("stored", RUN) == f"zuav/{RUN}/uav/*/stored"
+    assert identity.query_askers("obs") is None  # a message kind: nobody queries it

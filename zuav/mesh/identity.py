@@ -35,7 +35,7 @@ run opens on any other.
 
 The receivers of a kind are declared where it is registered (``@message(..., to=...)``
 in `zuav.mesh.messages`), or given by the sender (a beacon: the UAVs its Obs says wait
-for it); a query's receiver is the node that answers on its key (`KEY_SENDERS`), a
+for it); a query's receiver is the node that answers on its key (`query_answerer`), a
 reply's the one that asked.
 
 Checks, cheapest first
@@ -61,7 +61,7 @@ Queries and replies
 A query's payload is ``time (8 bytes, big endian, Unix ns) || nonce (16 random bytes)``
 sealed like any payload for the query's key and the node that answers there
 (`Identity.seal_query`). The queryable answers only a query whose asker may ask there
-(`QUERY_ASKERS`), whose time is within `QUERY_WINDOW_S` of its own clock, and whose nonce
+(`query_askers`), whose time is within `QUERY_WINDOW_S` of its own clock, and whose nonce
 it has not seen in that window (`QueryCheck`). Its reply is encrypted for the asker
 (ChaCha20-Poly1305 under a key derived from their directional key) and then sealed for
 it: a query relayed by someone else gets a reply only the asker reads, and the asker's
@@ -119,9 +119,7 @@ __all__ = [
     "DUPLICATE",
     "ENV",
     "IGNORED",
-    "KEY_SENDERS",
     "NOT_ADDRESSED",
-    "QUERY_ASKERS",
     "REFUSALS_PER_S",
     "SUPERVISOR",
     "Identity",
@@ -133,6 +131,8 @@ __all__ = [
     "credential_path",
     "load",
     "make_run_credentials",
+    "query_answerer",
+    "query_askers",
 ]
 
 ENV = 0xFFFFFFFF
@@ -164,31 +164,22 @@ TAKEN_CAP = 8192
 FORMAT = 2
 """Version of the credential file."""
 
-KEY_SENDERS: dict[str, str | tuple[str, ...]] = {
-    "latest": "uav",        # an agent's latest beacon or share (queryable)
-    "state": "uav",         # an agent's snapshot (queryable)
-    "checkpoint": "supervisor",  # a stored checkpoint, for a restarted agent
-    "stored": "supervisor",  # the episode of a UAV's latest stored checkpoint
-    "config": "supervisor",  # the run's settings
-    "episodes": "env",      # every Episode the env published
-    "worlds": "env",        # an episode's world states the env still holds
-    "written": "supervisor",  # how many episode lines it has written
-}
-"""Who may answer on the keys that carry no message kind (queryables): also whom a
-query there is sealed for."""
 
-QUERY_ASKERS: dict[str, str | tuple[str, ...]] = {
-    "latest": ("any_uav", "supervisor"),  # a neighbour's beacon or share
-    "state": "supervisor",  # an agent's snapshot, for its checkpoint
-    "checkpoint": "uav",  # the UAV's own, when its agent restarts
-    "stored": "uav",  # the UAV's own, before its agent leaves a run it ended
-    "config": ("env", "any_uav"),  # every node but the supervisor, at start
-    "episodes": "supervisor",  # the lines a dead supervisor missed
-    "worlds": "supervisor",  # the world states its subscription missed
-    "written": "env",  # the env, before it leaves a run it ended
-}
-"""Who may ask on each queryable's keys (``uav``: the UAV in the key; ``any_uav``: any
-UAV of the run). A query on any other key is refused."""
+
+def query_answerer(kind: str) -> str | tuple[str, ...] | None:
+    """Who may answer on a queryable's keys (`zuav.mesh.keys.QUERYABLES`): also whom a
+    query there is sealed for; None for a kind that is no queryable."""
+    q = keys.QUERYABLES.get(kind)
+    return None if q is None else q.answers
+
+
+def query_askers(kind: str) -> str | tuple[str, ...] | None:
+    """Who may ask on a queryable's keys (``uav``: the UAV in the key; ``any_uav``: any
+    UAV of the run); None (a query there is refused) for any other kind."""
+    q = keys.QUERYABLES.get(kind)
+    return None if q is None else q.asks
+
+
 QUERY_WINDOW_S = 300.0
 """How far a query's time may be from the queryable's clock, either way: the hosts'
 clocks must agree to within this (NTP does far better); a replay is refused by its
@@ -302,7 +293,7 @@ def sender_rule(kind: str) -> str | tuple[str, ...] | None:
     cls = KINDS.get(kind)
     if cls is not None:
         return cls.SENDER  # type: ignore[attr-defined,no-any-return]
-    return KEY_SENDERS.get(kind)
+    return query_answerer(kind)
 
 
 def _resolve(to: str | tuple[str, ...], uav: int | None, roster: Roster) -> list[int]:
@@ -499,8 +490,9 @@ class Identity:
             if cls is not None:
                 to = _resolve(cls.TO, pk.uav, self.roster)  # type: ignore[attr-defined,union-attr]
                 signed = cls.AUTH != "mac"  # type: ignore[attr-defined]
-            elif pk is not None and pk.kind in KEY_SENDERS:
-                rule = KEY_SENDERS[pk.kind]
+            elif pk is not None and query_answerer(pk.kind) is not None:
+                rule = query_answerer(pk.kind)
+                assert rule is not None
                 to = _resolve(rule, pk.uav, self.roster)
                 signed = True
             else:
@@ -623,7 +615,7 @@ class Identity:
             pk = keys.parse_key(key)
         except ValueError:
             raise Refused("wrong_key") from None
-        self._admit(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
+        self._admit(key, payload, (query_askers(pk.kind), pk.uav))
 
     def _take(self, tag: bytes) -> None:
         with self._lock:
@@ -657,12 +649,12 @@ class Identity:
 
     def open_query(self, key: str, payload: bytes) -> tuple[int, int, bytes]:
         """The (asker's code, time ns, nonce) of a query on `key`, once it is checked and
-        its asker may ask there (`QUERY_ASKERS`); `Refused` otherwise."""
+        its asker may ask there (`query_askers`); `Refused` otherwise."""
         try:
             pk = keys.parse_key(key)
         except ValueError:
             raise Refused("wrong_key") from None
-        asker, body = self._open(key, payload, (QUERY_ASKERS.get(pk.kind), pk.uav))
+        asker, body = self._open(key, payload, (query_askers(pk.kind), pk.uav))
         if len(body) != QUERY_BODY:
             raise Refused("bad_query")
         return asker, struct.unpack(">Q", body[:8])[0], body[8:]

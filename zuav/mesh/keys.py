@@ -11,21 +11,16 @@ key                                       what                                 d
 ``zuav/<run>/uav/<uav>/action``           the UAV's move for that tick         agent -> env
 ``zuav/<run>/uav/<uav>/stats``            the agent's per-episode statistics   agent -> sup.
 ``zuav/<run>/uav/<uav>/share``            a MADDPG agent's obs and action      agent -> agents
-``zuav/<run>/uav/<uav>/latest``           queryable: the agent's latest beacon agents -> agent
-                                          or share
-``zuav/<run>/uav/<uav>/state``            queryable: the agent's last snapshot sup. -> agent
-``zuav/<run>/checkpoint/<uav>``           queryable: the stored checkpoint     agent -> sup.
 ``zuav/<run>/beacon/<cx>/<cy>/<uav>``     neighbour beacon, keyed by grid cell agent -> agents
 ``zuav/<run>/world``                      the tick's world state               env -> sup.
 ``zuav/<run>/episode``                    the episode summary                  env -> sup.
 ``zuav/<run>/control``                    run lifecycle (stop / done)          any
-``zuav/<run>/config``                     the run's settings (a queryable)     sup. -> any
-``zuav/<run>/episodes``                   queryable: every Episode published   sup. -> env
-``zuav/<run>/worlds/<episode>``           queryable: the episode's world       sup. -> env
-                                          states the env still holds
 ``zuav/<run>/alive/<role>[/<uav>]/<p>``   liveliness tokens; <p>: the node's   every node
                                           signature (zuav.mesh.identity)
 ========================================  ===================================  ============
+
+The queryables' keys (``zuav/<run>/config``, ``.../uav/<j>/latest``, ``.../worlds/<e>``
+and the others) are one table, `QUERYABLES`, with who answers and who may ask.
 
 Grid cells (range-limited discovery, see ZENOH-NOTES "Range-limited discovery by key"):
 an agent publishes its beacon under the cell of its own position and subscribes to the
@@ -148,38 +143,6 @@ def share_all(run: str) -> str:
     return f"{_base(run)}/uav/*/share"
 
 
-def latest_beacon(run: str, uav: int) -> str:
-    """``zuav/<run>/uav/<uav>/latest``: the agent's queryable of its latest beacon (or
-    share), for a neighbour whose subscription missed it."""
-    return f"{_base(run)}/uav/{_check_uav(uav)}/latest"
-
-
-def agent_state(run: str, uav: int) -> str:
-    """``zuav/<run>/uav/<uav>/state``: the agent's queryable of its last snapshot (a
-    checkpoint, `zuav.run.checkpoint`), which the supervisor collects."""
-    return f"{_base(run)}/uav/{_check_uav(uav)}/state"
-
-
-def stored(run: str, uav: int) -> str:
-    """``zuav/<run>/uav/<uav>/stored``: the supervisor's queryable of the episode of UAV
-    `uav`'s latest stored checkpoint, in decimal (-1 for none): an agent leaves a run
-    it ended once that is its last snapshot's (a reply sent is not a reply received)."""
-    return f"{_base(run)}/uav/{_check_uav(uav)}/stored"
-
-
-def stored_all(run: str) -> str:
-    """The pattern of every UAV's `stored` key (the supervisor's one queryable)."""
-    return f"{_base(run)}/uav/*/stored"
-
-
-def checkpoint(run: str, uav: int) -> str:
-    """``zuav/<run>/checkpoint/<uav>``: the supervisor's queryable of UAV `uav`'s latest
-    stored checkpoint, which a restarted agent fetches."""
-    return f"{_base(run)}/checkpoint/{_check_uav(uav)}"
-
-
-
-
 def cell_of(x: float, y: float, cell_size: float) -> tuple[int, int]:
     """The grid cell ``(floor(x / cell_size), floor(y / cell_size))`` of a position.
 
@@ -215,35 +178,106 @@ def control(run: str) -> str:
     return f"{_base(run)}/control"
 
 
+# -- queryables ---------------------------------------------------------------------
+
+class Queryable(NamedTuple):
+    """A queryable's key kind: where its key lives, who answers there, who may ask."""
+
+    kind: str
+    shape: Literal["run", "uav", "by_uav", "by_episode"]
+    """``run``: ``zuav/<run>/<kind>``; ``uav``: ``zuav/<run>/uav/<j>/<kind>``; ``by_uav``:
+    ``zuav/<run>/<kind>/<j>``; ``by_episode``: ``zuav/<run>/<kind>/<episode>``."""
+    answers: str | tuple[str, ...]
+    """Who may answer (`zuav.mesh.identity`: ``uav`` is the key's UAV, ``env``,
+    ``supervisor``); a query there is sealed for them alone."""
+    asks: str | tuple[str, ...]
+    """Who may ask (``uav``: the key's UAV; ``any_uav``: any UAV of the run)."""
+    what: str
+
+
+QUERYABLES: dict[str, Queryable] = {q.kind: q for q in (
+    Queryable("latest", "uav", "uav", ("any_uav", "supervisor"),
+              "the agent's latest beacon (or share), for a neighbour that missed it"),
+    Queryable("state", "uav", "uav", "supervisor",
+              "the agent's last snapshot (a checkpoint, `zuav.run.checkpoint`), which the "
+              "supervisor collects"),
+    Queryable("stored", "uav", "supervisor", "uav",
+              "the episode of the UAV's latest stored checkpoint, in decimal (-1 for none): "
+              "its agent leaves a run it ended once that is its last snapshot's"),
+    Queryable("checkpoint", "by_uav", "supervisor", "uav",
+              "the UAV's latest stored checkpoint, which its restarted agent fetches"),
+    Queryable("config", "run", "supervisor", ("env", "any_uav"),
+              "the run's resolved settings (a node needs only the run id and an endpoint)"),
+    Queryable("episodes", "run", "env", "supervisor",
+              "every `Episode` the env published, in order: a supervisor that replaced one "
+              "that died writes the lines it missed"),
+    Queryable("written", "run", "supervisor", "env",
+              "how many episode lines the supervisor has written: the env, having ended "
+              "the run, waits until that is all of them"),
+    Queryable("worlds", "by_episode", "env", "supervisor",
+              "the episode's world states the env still holds, in order: a supervisor that "
+              "missed one records it from there (`zuav.nodes.world_ledger`)"),
+)}
+"""Every queryable of zuav, by kind: its key (`query_key`), its parsing (`parse_key`) and
+who may answer and ask (`zuav.mesh.identity`) all come from here. Adding a queryable is
+an entry here and its handler in the node that answers."""
+
+
+def query_key(kind: str, run: str, n: int | None = None) -> str:
+    """The key of queryable `kind` (`n`: its UAV or episode, for the shapes that have
+    one); ValueError for an unknown kind or a missing or invalid `n`."""
+    q = QUERYABLES.get(kind)
+    if q is None:
+        raise ValueError(f"no queryable of kind {kind!r}")
+    if q.shape == "run":
+        if n is not None:
+            raise ValueError(f"a {kind!r} key has no index")
+        return f"{_base(run)}/{kind}"
+    what = "episode" if q.shape == "by_episode" else "UAV id"
+    if n is None:
+        raise ValueError(f"a {kind!r} key needs its {what}")
+    i = _check_nat(n, what)
+    return f"{_base(run)}/uav/{i}/{kind}" if q.shape == "uav" else f"{_base(run)}/{kind}/{i}"
+
+
+def query_all(kind: str, run: str) -> str:
+    """The pattern of every key of queryable `kind` (one queryable answers them all)."""
+    q = QUERYABLES[kind]
+    if q.shape == "run":
+        return f"{_base(run)}/{kind}"
+    return f"{_base(run)}/uav/*/{kind}" if q.shape == "uav" else f"{_base(run)}/{kind}/*"
+
+
+def latest_beacon(run: str, uav: int) -> str:
+    return query_key("latest", run, uav)
+
+
+def agent_state(run: str, uav: int) -> str:
+    return query_key("state", run, uav)
+
+
+def stored(run: str, uav: int) -> str:
+    return query_key("stored", run, uav)
+
+
+def checkpoint(run: str, uav: int) -> str:
+    return query_key("checkpoint", run, uav)
+
+
 def config(run: str) -> str:
-    """``zuav/<run>/config``: the run's resolved settings, answered by the supervisor's
-    queryable (a node needs only the run id and an endpoint to join)."""
-    return f"{_base(run)}/config"
+    return query_key("config", run)
 
 
 def episodes(run: str) -> str:
-    """``zuav/<run>/episodes``: the env's queryable of every `Episode` it has published,
-    in order: a supervisor that replaced one that died writes the lines it missed."""
-    return f"{_base(run)}/episodes"
+    return query_key("episodes", run)
 
 
 def worlds(run: str, episode: int) -> str:
-    """``zuav/<run>/worlds/<episode>``: the env's queryable of the world states of
-    `episode` it still holds, in order: a supervisor that missed one (a link being made
-    again, or its subscription not yet at the env) records it from there
-    (`zuav.nodes.world_ledger`)."""
-    return f"{_base(run)}/worlds/{_check_nat(episode, 'episode')}"
-
-
-def worlds_all(run: str) -> str:
-    """The pattern of every episode's `worlds` key (the env's one queryable)."""
-    return f"{_base(run)}/worlds/*"
+    return query_key("worlds", run, episode)
 
 
 def written(run: str) -> str:
-    """``zuav/<run>/written``: the supervisor's queryable of how many episode lines it has
-    written (the env, having ended the run, waits until that is all of them)."""
-    return f"{_base(run)}/written"
+    return query_key("written", run)
 
 
 # -- liveliness --------------------------------------------------------------------
@@ -297,9 +331,9 @@ class ParsedKey(NamedTuple):
     """A liveliness key's last chunk: its node's signature (`zuav.mesh.identity`)."""
 
 
-_UAV_KINDS = {"obs", "action", "stats", "latest", "state", "stored", "share"}
-_RUN_KINDS = {"world", "episode", "control", "config", "episodes", "written"}
-_RESERVED = {"uav", "beacon", "checkpoint", "worlds", "alive"}
+_UAV_KINDS = {"obs", "action", "stats", "share"}
+_RUN_KINDS = {"world", "episode", "control"}
+_RESERVED = {"uav", "beacon", "alive"}
 _KIND_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
 _PROOF_RE = re.compile(r"[A-Za-z0-9_-]{86}")
 """An Ed25519 signature in unpadded base64url: a liveliness token's proof chunk."""
@@ -312,7 +346,8 @@ def register_kind(kind: str, scope: str) -> None:
     if scope not in ("uav", "run"):
         raise ValueError(f"invalid key scope {scope!r}: expected uav or run")
     mine, other = (_UAV_KINDS, _RUN_KINDS) if scope == "uav" else (_RUN_KINDS, _UAV_KINDS)
-    if _KIND_RE.fullmatch(kind) is None or kind in _RESERVED or kind in other:
+    if _KIND_RE.fullmatch(kind) is None or kind in _RESERVED or kind in other \
+            or kind in QUERYABLES:
         raise ValueError(f"invalid or taken key kind {kind!r} ({scope} scope)")
     mine.add(kind)
 
@@ -351,6 +386,11 @@ def _int(chunk: str, key: str) -> int:
     return int(chunk)
 
 
+def _shape(kind: str) -> str | None:
+    q = QUERYABLES.get(kind)
+    return None if q is None else q.shape
+
+
 def parse_key(key: str) -> ParsedKey:
     """Take a concrete zuav key apart; ValueError for anything that is not one.
 
@@ -363,17 +403,17 @@ def parse_key(key: str) -> ParsedKey:
     if n < 3 or parts[0] != PREFIX or not is_valid_run(parts[1]):
         raise ValueError(f"not a zuav key: {key!r}")
     run, what = parts[1], parts[2]
-    if what == "uav" and n == 5 and parts[4] in _UAV_KINDS:
+    if what == "uav" and n == 5 and (parts[4] in _UAV_KINDS or _shape(parts[4]) == "uav"):
         return ParsedKey(run, parts[4], uav=_nat(parts[3], key))
     if what == "beacon" and n == 6:
         cell = (_int(parts[3], key), _int(parts[4], key))
         return ParsedKey(run, "beacon", uav=_nat(parts[5], key), cell=cell)
-    if what in _RUN_KINDS and n == 3:
+    if (what in _RUN_KINDS or _shape(what) == "run") and n == 3:
         return ParsedKey(run, what)
-    if what == "checkpoint" and n == 4:
-        return ParsedKey(run, "checkpoint", uav=_nat(parts[3], key))
-    if what == "worlds" and n == 4:
-        return ParsedKey(run, "worlds", episode=_nat(parts[3], key))
+    if _shape(what) == "by_uav" and n == 4:
+        return ParsedKey(run, what, uav=_nat(parts[3], key))
+    if _shape(what) == "by_episode" and n == 4:
+        return ParsedKey(run, what, episode=_nat(parts[3], key))
     if what == "alive":
         proof = None
         if n >= 5 and _PROOF_RE.fullmatch(parts[-1]) is not None:

@@ -133,7 +133,7 @@ class EnvNode(Node):
         self.episode_pub = self.publisher(keys.episode(run))
         self.control_pub = self.publisher(keys.control(run))
         self.queryable(keys.episodes(run), self.on_episodes_query)
-        self.queryable(keys.worlds_all(run), self.on_worlds_query)
+        self.queryable(keys.query_all("worlds", run), self.on_worlds_query)
         self.subscribe(keys.action_all(run), self.on_action)
         self.subscribe(keys.message_key(Starting.KIND, run), self.on_starting)
         self.watch_liveliness(keys.alive_all(run), self.on_alive)

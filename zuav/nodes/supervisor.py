@@ -119,7 +119,7 @@ class SupervisorNode(Node):
         self.scene = SceneFeed(self.rundir.path, s, self.live, self.live_fd)
         self.queryable(keys.config(run), self.on_config_query)
         self.queryable(keys.written(run), self.end.on_written_query)
-        self.queryable(keys.stored_all(run), self.store.on_stored_query)
+        self.queryable(keys.query_all("stored", run), self.store.on_stored_query)
         for j in range(s.world.uavs):
             self.queryable(keys.checkpoint(run, j),
                            lambda q, j=j: self.store.on_checkpoint_query(q, j))
