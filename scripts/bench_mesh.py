@@ -414,8 +414,7 @@ SCALE_ROWS = ((10, "greedy"), (25, "greedy"), (50, "greedy"), (100, "greedy"),
               (10, "learning"), (25, "learning"))
 BASE_UAVS, BASE_SIDE_M, USERS_PER_UAV, SCALE_BATCH = 10, 3000.0, 100, 64
 LOADED = ["--set", "mesh.lease_ms=5000", "--set", "mesh.deadline_ms=10000",
-          "--set", "mesh.beacon_wait_ms=5000", "--set", "mesh.start_timeout_s=900",
-          "--set", "mesh.hub=true"]
+          "--set", "mesh.beacon_wait_ms=5000", "--set", "mesh.start_timeout_s=900"]
 """Failure detection and deadlines for a fleet far larger than the cores: with the default
 1 s lease, a hundred processes starting on two busy cores starve one another's lease
 keep-alives, are judged frozen and killed, and restart into the same crush."""

@@ -24,16 +24,17 @@ from zuav.mesh.session import make_config
 
 pytestmark = pytest.mark.slow
 
-def test_agents_as_clients_of_the_env_write_the_same_episodes_as_sim(
+def test_agents_as_peers_of_every_process_write_the_same_episodes_as_sim(
         tmp_path: Path, up_runs) -> None:
-    # mesh.hub: the env a Zenoh router, the agents its clients (one link each).
+    # mesh.hub = false: every agent a peer of every process (the full mesh); by default
+    # the env is a Zenoh router and the agents its clients (every other up test).
     from zuav.nodes.procgroup import command_line, node_pids
 
-    args = [*SMALL, "--set", "mesh.hub=true"]
+    args = [*SMALL, "--set", "mesh.hub=false"]
     run = up_runs(tmp_path / "up", *args)
     pids = wait_for(lambda: node_pids(run.pgid, "agent") or None, 120, "the agents")
     cmd = command_line(pids[0])
-    assert cmd is not None and "--client" in cmd and "--listen" not in cmd, cmd
+    assert cmd is not None and "--client" not in cmd, cmd
     rc, _, err = run.wait(timeout=240)
     assert rc == 0, err[-3000:]
     assert (tmp_path / "up" / "episodes.jsonl").read_bytes() == \
@@ -42,7 +43,12 @@ def test_agents_as_clients_of_the_env_write_the_same_episodes_as_sim(
 
 
 def test_up_writes_the_same_episodes_as_sim(tmp_path: Path, up_runs) -> None:
+    from zuav.nodes.procgroup import command_line, node_pids
+
     run = up_runs(tmp_path / "up", *SMALL)
+    pids = wait_for(lambda: node_pids(run.pgid, "agent") or None, 120, "the agents")
+    cmd = command_line(pids[0])  # a client of the env: one link (mesh.hub, the default)
+    assert cmd is not None and "--client" in cmd and "--listen" not in cmd, cmd
     rc, _, err = run.wait(timeout=240)
     assert rc == 0, err[-3000:]
     assert run.members() == [], "processes left behind"

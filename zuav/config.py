@@ -324,9 +324,9 @@ class MeshSettings:
                                 "the run", gt=0)
     lease_ms: int = _f(1000, "Zenoh lease: a frozen process is declared dead after about this",
                        ge=100, le=60000)
-    hub: bool = _f(False, "zuav up's env is a Zenoh router and its agents its clients, one "
-                   "link each (docs/architecture.md, \"Topology\": for large fleets); "
-                   "false: every agent a peer of every process")
+    hub: bool = _f(True, "zuav up's env is a Zenoh router and its agents its clients, one "
+                   "link each (docs/architecture.md, \"Topology\"); false: every agent a "
+                   "peer of every process, a link to each (103 at 100 UAVs)")
     fork_agents: bool = _f(True, "the supervisor forks its agents from one process that has "
                            "imported torch (zuav.nodes.zygote): a start costs a fork, not "
                            "2 s of CPU; false: a new interpreter per agent")
