@@ -227,7 +227,7 @@ def test_a_supervisor_frozen_over_the_runs_end_loses_no_episode_line(
 
     from zuav.mesh import keys
     from zuav.mesh.session import make_config
-    from zuav.nodes.agent import DONE_GRACE_S
+    from zuav.nodes.agent_end import DONE_GRACE_S
 
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "2", "--steps", "150", "--set", "mesh.checkpoint_every=1"]

@@ -43,7 +43,7 @@ TINY = ["--uavs", "3", "--episodes", "2", "--steps", "12", "--scenario", "cluste
 RUN_S = 240.0
 """The longest a run may take on a loaded machine."""
 LEAVE_S = 60.0
-"""Bound on how long an agent cut off for good takes to leave (agent.ENV_GONE_S, plus
+"""Bound on how long an agent cut off for good takes to leave (agent_end.ENV_GONE_S, plus
 the lease, plus a loaded machine)."""
 
 

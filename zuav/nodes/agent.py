@@ -54,6 +54,7 @@ from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import Border
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
+from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
 from zuav.nodes.procgroup import lifeline_fd
 from zuav.registry import APPROACHES
 from zuav.run import checkpoint
@@ -68,23 +69,6 @@ settings: 60 s); once seen, up to `SETTINGS_SUPERVISED_S` (a supervisor that is 
 slow: a resumed run starting on a loaded machine)."""
 LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
-DONE_GRACE_S = 15.0
-"""After `done`, an agent whose last tick never came leaves at the latest this long
-later (a lost Obs must not keep it forever)."""
-SNAPSHOT_STAY_S = 120.0
-"""After `done`, an agent whose last snapshot no supervisor has taken yet stays, up to
-this long (as the env stays for `written`, `env.WRITTEN_WAIT_S`): a supervisor frozen or
-killed over the run's end is replaced, and its successor collects the snapshot the
-run's policies are made of. An agent no `zuav up` started leaves once the supervisor has
-been gone `ALONE_GONE_S`, counted from `done` at the earliest (no one starts a
-successor)."""
-ALONE_GONE_S = 10.0
-DONE_POLL_S = 0.5
-"""After `done`, how often the agent looks whether it may leave."""
-ENV_GONE_S = 15.0
-"""An agent whose env has been unreachable this long (its liveliness token gone: the
-run ended or failed, or this host is cut off) leaves with a one-line message: longer
-than a link cut the run rides out (a few seconds), bounded for a run that is over."""
 ENV_POLL_S = 0.5
 """How often an agent waiting for its next Obs looks whether its env is still there."""
 
@@ -128,9 +112,6 @@ class AgentNode(Node):
         self.snapshot_episode = -1
         self.served_episode = -1  # a reply sent: not yet one received
         self.held_again: float | None = None  # when the env last asked again (`wait_peers`)
-        self.stored_episode = -1  # what the supervisor says it stored (`keys.stored`)
-        self.stored_asked = 0.0
-        self.done_at = 0.0
         self.restored: tuple[int, int | None] | None = None
         set_torch_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
@@ -152,16 +133,6 @@ class AgentNode(Node):
         self.cell_subs: dict[tuple[int, int], Any] = {}
         self.cell_centres: tuple[tuple[int, int], ...] = ()
         self.beacon_pubs: dict[tuple[int, int], Any] = {}
-        self.done_episode: int | None = None
-        self.stopped_by: str | None = None
-        """The reason of the env's `stop`, if it ended the run before its end."""
-        self.env_gone_since: float | None = time.monotonic()
-        """When the env's token went (at start: not seen yet); None while it is up."""
-        self.env_seen = False
-        self.supervisor_gone_since: float | None = time.monotonic()
-        """When the supervisor's token went (at start: not seen yet); None while up."""
-        self.alone = lifeline_fd() is None
-        """Started by hand (no `zuav up`'s lifeline): no supervisor takes over."""
         self.processed: tuple[int, int, bool] = (-1, -1, False)
         self.episode = -1
         # One update at a time runs on this thread while the node handles the next tick's
@@ -184,6 +155,7 @@ class AgentNode(Node):
             raise ZuavError(f"this run's agents need torch (approach {s.run.approach}, "
                             f"learning {'on' if s.run.learn else 'off'}): start `zuav agent` "
                             "without --no-torch")
+        self.end = AgentEnd(run, self.uav, s.mesh.start_timeout_s, alone=lifeline_fd() is None)
         self.agent = make_agent(s, self.uav)
         set_torch_threads(s.run.threads)
         if self.restore:
@@ -385,78 +357,23 @@ class AgentNode(Node):
                     self.missing.discard(uav)  # no longer waited for
 
     def on_env_alive(self, sample: Any) -> None:
-        up = sample.kind == zenoh.SampleKind.PUT
-        self.env_seen |= up
-        self.env_gone_since = None if up else (self.env_gone_since or time.monotonic())
+        self.end.on_env_token(sample.kind == zenoh.SampleKind.PUT)
 
     def on_supervisor_alive(self, sample: Any) -> None:
-        up = sample.kind == zenoh.SampleKind.PUT
-        self.supervisor_gone_since = None if up else (self.supervisor_gone_since
-                                                      or time.monotonic())
-
-    def env_lost(self) -> str | None:
-        """Why to leave a run whose env is gone, if it has been too long; None if not.
-        Before the env is first seen the bound is the run's start timeout (the env
-        waits that long for its agents), after that `ENV_GONE_S`."""
-        since = self.env_gone_since
-        if since is None or self.done_episode is not None:
-            return None
-        never = not self.env_seen
-        bound = max(self.settings.mesh.start_timeout_s, ENV_GONE_S) if never else ENV_GONE_S
-        gone = time.monotonic() - since
-        if gone < bound:
-            return None
-        if never:
-            return (f"no env of run {self.run!r} within {gone:.0f} s (has it started? "
-                    "is the --connect endpoint right?)")
-        return (f"the env of run {self.run!r} has been unreachable for {gone:.0f} s: the "
-                "run ended or failed, or this host is cut off from it")
+        self.end.on_supervisor_token(sample.kind == zenoh.SampleKind.PUT)
 
     def on_control(self, sample: Any) -> None:
         c = self.decode(sample, Control)
-        if c is not None and c.command in ("done", "stop"):
-            if self.done_episode is None:
-                self.done_at = time.monotonic()
-            self.done_episode = c.episode
-            if c.command == "stop":
-                self.stopped_by = c.reason or "no reason given"
+        if c is not None:
+            self.end.on_control(c)
 
     def finished(self) -> bool:
-        """`done` came, the last tick it names is handled and a supervisor has the last
-        snapshot (up to SNAPSHOT_STAY_S: one that replaces a frozen or dead supervisor
-        collects it); or `done` came, the last tick did not, DONE_GRACE_S ago."""
-        if self.done_episode is None:
-            return False
-        if self.done_episode < 0:
-            return True
-        waited = time.monotonic() - self.done_at
-        ep, _, last = self.processed
-        if not (ep >= self.done_episode and last):
-            return waited > DONE_GRACE_S
-        if self.snapshot_episode < self.done_episode \
-                or self.stored_episode >= self.done_episode:
-            return True
-        gone = self.supervisor_gone_since
-        if gone is not None and self.alone \
-                and time.monotonic() - max(gone, self.done_at) >= ALONE_GONE_S:
-            return True  # started by hand: no supervisor will take over (one whose token
-            # never reached us has the time from `done` to ask for the snapshot)
-        if waited > SNAPSHOT_STAY_S:
-            log.warning("uav %d: no supervisor took the snapshot of episode %d within "
-                        "%.0f s of the run's end; leaving", self.uav, self.snapshot_episode,
-                        SNAPSHOT_STAY_S)
-            return True
-        return False
+        return self.end.finished(self.processed, self.snapshot_episode)
 
     def ask_stored(self) -> None:
-        """Once the last snapshot has been served, ask the supervisor (every
-        DONE_POLL_S) what it stored of this UAV: a reply sent can be lost as this
-        process leaves, or on a router's way, and the supervisor then asks again."""
-        now = time.monotonic()
-        assert self.done_episode is not None  # called after `done` only
-        if self.served_episode < self.done_episode or now - self.stored_asked < DONE_POLL_S:
+        """Ask the supervisor what it stored of this UAV, when due (`AgentEnd`)."""
+        if not self.end.stored_ask_due(self.served_episode):
             return
-        self.stored_asked = now
         key = keys.stored(self.run, self.uav)
 
         def on_reply(reply: Any) -> None:
@@ -467,7 +384,7 @@ class AgentNode(Node):
                 self.drops.drop("stored", "bad_reply", key)
                 return
             if episode is not None:
-                self.stored_episode = max(self.stored_episode, episode)
+                self.end.on_stored(episode)
         self.get(key, on_reply, timeout=DONE_POLL_S)
 
     # -- cells -------------------------------------------------------------------------
@@ -514,19 +431,18 @@ class AgentNode(Node):
     def main(self) -> int:
         while not self.finished():
             self.pump(lambda: bool(self.pending) or self.finished(),
-                      timeout=ENV_POLL_S if self.done_episode is None else DONE_POLL_S)
+                      timeout=DONE_POLL_S if self.end.done else ENV_POLL_S)
             if self.stop_requested.is_set():
                 return 130
-            lost = None if self.pending else self.env_lost()
+            lost = None if self.pending else self.end.env_lost()
             if lost is not None:
                 print(f"zuav agent {self.uav}: {lost}; leaving", file=sys.stderr, flush=True)
                 return 1
             while self.pending:
                 self.step(self.pending.pop(0))
-            if self.done_episode is not None:
-                self.ask_stored()
-        if self.stopped_by is not None:  # not the run's end: say so, and fail
-            print(f"zuav agent {self.uav}: the env stopped the run ({self.stopped_by}); "
+            self.ask_stored()
+        if self.end.stopped_by is not None:  # not the run's end: say so, and fail
+            print(f"zuav agent {self.uav}: the env stopped the run ({self.end.stopped_by}); "
                   "leaving", file=sys.stderr, flush=True)
             return 1
         return 0
@@ -646,8 +562,8 @@ class AgentNode(Node):
                 break
             with self.lock:
                 missing = set(self.missing)
-            gone = self.env_gone_since
-            if gone is not None and time.monotonic() - gone < ENV_GONE_S:
+            away = self.end.env_away()
+            if away is not None and away < ENV_GONE_S:
                 # The env is unreachable (frozen, cut off): no tick ends without it, and
                 # back, it sends the tick's Obs again to whoever lost it. A sender still
                 # missing may be one of those: waited for, a full wait from its return.

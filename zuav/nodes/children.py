@@ -54,7 +54,7 @@ ENV_TOKEN_GONE_S = 10.0
 the run goes on, before it is judged frozen for good: it is ended and the run fails
 (resumable). A shorter freeze costs only time: woken, the env waits for its links and
 asks its agents again (`zuav.nodes.env`). Less than the agents' own patience with an
-unreachable env (`agent.ENV_GONE_S`), so that the run is still whole when it wakes."""
+unreachable env (`agent_end.ENV_GONE_S`), so that the run is still whole when it wakes."""
 SLOW_GRACE_S = 60.0
 """How long a process whose token went but that still runs (not stopped, not ended) may
 stay away before it is judged hung and ended: a loaded machine makes processes slow, not
