@@ -1,0 +1,26 @@
+"""The `zuav` command line: a thin click layer over the library.
+
+Settings are resolved in one order everywhere: the defaults, then `--preset NAME` (a
+TOML file shipped in zuav/presets/), then `--config FILE.toml`, then the named options
+(`--uavs`, `--episodes`...), then each `--set section.key=value`.
+Every user error (a bad option, a malformed config or users file) is one line on
+stderr and exit code 2; nothing is created before the input has been checked.
+
+The group and the shared options are `zuav.cli.base`; the user's commands
+`zuav.cli.runs`; the node commands `zuav.cli.nodes`.
+"""
+
+from __future__ import annotations
+
+from zuav.cli import nodes, runs  # noqa: F401  (each registers its commands on `cli`)
+from zuav.cli.base import UserError, cli, resolve_settings, served
+
+__all__ = ["UserError", "cli", "main", "resolve_settings", "served"]
+
+
+def main() -> None:
+    cli(prog_name="zuav")
+
+
+if __name__ == "__main__":
+    main()
