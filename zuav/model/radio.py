@@ -61,7 +61,7 @@ class Radio:
         """S, (users, uavs) watts: beta * P * d^-alpha with d the 3-D distance (in eq. 1)."""
         d2 = squared_distances(users_xy, uav_xyz)
         if self.alpha == 2.0:
-            return (self.beta * self.tx_power_w) / d2
+            return np.divide(self.beta * self.tx_power_w, d2, out=d2)
         return (self.beta * self.tx_power_w) * d2 ** (-self.alpha / 2.0)
 
     def sinr_matrix(self, power: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
@@ -170,6 +170,10 @@ class Association:
 
 def squared_distances(users_xy: np.ndarray, uav_xyz: np.ndarray) -> np.ndarray:
     """(users, uavs) squared 3-D distances; users are on the ground (z = 0)."""
-    dx = users_xy[:, 0:1] - uav_xyz[:, 0]
+    d2 = users_xy[:, 0:1] - uav_xyz[:, 0]
+    d2 *= d2
     dy = users_xy[:, 1:2] - uav_xyz[:, 1]
-    return dx * dx + dy * dy + uav_xyz[:, 2] * uav_xyz[:, 2]
+    dy *= dy
+    d2 += dy  # in place, in the order of dx * dx + dy * dy + z * z: the same values
+    d2 += uav_xyz[:, 2] * uav_xyz[:, 2]
+    return d2
