@@ -10,6 +10,7 @@ handed to the ledger as the supervisor decodes them.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,7 +22,7 @@ from zuav.mesh import keys
 from zuav.mesh.codec import decode
 from zuav.mesh.messages import WorldState
 from zuav.nodes.env import EnvNode
-from zuav.nodes.world_ledger import WorldHistory, WorldLedger
+from zuav.nodes.world_ledger import FETCH_EVERY_S, GAP_WAIT_S, WorldHistory, WorldLedger
 
 Pos = tuple[int, int]
 
@@ -65,12 +66,23 @@ def pos(w: WorldState) -> Pos:
     return (w.episode, w.tick)
 
 
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 def run(env: Env, lost: set[Pos], start: Pos | None = (0, -1),
-        stream: list[WorldState] | None = None) -> tuple[list[Pos], WorldLedger]:
+        stream: list[WorldState] | None = None, clock: Clock | None = None,
+        fetch: Callable[[int], list[WorldState]] | None = None,
+        ) -> tuple[list[Pos], WorldLedger]:
     """The positions the supervisor handles, in order, when the stream loses `lost`."""
     env.asked = []
     got: list[Pos] = []
-    ledger = WorldLedger(lambda w: got.append(pos(w)), env.ask, start)
+    ledger = WorldLedger(lambda w: got.append(pos(w)), fetch or env.ask, start,
+                         clock=clock or Clock())
     for w in env.states() if stream is None else stream:
         if pos(w) not in lost:
             ledger.on_world(w)
@@ -119,14 +131,51 @@ def test_copies_and_late_states_are_refused_and_counted_as_out_of_order() -> Non
     assert got == [pos(w) for w in states]
 
 
-def test_what_the_history_no_longer_holds_is_a_gap_and_the_stream_goes_on() -> None:
+def test_what_the_history_no_longer_holds_is_held_then_given_up_as_a_gap() -> None:
     env = Env(cap=3 * len(Env(episodes=1, steps=0).put[0]))  # about the last 3 states
     states = env.states()
     lost = {(0, 2), (0, 3)}
-    got, ledger = run(env, lost)
-    assert got == [pos(w) for w in states if pos(w) not in lost]
+    clock = Clock()
+    got, ledger = run(env, lost, clock=clock)
+    # Held behind the gap, the env asked again every FETCH_EVERY_S, for GAP_WAIT_S.
+    assert got == [(0, 0), (0, 1)] and len(ledger.held) == len(states) - 4
+    asked = len(env.asked)
+    clock.t += FETCH_EVERY_S / 2
+    ledger.retry()
+    assert len(env.asked) == asked  # not yet
+    clock.t += GAP_WAIT_S
+    ledger.retry()
+    assert len(env.asked) > asked
+    assert got == [pos(w) for w in states if pos(w) not in lost] and not ledger.held
     assert ledger.gaps == [((0, 1), (0, 4))] and ledger.fetched == 0
     assert ledger.report() == {"world_states_fetched": 0, "world_gaps": [[0, 1, 0, 4]]}
+
+
+def test_an_env_out_of_reach_when_asked_closes_the_gap_when_asked_again() -> None:
+    # The env's link being made again: its queryable answers nothing at first.
+    env = Env()
+    states = env.states()
+    reachable = [False]
+    clock = Clock()
+
+    def fetch(episode: int) -> list[WorldState]:
+        return env.ask(episode) if reachable[0] else []
+
+    got, ledger = run(env, {(0, 3), (0, 4)}, clock=clock, fetch=fetch)
+    assert got == [(0, 0), (0, 1), (0, 2)] and ledger.held
+    reachable[0] = True
+    clock.t += FETCH_EVERY_S
+    ledger.retry()
+    assert got == [pos(w) for w in states] and ledger.gaps == [] and ledger.fetched == 2
+
+
+def test_the_run_s_end_gives_up_what_is_held() -> None:
+    env = Env()
+    states = env.states()
+    got, ledger = run(env, {(2, 1)}, fetch=lambda e: [])
+    ledger.give_up()
+    assert got == [pos(w) for w in states if pos(w) != (2, 1)]
+    assert ledger.gaps == [((2, 0), (2, 2))]
 
 
 def test_a_supervisor_that_takes_over_starts_with_the_first_state_it_gets() -> None:

@@ -183,6 +183,8 @@ class SupervisorNode(Node):
                 self.store.ask_due()
                 if not self.end.lines_in:
                     self.ledger.fetch()
+        self.worlds.retry(force=True)  # the last world states behind a gap, if any
+        self.worlds.give_up()
         verdict = self.end.verdict()
         self.failed = self.failed or verdict.failed
         if verdict.tell_env:  # the env stays until it is told every line is written:
@@ -203,6 +205,7 @@ class SupervisorNode(Node):
             self.end.env_gone(ended, END_WAIT_S)
             self.finished = True
         self.store.ask_due()
+        self.worlds.retry()  # a gap in the world states still open
         if self.end.env_waiting and not self.end.lines_in:
             self.ledger.fetch()  # (at most every FETCH_EVERY_S)
         if time.monotonic() - self.recorder.flushed_at >= FLUSH_S:
@@ -217,6 +220,10 @@ class SupervisorNode(Node):
 
     def on_stop(self) -> None:
         self.children.stop()
+        try:
+            self.worlds.give_up()  # what is held behind a gap: recorded before closing
+        except OSError:  # (a full disk: on_failure said)
+            pass
         try:
             self.store.give_up_all("before the run ended")
         except OSError:  # its fault could not be recorded (a full disk): on_failure said

@@ -5,17 +5,20 @@ shows it and counts it. A state can be lost where the stream cannot help it: whi
 link is being made again, or before a new supervisor's subscription has reached the
 env (its first states go to nobody). Each state names the tick of the one the env
 published before it (`WorldState.previous`), so a gap shows at the next state that
-comes. The ledger then asks the env for the states of the episodes in the gap (its
-``worlds`` queryable, a bounded history), hands over in order those that close it, and
-hands over the state that showed it; what the env no longer holds is lost, counted and
-logged. A state from before the last one handed over (a copy, or one that came late
-by another route) is dropped; a new env's first state (``previous`` -1) is taken as it
+comes. The ledger then holds the states after the gap and asks the env for the states
+of the episodes in it (its ``worlds`` queryable, a bounded history): at once, and again
+every `FETCH_EVERY_S` (its queryable may be out of reach while its links are made
+again); it hands over in order what closes the gap. A gap still open after `GAP_WAIT_S`
+(or at the run's end, `give_up`) is lost: counted and logged, and what is held handed
+over. A state from before the last one handed over (a copy, or one that came late by
+another route) is dropped; a new env's first state (``previous`` -1) is taken as it
 comes: a run's start, or an env restarted within the run, which replays its episode.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections import deque
 from collections.abc import Callable, Iterable
 
@@ -26,6 +29,11 @@ log = logging.getLogger("zuav.supervisor")
 Pos = tuple[int, int]
 """(episode, tick) of a world state."""
 
+GAP_WAIT_S = 10.0
+"""How long a gap may stay open, its env asked every `FETCH_EVERY_S`, before the states
+held behind it are handed over and the gap recorded as lost."""
+FETCH_EVERY_S = 0.5
+"""How often the env is asked for a gap's states, at most."""
 HISTORY_BYTES = 64 * 1024 * 1024
 """The encoded world states an env keeps for its ``worlds`` queryable, at most (the
 oldest go first, the last always stays): episodes of a small world, ticks of a huge one."""
@@ -43,54 +51,91 @@ class WorldLedger:
     """World states in, each handed to `on_state` once and in the env's order."""
 
     def __init__(self, on_state: Callable[[WorldState], None],
-                 fetch: Callable[[int], Iterable[WorldState]], last: Pos | None) -> None:
+                 fetch: Callable[[int], Iterable[WorldState]], last: Pos | None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.on_state = on_state
         self._fetch = fetch
         """The states of an episode the env still holds (the ``worlds`` queryable)."""
+        self._clock = clock
         self.last = last
         """The last state handed over: ``(first_episode, -1)`` before a run's start (its
         first states are owed), None if unknown (a supervisor that takes over a run
         starts with the first state it gets)."""
+        self.held: dict[Pos, WorldState] = {}
+        """States after an open gap, handed over once it closes or is given up."""
+        self._gap_since = 0.0
+        self._next_fetch = 0.0
         self.fetched = 0
         """States that came from the env's history, not from the stream."""
         self.gaps: list[tuple[Pos, Pos]] = []
-        """The gaps the env's history could not close: (last handed over, next)."""
+        """The gaps the env's history did not close: (last handed over, next)."""
 
     def on_world(self, w: WorldState) -> str | None:
-        """A state from the stream: handed over (after those the env still holds of a
-        gap before it), or refused: the reason to count it by."""
+        """A state from the stream: handed over now, or held behind a gap (the env is
+        asked at once, and again by `retry`), or refused: the reason to count it by."""
         pos, prev = (w.episode, w.tick), before(w)
-        if self.last is not None and prev is not None and prev != self.last:
-            if pos <= self.last or prev < self.last:
-                return "out_of_order"  # a copy, or late: a state after it is handed over
-            self._fill(prev)
-            if self.last != prev:
-                self.gaps.append((self.last, pos))
-                log.warning("world states lost between episode %d tick %d and episode %d "
-                            "tick %d: the env no longer holds them (the recording lacks "
-                            "them)", *self.last, *pos)
-        elif pos == self.last:
-            return "out_of_order"  # the env's state again (it puts its last once more)
-        self._hand(w)
+        if prev is None and self.last is not None and pos != self.last:
+            self.give_up()  # a new env's first: what is held came from the one before it
+            self._hand(w)
+            return None
+        if self.last is not None and (pos <= self.last or pos in self.held):
+            return "out_of_order"  # a copy (the env puts its last once more), or late
+        if self.last is None or prev == self.last:
+            self._hand(w)
+            self._release()  # (it may close a gap: those held after it follow)
+            return None
+        opened = not self.held
+        if opened:
+            self._gap_since = self._clock()
+        self.held[pos] = w
+        self.retry(force=opened)
         return None
+
+    def retry(self, force: bool = False) -> None:
+        """While a gap is open: ask the env for its states (at most every
+        `FETCH_EVERY_S`), hand over what closes it, and give it up after `GAP_WAIT_S`
+        (the env's queryable may be out of reach while its links are made again)."""
+        now = self._clock()
+        if not self.held or (not force and now < self._next_fetch):
+            return
+        self._next_fetch = now + FETCH_EVERY_S
+        assert self.last is not None
+        upto = max(self.held)  # (the states after it come on the stream)
+        for episode in range(self.last[0], upto[0] + 1):
+            for w in self._fetch(episode):
+                pos = (w.episode, w.tick)
+                if w.episode == episode and self.last < pos < upto and pos not in self.held:
+                    self.fetched += 1
+                    self.held[pos] = w
+        self._release()
+        if self.held and now - self._gap_since >= GAP_WAIT_S:
+            self.give_up()
+
+    def give_up(self) -> None:
+        """Hand over every state held, in order, each gap before one recorded as lost."""
+        while self.held:
+            first = min(self.held)
+            assert self.last is not None
+            self.gaps.append((self.last, first))
+            log.warning("world states lost between episode %d tick %d and episode %d "
+                        "tick %d: the env no longer holds them (the recording lacks them)",
+                        *self.last, *first)
+            self._hand(self.held.pop(first))
+            self._release()
+
+    def _release(self) -> None:
+        """Hand over the held states that follow the last one handed over."""
+        while self.held:
+            first = min(self.held)
+            if before(self.held[first]) not in (self.last, None):
+                return
+            self._hand(self.held.pop(first))
 
     def report(self) -> dict[str, object]:
         """run.json's account: ``world_states_fetched``, and ``world_gaps`` as
         ``[episode, tick, next episode, next tick]`` rows (states lost between)."""
         return {"world_states_fetched": self.fetched,
                 "world_gaps": [[*a, *b] for a, b in self.gaps]}
-
-    def _fill(self, upto: Pos) -> None:
-        """Hand over the states the env holds from after `last` up to `upto`, while
-        each follows the one before."""
-        assert self.last is not None
-        for episode in range(self.last[0], upto[0] + 1):
-            for w in sorted(self._fetch(episode), key=lambda w: w.tick):
-                pos = (w.episode, w.tick)
-                if self.last < pos <= upto and w.episode == episode and (
-                        before(w) in (self.last, None)):
-                    self.fetched += 1
-                    self._hand(w)
 
     def _hand(self, w: WorldState) -> None:
         self.last = (w.episode, w.tick)
