@@ -360,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         sizes = [(10, 2000), (10, 10000), (50, 10000)]
         min_time, max_reps, steps, late = 0.2, 200, 100, False
     else:
-        sizes = [(10, 2000), (10, 10000), (10, 100000), (50, 10000), (1000, 10000)]
+        sizes = [(10, 2000), (10, 10000), (10, 100000), (50, 10000), (100, 10000), (1000, 10000)]
         min_time, max_reps, steps, late = 2.0, 2000, 1500, True
     t0 = perf()
     print("(a) world ...", file=sys.stderr, flush=True)
