@@ -165,7 +165,6 @@ FORMAT = 2
 """Version of the credential file."""
 
 
-
 def query_answerer(kind: str) -> str | tuple[str, ...] | None:
     """Who may answer on a queryable's keys (`zuav.mesh.keys.QUERYABLES`): also whom a
     query there is sealed for; None for a kind that is no queryable."""
@@ -490,9 +489,7 @@ class Identity:
             if cls is not None:
                 to = _resolve(cls.TO, pk.uav, self.roster)  # type: ignore[attr-defined,union-attr]
                 signed = cls.AUTH != "mac"  # type: ignore[attr-defined]
-            elif pk is not None and query_answerer(pk.kind) is not None:
-                rule = query_answerer(pk.kind)
-                assert rule is not None
+            elif pk is not None and (rule := query_answerer(pk.kind)) is not None:
                 to = _resolve(rule, pk.uav, self.roster)
                 signed = True
             else:

@@ -403,16 +403,17 @@ def parse_key(key: str) -> ParsedKey:
     if n < 3 or parts[0] != PREFIX or not is_valid_run(parts[1]):
         raise ValueError(f"not a zuav key: {key!r}")
     run, what = parts[1], parts[2]
+    shape = _shape(what)
     if what == "uav" and n == 5 and (parts[4] in _UAV_KINDS or _shape(parts[4]) == "uav"):
         return ParsedKey(run, parts[4], uav=_nat(parts[3], key))
     if what == "beacon" and n == 6:
         cell = (_int(parts[3], key), _int(parts[4], key))
         return ParsedKey(run, "beacon", uav=_nat(parts[5], key), cell=cell)
-    if (what in _RUN_KINDS or _shape(what) == "run") and n == 3:
+    if (what in _RUN_KINDS or shape == "run") and n == 3:
         return ParsedKey(run, what)
-    if _shape(what) == "by_uav" and n == 4:
+    if shape == "by_uav" and n == 4:
         return ParsedKey(run, what, uav=_nat(parts[3], key))
-    if _shape(what) == "by_episode" and n == 4:
+    if shape == "by_episode" and n == 4:
         return ParsedKey(run, what, episode=_nat(parts[3], key))
     if what == "alive":
         proof = None

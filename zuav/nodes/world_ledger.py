@@ -55,7 +55,8 @@ class WorldLedger:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.on_state = on_state
         self._fetch = fetch
-        """The states of an episode the env still holds (the ``worlds`` queryable)."""
+        """The states of an episode the env still holds (the ``worlds`` queryable; the
+        supervisor drops, and counts, a reply of another episode)."""
         self._clock = clock
         self.last = last
         """The last state handed over: ``(first_episode, -1)`` before a run's start (its
@@ -104,7 +105,7 @@ class WorldLedger:
         for episode in range(self.last[0], upto[0] + 1):
             for w in self._fetch(episode):
                 pos = (w.episode, w.tick)
-                if w.episode == episode and self.last < pos < upto and pos not in self.held:
+                if self.last < pos < upto and pos not in self.held:
                     self.fetched += 1
                     self.held[pos] = w
         self._release()
@@ -113,23 +114,22 @@ class WorldLedger:
 
     def give_up(self) -> None:
         """Hand over every state held, in order, each gap before one recorded as lost."""
-        while self.held:
-            first = min(self.held)
-            assert self.last is not None
-            self.gaps.append((self.last, first))
-            log.warning("world states lost between episode %d tick %d and episode %d "
-                        "tick %d: the env no longer holds them (the recording lacks them)",
-                        *self.last, *first)
-            self._hand(self.held.pop(first))
-            self._release()
+        for pos in sorted(self.held):
+            w = self.held.pop(pos)
+            if before(w) not in (self.last, None):
+                assert self.last is not None
+                self.gaps.append((self.last, pos))
+                log.warning("world states lost between episode %d tick %d and episode %d "
+                            "tick %d: the env no longer holds them (the recording lacks "
+                            "them)", *self.last, *pos)
+            self._hand(w)
 
     def _release(self) -> None:
         """Hand over the held states that follow the last one handed over."""
-        while self.held:
-            first = min(self.held)
-            if before(self.held[first]) not in (self.last, None):
+        for pos in sorted(self.held):
+            if before(self.held[pos]) not in (self.last, None):
                 return
-            self._hand(self.held.pop(first))
+            self._hand(self.held.pop(pos))
 
     def report(self) -> dict[str, object]:
         """run.json's account: ``world_states_fetched``, and ``world_gaps`` as
