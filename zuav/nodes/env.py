@@ -63,7 +63,8 @@ from zuav.scenarios import build_user_source
 log = logging.getLogger("zuav.env")
 
 DONE_REPEAT_S = 5.0
-"""After the run, the env says `done` until every agent has left, up to this long."""
+"""After the run (or on `stop`), the env says so until every agent has left, up to this
+long."""
 DONE_EVERY_S = 0.5
 """How often it says it meanwhile."""
 WRITTEN_WAIT_S = 120.0
@@ -240,8 +241,8 @@ class EnvNode(Node):
             log.error("only %d of %d agents joined within %.0f s (missing: UAVs %s); give "
                       "them more time with --set mesh.start_timeout_s=SECONDS", len(self.live),
                       self.n, time.monotonic() - begun, ", ".join(map(str, missing)) or "none")
-            self.control_pub.put(encode(Control(run=self.run, command="stop",
-                                                reason="agents missing")))
+            self.tell_agents(encode(Control(run=self.run, command="stop",
+                                            reason="agents missing")))
             return 1
         for episode in range(self.first_episode, s.run.episodes):
             if not self.run_episode(episode):
@@ -250,15 +251,19 @@ class EnvNode(Node):
         return 0
 
     def finish(self, last_episode: int) -> None:
-        """Say `done` until every agent has left (they leave on it), up to a few seconds:
-        a `done` sent just before the session closes could otherwise be lost."""
-        done = encode(Control(run=self.run, command="done", episode=last_episode))
+        """Say `done` until every agent has left, then stay for the supervisor's word."""
+        self.tell_agents(encode(Control(run=self.run, command="done", episode=last_episode)))
+        self.await_lines_written()
+
+    def tell_agents(self, control: bytes) -> None:
+        """Put a `done` or `stop` until every agent has left (they leave on it), up to
+        a few seconds: one sent just before the session closes could otherwise be lost
+        (as the hub, the env is its agents' way to the rest of the mesh)."""
         end = time.monotonic() + DONE_REPEAT_S
         while self.live and time.monotonic() < end and not self.stop_requested.is_set():
-            self.control_pub.put(done)
+            self.control_pub.put(control)
             self.pump(lambda: not self.live, timeout=DONE_EVERY_S)
-        self.control_pub.put(done)
-        self.await_lines_written()
+        self.control_pub.put(control)
 
     def await_lines_written(self) -> None:
         """Stay (serving `episodes`) until a supervisor has written every episode line,
