@@ -132,6 +132,46 @@ def test_actions_and_beacons_carry_tags_and_kinds_of_the_env_need_its_signature(
     assert identity.directed(two.pair_with(ENV), 2, ENV) != k
 
 
+def test_the_obs_of_a_tick_are_signed_once_and_each_opens_only_for_its_uav() -> None:
+    creds = identity.generate(RUN, 4)
+    env, three = creds["env"], creds["uav/3"]
+    for n in (1, 3, 4):  # a power of two, or padded to one
+        ks = [keys.obs(RUN, j) for j in range(n)]
+        bodies = [f"obs {j} of a tick of {n}".encode() for j in range(n)]
+        batch = env.seal_batch(list(zip(ks, bodies, strict=True)))
+        for j, p in enumerate(batch):
+            assert p.endswith(identity.BATCHED)
+            assert identity.unverified_body(p) == bodies[j]
+            assert creds[f"uav/{j}"].open(ks[j], p) == bodies[j]
+    # What a receiver checks of a batch: its own body, at its place, under the env's
+    # signature; a path, an index or a body changed, or a body moved, is refused.
+    ks = [keys.obs(RUN, j) for j in range(4)]
+    batch = env.seal_batch([(k, f"obs {j}".encode()) for j, k in enumerate(ks)])
+    p = batch[3]
+    body_len = len(b"obs 3")
+    at_path = body_len + 4 + 64  # the first hash of its path
+    at_index = len(p) - 4 - 20 - 3
+    assert _reason(three, ks[3], _flip(p, at_path)) == "bad_signature"
+    assert _reason(three, ks[3], _flip(p, at_index + 1)) == "bad_signature"  # index 3 -> 2
+    assert _reason(three, ks[3], _flip(p, body_len + 4 + 5)) == "bad_signature"
+    assert _reason(three, ks[3], _flip(p, 1)) == "bad_tag"  # the body
+    assert _reason(three, ks[2], batch[2]) == identity.NOT_ADDRESSED
+    assert _reason(three, ks[3], p[:at_index] + bytes([0, 3, 17]) + p[at_index + 3:]) \
+        == "unsigned"  # a depth beyond any batch
+    assert three.open(ks[3], p) == b"obs 3"
+    assert _reason(three, ks[3], p) == identity.DUPLICATE
+    # UAV 3's file makes no batch agent 3 takes: its pair key with the env makes the
+    # tag, but the root's signature is its own, not the env's.
+    k = identity.directed(three.pair_with(ENV), ENV, 3)
+    d = identity._digest(ks[3].encode(), (ENV).to_bytes(4, "big"), b"forged obs")
+    root, _ = identity.merkle([d])
+    fake = b"forged obs" + (ENV).to_bytes(4, "big") + \
+        three._sk.sign(identity._ROOT + root) + bytes([0, 0, 0]) + \
+        (3).to_bytes(4, "big") + identity._tag(k, d) + (1).to_bytes(2, "big") + \
+        identity.BATCHED
+    assert _reason(three, ks[3], fake) == "bad_signature"
+
+
 def test_a_beacon_carries_a_tag_for_each_uav_that_waits_for_it_only() -> None:
     creds = identity.generate(RUN, 4)
     one, two, three, env = creds["uav/1"], creds["uav/2"], creds["uav/3"], creds["env"]

@@ -33,6 +33,11 @@ covers ``key || 0x00 || signer || body``. `key` is the concrete key the payload 
 on (a reply's: the query's key), which holds the run id: nothing sealed for one key or
 run opens on any other.
 
+A batch (`Identity.seal_batch`: the env's Obs of a tick) is signed once: ``b"b2"``, the
+signature over ``b"zuav root\0" || root`` of a Merkle tree of the batch's digests, and
+``path || index (2 bytes) || depth (1 byte)`` after it, so a receiver climbs from its
+digest to the root and checks that signature (`merkle`, `merkle_root`).
+
 The receivers of a kind are declared where it is registered (``@message(..., to=...)``
 in `zuav.mesh.messages`), or given by the sender (a beacon: the UAVs its Obs says wait
 for it); a query's receiver is the node that answers on its key (`query_answerer`), a
@@ -99,7 +104,7 @@ import struct
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -143,7 +148,12 @@ SIGNED = b"s2"
 """Last two bytes of a signed, addressed payload."""
 TAGGED = b"t2"
 """Last two bytes of an addressed payload without a signature (``auth="mac"`` kinds)."""
+BATCHED = b"b2"
+"""The magic of a payload signed as one of a batch: the signature is over the root of a
+Merkle tree of the batch's digests, and the payload carries its path to that root."""
 SIG_LEN = 64
+HASH_LEN = 32
+MAX_DEPTH = 16
 TAG_LEN = 16
 ENTRY = 4 + TAG_LEN
 """Bytes per receiver: its id and its tag."""
@@ -348,6 +358,45 @@ def _tag(mac_key: bytes, digest: bytes) -> bytes:
     return hashlib.blake2b(digest, key=mac_key, digest_size=TAG_LEN).digest()
 
 
+_ROOT = b"zuav root\0"  # what a batch's signature covers: this, then the root (never a
+# key: every key starts with ``zuav/``, so no payload's signed bytes are a root's)
+_EMPTY = hashlib.blake2b(b"\2", digest_size=HASH_LEN).digest()  # the padding leaves
+
+
+def _leaf(digest: bytes) -> bytes:
+    return hashlib.blake2b(b"\0" + digest, digest_size=HASH_LEN).digest()
+
+
+def _node(left: bytes, right: bytes) -> bytes:
+    return hashlib.blake2b(b"\1" + left + right, digest_size=HASH_LEN).digest()
+
+
+def merkle(digests: list[bytes]) -> tuple[bytes, list[bytes]]:
+    """The root of the Merkle tree of `digests` (padded to a power of two, leaves and
+    nodes hashed apart) and each digest's path to it (its siblings, leaf first, joined)."""
+    level = [_leaf(d) for d in digests]
+    depth = max(0, (len(level) - 1).bit_length())
+    level += [_EMPTY] * ((1 << depth) - len(level))
+    paths: list[list[bytes]] = [[] for _ in digests]
+    span = 1  # leaves under each node of this level
+    while len(level) > 1:
+        for i in range(len(digests)):
+            paths[i].append(level[(i // span) ^ 1])
+        level = [_node(level[k], level[k + 1]) for k in range(0, len(level), 2)]
+        span *= 2
+    return level[0], [b"".join(p) for p in paths]
+
+
+def merkle_root(digest: bytes, index: int, path: bytes) -> bytes:
+    """The root a digest's `path` leads to from leaf `index`."""
+    h = _leaf(digest)
+    for k in range(0, len(path), HASH_LEN):
+        sib = path[k:k + HASH_LEN]
+        h = _node(sib, h) if index & 1 else _node(h, sib)
+        index >>= 1
+    return h
+
+
 @dataclass(frozen=True)
 class _Parsed:
     signed: bool
@@ -356,6 +405,8 @@ class _Parsed:
     body_end: int
     sig: bytes | None
     tag: bytes | None  # ours, if any
+    path: bytes | None = None  # a batch's: the path to the signed root
+    index: int = 0
 
 
 def _parse(payload: bytes, me: bytes) -> _Parsed:
@@ -363,22 +414,34 @@ def _parse(payload: bytes, me: bytes) -> _Parsed:
     of ours)."""
     n = len(payload)
     magic = payload[-2:]
-    if n < 8 or magic not in (SIGNED, TAGGED):
+    if n < 8 or magic not in (SIGNED, TAGGED, BATCHED):
         raise Refused("unsigned")
     m = int.from_bytes(payload[n - 4:n - 2], "big")
     start = n - 4 - ENTRY * m
-    head = 4 + (SIG_LEN if magic == SIGNED else 0)
+    path = None
+    index = 0
+    if magic == BATCHED:  # ... || signature || path || index (2) || depth (1) || entries
+        if start < 3:
+            raise Refused("unsigned")
+        depth, index = payload[start - 1], int.from_bytes(payload[start - 3:start - 1], "big")
+        if depth > MAX_DEPTH or index >> depth:
+            raise Refused("unsigned")
+        end = start - 3
+        start = end - HASH_LEN * depth
+        path = payload[start:end]
+    head = 4 + (SIG_LEN if magic != TAGGED else 0)
     if start < head:
         raise Refused("unsigned")
     tag = None
-    for i in range(start, n - 4, ENTRY):
+    for i in range(n - 4 - ENTRY * m, n - 4, ENTRY):
         if payload[i:i + 4] == me:
             tag = payload[i + 4:i + ENTRY]
             break
-    sig = payload[start - SIG_LEN:start] if magic == SIGNED else None
+    sig = payload[start - SIG_LEN:start] if magic != TAGGED else None
     body_end = start - head
     raw = payload[body_end:body_end + 4]
-    return _Parsed(magic == SIGNED, int.from_bytes(raw, "big"), raw, body_end, sig, tag)
+    return _Parsed(magic != TAGGED, int.from_bytes(raw, "big"), raw, body_end, sig, tag,
+                   path, index)
 
 
 class _Budget:
@@ -506,7 +569,11 @@ class Identity:
         parts = [body, signer]
         if signed:
             parts.append(self._sk.sign(b"".join((kb, b"\0", signer, body))))
-        d = _digest(kb, signer, body)
+        return self._close(parts, _digest(kb, signer, body), to, SIGNED if signed else TAGGED)
+
+    def _close(self, parts: list[bytes], d: bytes, to: Iterable[int], magic: bytes) -> bytes:
+        """`parts` (body, signer, any proof) closed with a tag of digest `d` for each
+        receiver of `to`, their count and `magic`."""
         m = 0
         for r in to:
             k = self._key_out(r)
@@ -518,8 +585,29 @@ class Identity:
         if m > MAX_RECEIVERS:
             raise ValueError(f"at most {MAX_RECEIVERS} receivers")
         parts.append(struct.pack(">H", m))
-        parts.append(SIGNED if signed else TAGGED)
+        parts.append(magic)
         return b"".join(parts)
+
+    def seal_batch(self, items: Sequence[tuple[str, bytes]]) -> list[bytes]:
+        """Each (key, body) of `items` sealed for its key's receivers (`receivers`) and
+        signed, all of them with one signature: over the root of a Merkle tree of their
+        digests, each payload carrying its path to it (``BATCHED``). A receiver checks
+        what it would check of a payload signed alone, at the same cost; the sender
+        signs once for the whole batch (the env's Obs of a tick)."""
+        if not items:
+            return []
+        if len(items) > 1 << MAX_DEPTH:
+            raise ValueError(f"at most {1 << MAX_DEPTH} payloads in a batch")
+        signer = self._signer
+        digests = [_digest(k.encode(), signer, body) for k, body in items]
+        root, paths = merkle(digests)
+        sig = self._sk.sign(_ROOT + root)
+        depth = len(paths[0]) // HASH_LEN
+        out = []
+        for i, ((key, body), d) in enumerate(zip(items, digests, strict=True)):
+            proof = b"".join((sig, paths[i], struct.pack(">HB", i, depth)))
+            out.append(self._close([body, signer, proof], d, self.receivers(key)[0], BATCHED))
+        return out
 
     def seal(self, key: str, body: bytes, to: Iterable[int] | None = None) -> bytes:
         """`body` signed for `key` and sealed for `to` (default: the key's receivers,
@@ -624,13 +712,15 @@ class Identity:
                 self._taken.discard(self._taken_order.popleft())
 
     def _open(self, key: str, payload: bytes, rule_uav: Rule) -> tuple[int, bytes]:
-        p, _ = self._admit(key, payload, rule_uav)
+        p, d = self._admit(key, payload, rule_uav)
         body = payload[:p.body_end]
         if p.signed:
             pub = self.roster.key(p.signer)
             assert pub is not None and p.sig is not None
+            signed = (_ROOT + merkle_root(d, p.index, p.path) if p.path is not None
+                      else b"".join((key.encode(), b"\0", p.raw_signer, body)))
             try:
-                pub.verify(p.sig, b"".join((key.encode(), b"\0", p.raw_signer, body)))
+                pub.verify(p.sig, signed)
             except InvalidSignature:
                 with self._lock:
                     self.budget.charge(p.signer)
@@ -771,6 +861,10 @@ class SignedPublisher:
     def put(self, payload: bytes, **kw: Any) -> None:
         self._pub.put(self._seal(payload), **kw)
 
+    def put_sealed(self, payload: bytes, **kw: Any) -> None:
+        """Put a payload sealed already (one of `Identity.seal_batch`'s)."""
+        self._pub.put(payload, **kw)
+
     def put_to(self, payload: bytes, receivers: Iterable[int], **kw: Any) -> None:
         """Put `payload` with a tag for each of `receivers` (`Identity.seal_to`)."""
         assert self._seal_to is not None
@@ -802,14 +896,8 @@ class SignedQuery:
 def unverified_body(payload: bytes) -> bytes:
     """A sealed payload's body, NOT checked: for an observer that holds no credentials
     (a test watching a run). Nodes use `Identity.open`. A reply's body is encrypted."""
-    n = len(payload)
-    if n < 8 or payload[-2:] not in (SIGNED, TAGGED):
-        raise Refused("unsigned")
-    m = int.from_bytes(payload[n - 4:n - 2], "big")
-    start = n - 4 - ENTRY * m - 4 - (SIG_LEN if payload[-2:] == SIGNED else 0)
-    if start < 0:
-        raise Refused("unsigned")
-    return payload[:start]
+    p = _parse(payload, b"")
+    return payload[:p.body_end]
 
 
 def generate(run: str, uavs: int) -> dict[str, Identity]:

@@ -129,7 +129,8 @@ class EnvNode(Node):
         self.users = build_user_source(self.settings)
         self.world = World(self.settings, self.users)
         self.end = EpisodeEnd(self.settings)
-        self.obs_pub = [self.publisher(keys.obs(run, j)) for j in range(self.n)]
+        self.obs_keys = [keys.obs(run, j) for j in range(self.n)]
+        self.obs_pub = [self.publisher(k) for k in self.obs_keys]
         self.world_pub = self.publisher(keys.world(run))
         self.episode_pub = self.publisher(keys.episode(run))
         self.control_pub = self.publisher(keys.control(run))
@@ -454,6 +455,7 @@ class EnvNode(Node):
         deadline_ms = self.settings.mesh.deadline_ms
         live = awaited if self.names_live else []
         self.tick_obs = {}
+        bodies = []
         for j in range(self.n):
             # An absent UAV waits for no beacon (none is sealed for it): it acts at once,
             # its action comes in time, and it is back.
@@ -463,7 +465,11 @@ class EnvNode(Node):
                 live=[k for k in live if k != j])
             if not last:
                 self.tick_obs[j] = obs
-            self.obs_pub[j].put(encode(obs))
+            bodies.append((self.obs_keys[j], encode(obs)))
+        # One signature for the tick's Obs (a Merkle root), not one per UAV.
+        assert self.identity is not None
+        for pub, payload in zip(self.obs_pub, self.identity.seal_batch(bodies), strict=True):
+            pub.put_sealed(payload)
 
     def publish_world(self, tick: Tick, missed: list[int], users: bool,
                       moves: np.ndarray | None = None,
