@@ -19,7 +19,8 @@ def world() -> WorldState:
                       energy=np.array([1234.5678, 0.1]), bits=np.array([1e6, 0.0]),
                       battery=np.array([5e5, 4.99e5]), users=30, connected_total=4, missed=[1],
                       user_ids=np.array([3, 9, 11]),
-                      user_xy=np.array([[0.1, 0.2], [1.5, -3.0], [7.0, 8.0]], dtype=np.float32))
+                      user_xy=np.array([[0.1, 0.2], [1.5, -3.0], [7.0, 8.0]], dtype=np.float32),
+                      serving=np.array([0] * 4 + [-1] * 26, dtype=np.int16))
 
 
 def test_to_json_is_every_field_with_arrays_as_lists() -> None:
@@ -27,10 +28,11 @@ def test_to_json_is_every_field_with_arrays_as_lists() -> None:
     d = json.loads(to_json(w))
     assert list(d) == ["run", "episode", "tick", "uav_xy", "connected", "energy", "bits",
                        "battery", "users", "connected_total", "missed", "user_ids", "user_xy",
-                       "moves", "actions", "goals", "previous"]
+                       "moves", "actions", "goals", "serving", "previous"]
     assert d["uav_xy"] == [[10.5, 20.25], [3000.0, 0.0]]
     assert d["energy"] == [1234.5678, 0.1]  # float64: exact
     assert d["connected"] == [4, 0] and d["user_ids"] == [3, 9, 11]
+    assert d["serving"] == [0] * 4 + [-1] * 26  # int16 on the wire, numbers here
     # float32 positions read back as the same float32 values
     assert np.array_equal(np.asarray(d["user_xy"], dtype=np.float32), w.user_xy)
     assert json.loads(to_json(Action(run="r1", episode=0, tick=3, uav=1, dx=20.0, dy=-0.0,

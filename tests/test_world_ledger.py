@@ -31,7 +31,8 @@ class Env:
     """An env that publishes the world states of `episodes` episodes of `steps` ticks
     (the last episode `short` steps shorter, as an episode a goal ends), all kept."""
 
-    def __init__(self, episodes: int = 3, steps: int = 6, cap: int | None = None) -> None:
+    def __init__(self, episodes: int = 3, steps: int = 6, cap: int | None = None,
+                 users_xy: list[list[float]] | None = None) -> None:
         s = Settings()
         self.node = EnvNode("r1", conf=None, settings=s)  # type: ignore[arg-type]
         self.node.n = s.world.uavs
@@ -39,7 +40,7 @@ class Env:
             self.node.worlds = WorldHistory(cap)
         self.put: list[bytes] = []
         self.node.world_pub = SimpleNamespace(put=self.put.append)  # type: ignore[assignment]
-        world = make_world(s, [[100.0, 100.0], [900.0, 400.0]])
+        world = make_world(s, users_xy or [[100.0, 100.0], [900.0, 400.0]])
         rng = np.random.default_rng(0)
         for e in range(episodes):
             self.node.publish_world(world.reset(e), [], users=True)
@@ -203,3 +204,34 @@ def test_the_history_keeps_its_last_state_within_its_cap() -> None:
     assert h.of(0) == [b"b" * 6] and h.size == 6
     h.add(1, b"c" * 40)  # larger than the cap alone: still kept, as the last
     assert h.last == b"c" * 40 and h.of(0) == [] and h.of(1) == [b"c" * 40]
+
+
+def test_a_world_state_names_who_serves_whom_and_the_scene_draws_it(tmp_path) -> None:
+    # The env's association travels in the world state: the supervisor's scene draws
+    # it as it comes, computing no radio of its own.
+    from zuav.nodes.scene_feed import SceneFeed
+
+    grid = np.linspace(50.0, 1950.0, 12)
+    env = Env(episodes=1, steps=4, users_xy=[[x, y] for x in grid for y in grid])
+    feed = SceneFeed(tmp_path, Settings())
+    served_some = False
+    for w in env.states():
+        assert w.serving is not None and w.serving.dtype == np.int16
+        assert len(w.serving) == w.users
+        served = w.serving[w.serving >= 0].astype(np.int64)
+        assert np.array_equal(np.bincount(served, minlength=len(w.connected)), w.connected)
+        served_some |= served.size > 0
+        feed.world(w)  # (the users come with the episode's first state)
+        assert np.array_equal(feed.state(w).serving, w.serving)
+    feed.close()
+    assert served_some
+    # A user's UAV beyond the fleet, or a list for other users, is refused.
+    from zuav.mesh.codec import BadMessage, encode
+
+    w = env.states()[1]
+    bad = dataclasses.replace(w, serving=np.full(w.users, len(w.connected), dtype=np.int16))
+    with pytest.raises(BadMessage):
+        decode(encode(bad), WorldState, run="r1")
+    short = dataclasses.replace(w, serving=w.serving[:-1])
+    with pytest.raises(BadMessage):
+        decode(encode(short), WorldState, run="r1")

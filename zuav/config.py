@@ -99,7 +99,8 @@ class WorldSettings:
     altitude: float = _f(120.0, "fixed flight altitude h of every UAV, metres", gt=0)
     dt: float = _f(1.0, "length of one step, seconds (one SUMO step)", gt=0)
     step_size: float = _f(20.0, "distance s of one move action, metres (0-20 m in the paper)", ge=0)
-    uavs: int = _f(10, "number of UAVs", ge=1)
+    uavs: int = _f(10, "number of UAVs (at most 32767: the world state names a user's UAV "
+                   "in 16 bits)", ge=1, le=32767)
     takeoff: list = _f(
         [],
         "take-off positions [[x, y], ...], one per UAV, the same at every episode start; "

@@ -6,8 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from zuav.config import Settings
 from zuav.foxglove.scene import SceneState
 from zuav.foxglove.sink import FoxgloveSink
@@ -15,16 +13,11 @@ from zuav.model.world import Tick, World
 
 
 def scene_state(tick: Tick, world: World, comm_range: float) -> SceneState:
-    """The tick as the scene shows it; who serves whom from the world's last association
-    (the tick's own: call it right after `World.reset` or `World.step`)."""
-    a = world.association
-    serving = None
-    if a is not None and len(a.serving) == tick.n_users:
-        serving = np.where(a.connected, a.serving, -1)
+    """The tick as the scene shows it (who serves whom: the tick's association)."""
     return SceneState(
         episode=tick.episode, tick=tick.tick, uav_xy=tick.uav_xy, altitude=tick.altitude,
         connected=tick.connected, energy=tick.energy, bits=tick.bits, battery=tick.battery,
-        users_xy=tick.users.xy, serving=serving, comm_range=comm_range,
+        users_xy=tick.users.xy, serving=tick.serving, comm_range=comm_range,
         coverage_radius=world.coverage_radius, width=world.width, height=world.height)
 
 

@@ -10,7 +10,8 @@ A numpy array is a map of exactly three entries::
 
     {"dtype": "<f8", "shape": [n, 2], "data": <bin: the C-order little-endian bytes>}
 
-``dtype`` is a little-endian numpy type string (``"<f8"``, ``"<i8"``, ``"<f4"``). The
+``dtype`` is a little-endian numpy type string (``"<f8"``, ``"<i8"``, ``"<f4"``,
+``"<i2"``). The
 bytes are copied verbatim, so float64 arrays are bit-identical in every process. This
 form (rather than a msgpack ext type) keeps recordings readable by any msgpack tool.
 Decoded arrays are read-only views of the payload.
@@ -142,7 +143,7 @@ def _run_slow(v: Any) -> str:
 
 
 _ARRAY_KEYS = frozenset({"dtype", "shape", "data"})
-_DTYPES: dict[str, np.dtype] = {s: np.dtype(s) for s in ("<f8", "<i8", "<f4")}
+_DTYPES: dict[str, np.dtype] = {s: np.dtype(s) for s in ("<f8", "<i8", "<f4", "<i2")}
 
 
 def _arr(v: Any, name: str, dtypes: tuple[str, ...], cols: int, nonneg: bool,

@@ -33,7 +33,7 @@ import numpy as np
 
 from zuav.mesh import keys
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 """Version of every message schema in this module (the ``"v"`` entry on the wire).
 4: every payload is signed by its sender (`zuav.mesh.identity`). 5: the world state
 carries the actions the env applied (`WorldState.moves`, ``actions``, ``goals``), so
@@ -78,8 +78,8 @@ def _w(rule: Wire, default: Any = MISSING, factory: Any = MISSING) -> Any:
                              metadata={"wire": rule})
 
 
-F8, I8, F4 = ("<f8",), ("<i8",), ("<f4",)
-"""Wire dtypes of `array`: float64, int64, float32."""
+F8, I8, F4, I2 = ("<f8",), ("<i8",), ("<f4",), ("<i2",)
+"""Wire dtypes of `array`: float64, int64, float32, int16."""
 
 
 def run_id() -> Any:
@@ -407,6 +407,10 @@ class WorldState:
     goals: list[int] = natlist()
     """UAVs whose applied action said they reached their goal (`Action.goal`): distinct
     ids in [0, n)."""
+    serving: np.ndarray | None = array(I2, optional=True, lo=-1)
+    """The UAV serving each user present (`zuav.model.world.Tick.serving`: the radio's
+    association), -1 for none, int16 (users,); None from an env that does not send it.
+    So the scene shows who serves whom without computing the radio again."""
     previous: int = integer(lo=-1, default=-1)
     """The tick of the world state this env published before this one: ``tick - 1``, or
     at tick 0 the previous episode's last tick; -1 for the env's first (a new env, or
@@ -443,6 +447,10 @@ class WorldState:
         goals = self.goals
         if len(set(goals)) != len(goals) or any(j >= n for j in goals):
             raise FieldError("goals", "ids must be distinct and < n")
+        serving = self.serving
+        if serving is not None and (serving.shape[0] != self.users or (
+                serving.size and serving.max() >= n)):
+            raise FieldError("serving", "one UAV id < n (or -1) per user present")
         if self.tick > 0 and self.previous not in (-1, self.tick - 1):
             raise FieldError("previous", "after tick 0, -1 or the tick before")
 

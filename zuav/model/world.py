@@ -60,6 +60,10 @@ class Tick:
     (`zuav.model.coverage`; MADDPG's reward, not the SINR metrics)."""
     fairness: float
     """Jain's index of the users' covered-tick counts in this episode so far."""
+    serving: np.ndarray
+    """(users,) int64: the UAV serving each user present (the association: the strongest
+    SINR above the threshold, or with ``radio.coverage = "disc"`` its nearest UAV's disc),
+    -1 for a user no UAV serves."""
 
     @property
     def n_users(self) -> int:
@@ -122,8 +126,6 @@ class World:
         self._battery = np.full(self.n, self.energy.battery_j)
         self.episode = -1
         self.tick = 0
-        self.association = None
-        """The last tick's `Association` (who serves whom), for views of the world."""
 
     @property
     def positions(self) -> np.ndarray:
@@ -165,7 +167,6 @@ class World:
         else:
             assoc = self.radio.associate_disc(users.xy, self._xyz, self.disc,
                                               active=alive.astype(np.float64))
-        self.association = assoc
         near = covered_by(users.xy, self._xyz, self.coverage_radius, alive)
         fairness = self._coverage.add(users.ids, near.any(axis=0))
         return Tick(
@@ -181,6 +182,7 @@ class World:
             users=users,
             covered=near.sum(axis=1, dtype=np.int64),
             fairness=fairness,
+            serving=np.where(assoc.connected, assoc.serving, -1).astype(np.int64),
         )
 
     def pre_move_actions(self) -> np.ndarray:

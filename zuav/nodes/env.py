@@ -491,7 +491,8 @@ class EnvNode(Node):
             missed=missed,
             user_ids=tick.users.ids if users else None,
             user_xy=tick.users.xy.astype(np.float32) if users else None,
-            moves=moves, actions=actions, goals=goals, previous=self.world_tick))
+            moves=moves, actions=actions, goals=goals, serving=tick.serving.astype(np.int16),
+            previous=self.world_tick))
         self.world_tick = tick.tick
         self.worlds.add(tick.episode, data)
         self.world_pub.put(data)

@@ -1,8 +1,8 @@
 """The supervisor's Foxglove feed: every `WorldState` it receives, as the 3-D scene.
 
 The supervisor is the process of `zuav up` that sees every world state. This turns one
-into a `SceneState` (who serves whom comes from the radio model: the env sends positions,
-not the association) and hands it to a `FoxgloveSink`: the run directory's ``scene.mcap``
+into a `SceneState` (who serves whom is the env's association, `WorldState.serving`)
+and hands it to a `FoxgloveSink`: the run directory's ``scene.mcap``
 (every `mesh.scene_every` ticks; a restarted supervisor starts ``scene-1.mcap``, ...) and,
 with `zuav up --live`, the Foxglove WebSocket server. Nothing is built for a tick no sink
 takes.
@@ -22,7 +22,6 @@ from zuav.foxglove.scene import SceneState
 from zuav.foxglove.sink import FoxgloveSink, live_line, parse_address
 from zuav.mesh.messages import WorldState
 from zuav.model.coverage import auto_radius
-from zuav.model.radio import Radio
 
 
 def scene_path(run_dir: Path) -> Path:
@@ -54,7 +53,6 @@ class SceneFeed:
                 print(f"zuav supervisor: {e}; the run goes on without --live",
                       file=sys.stderr, flush=True)
         w = settings.world
-        self.radio = Radio.from_settings(settings.radio)
         self.coverage_radius = settings.radio.coverage_radius or auto_radius(
             w.width, w.height, w.uavs)
         self.comm_range = settings.neighbours.comm_range
@@ -75,13 +73,12 @@ class SceneFeed:
             self.live.publish(s)
 
     def state(self, w: WorldState) -> SceneState:
-        xyz = np.column_stack([w.uav_xy, np.full(len(w.uav_xy), self.altitude)])
-        alive = (np.asarray(w.battery) > 0).astype(np.float64)
-        a = self.radio.associate(self.users_xy, xyz, active=alive)
+        serving = w.serving if w.serving is not None and len(w.serving) == len(
+            self.users_xy) else None
         return SceneState(
             episode=w.episode, tick=w.tick, uav_xy=w.uav_xy, altitude=self.altitude,
             connected=w.connected, energy=w.energy, bits=w.bits, battery=w.battery,
-            users_xy=self.users_xy, serving=np.where(a.connected, a.serving, -1),
+            users_xy=self.users_xy, serving=serving,
             comm_range=self.comm_range, coverage_radius=self.coverage_radius,
             width=self.width, height=self.height)
 
