@@ -87,6 +87,18 @@ def test_render_top_view():
     assert img.shape == (480, 480, 3) and img.dtype == np.uint8
     colours = {tuple(c) for c in img.reshape(-1, 3)}
     assert tuple(PALETTE[0]) in colours and (0, 0, 0) in colours
+    # Users are drawn in their serving UAV's colour (the tick's association): with no
+    # one served, the served users' dots turn grey and nothing else changes.
+    import dataclasses
+
+    from zuav.foxglove.scene import GREY
+    from zuav.pettingzoo import top_view
+
+    t = env.tick
+    assert (t.serving >= 0).any()
+    unserved = top_view(dataclasses.replace(t, serving=np.full_like(t.serving, -1)), env.world)
+    changed = (img != unserved).any(axis=2)
+    assert changed.any() and (unserved[changed] == GREY).all()
 
 
 def test_an_approach_without_state_is_refused():

@@ -333,7 +333,7 @@ class ZuavParallelEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self.tick is None or self.world is None:
             return None
-        return top_view(self.tick, self.world, getattr(self.world, "association", None))
+        return top_view(self.tick, self.world)
 
     def close(self) -> None:
         if self._users is not None:
@@ -342,8 +342,7 @@ class ZuavParallelEnv(ParallelEnv):
             self.world = None
 
 
-def top_view(tick: Tick, world: World, association: Any = None,
-             size: int = 480) -> np.ndarray:
+def top_view(tick: Tick, world: World, size: int = 480) -> np.ndarray:
     """An (size, size, 3) uint8 top view of a tick: white ground, users as dots in their
     serving UAV's colour (grey when not connected), each UAV as a black-edged square in its
     colour, its coverage radius as a circle."""
@@ -360,9 +359,8 @@ def top_view(tick: Tick, world: World, association: Any = None,
     if tick.n_users:
         r, c = px(np.asarray(tick.users.xy))
         col = np.tile(np.array(GREY, np.uint8), (len(r), 1))
-        if association is not None and len(association.serving) == len(r):
-            ok = association.connected
-            col[ok] = colours[association.serving[ok]]
+        ok = tick.serving >= 0  # the tick's association
+        col[ok] = colours[tick.serving[ok] % n]
         img[r, c] = col
     angle = np.linspace(0, 2 * np.pi, 720)
     for j in range(n):
