@@ -12,9 +12,11 @@ the chosen approach's own (`run.approach`): DACEMAD-DDQN's 27-number state by de
 CMAD-DDQN's or MAD-DDQN's, each with `Discrete(5)` actions (the paper's four moves and
 hover), or MADDPG's 6-number observation with its continuous action `Box(-1, 1, (2,))`
 (heading, distance). The numbers come from the approach's agent class
-(`zuav.agents`), called exactly as `zuav sim` calls it, with the neighbour beacons
-exchanged inside the env the same way (`zuav.sim.lockstep_tick`); only the choice of the
-action is yours. The env uses the same `World` and user sources as `zuav sim`, so with
+(`zuav.agents`), with the neighbour beacons exchanged inside the env as `zuav sim`
+exchanges them (`zuav.agents.base.lockstep`): a DQN approach's agent observes
+(`DQNAgent.observe`: the state, the reward and the terminal flag of the transition to
+it, the bests and the goal updated) and is told the action you took (`took`); only the
+choice of the action is yours. The env uses the same `World` and user sources as `zuav sim`, so with
 the same seed and the actions zuav's own agents choose, it flies the same episodes
 (`infos[agent]["episode"]` at the end of an episode is `zuav sim`'s episodes.jsonl line).
 
@@ -56,7 +58,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from zuav.agents import make_agent
-from zuav.agents.base import LocalObs
+from zuav.agents.base import LocalObs, lockstep
 from zuav.agents.dqn_agent import DQNAgent
 from zuav.agents.maddpg import ACT_DIM, OBS_DIM, MaddpgAgent, to_move
 from zuav.config import Settings
@@ -64,7 +66,7 @@ from zuav.errors import ConfigError
 from zuav.foxglove.scene import GREY, PALETTE
 from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.users import Users, UserSource
-from zuav.model.world import ACTIONS, Tick, World
+from zuav.model.world import ACTIONS, HOVER, Tick, World
 
 
 def parallel_env(settings: Settings | None = None, render_mode: str | None = None,
@@ -90,27 +92,6 @@ def parallel_env(settings: Settings | None = None, render_mode: str | None = Non
 
         settings = resolve_area(settings)
     return ZuavParallelEnv(settings, render_mode=render_mode)
-
-
-class _Tap:
-    """Stands in for a DQN agent's learner: it takes the state the agent built and the
-    reward and terminal flag it computed, and chooses nothing (the env's caller does)."""
-
-    def __init__(self) -> None:
-        self.clear()
-
-    def clear(self) -> None:
-        self.state: np.ndarray | None = None
-        self.reward = 0.0
-        self.terminal = False
-
-    def act(self, s: np.ndarray, eps: float) -> int:
-        self.state = s
-        return 0  # a placeholder: the move the agent returns is not flown
-
-    def remember(self, s0: np.ndarray, a0: int, r: float, s: np.ndarray,
-                 terminal: bool = False) -> None:
-        self.state, self.reward, self.terminal = s, float(r), bool(terminal)
 
 
 class _Resuming:
@@ -221,6 +202,10 @@ class ZuavParallelEnv(ParallelEnv):
             if name not in self.agents:
                 continue  # a finished agent's action is ignored (PettingZoo's rule)
             moves[j] = self._move(a)
+        for j, seen in enumerate(self._seen):  # the action each took: the next reward's
+            a = actions.get(self.possible_agents[j]) if self.possible_agents[j] in \
+                self.agents else None
+            self._observers[j].took(seen, HOVER if a is None else int(a))
         before = self.tick
         ended = self._end.pending  # every UAV reached its goal at the last tick ("next")
         self.tick = self._run.move(moves)
@@ -260,8 +245,6 @@ class ZuavParallelEnv(ParallelEnv):
         """Every agent's observation, reward and terminal flag at the current tick (the
         transition's, as the approach's agent stores it), and which UAVs reached their goal
         (`self._goal`, which `step` hands the episode's `EpisodeEnd`, as `zuav sim` does)."""
-        from zuav.sim import lockstep_tick  # sim imports torch-heavy modules lazily too
-
         tick = self.tick
         assert tick is not None
         obs: dict[str, np.ndarray] = {}
@@ -277,17 +260,18 @@ class ZuavParallelEnv(ParallelEnv):
                     hit = o.leaves_area(LocalObs.from_tick(before, j, False), moves[j])
                     r = o.reward(now, hit)
                 rewards[name], terminal[name] = float(r), now.terminal
-        else:
-            for o in self._observers:
-                o.learner.clear()
+        else:  # the approach's own tick: beacons out and in, then what it observes
             drop = (self.settings.chaos.seed, self.settings.chaos.drop_beacon)
-            lockstep_tick(self._observers, tick, last=last, drop=drop)
-            for j, (name, o) in enumerate(zip(self.possible_agents, self._observers,
-                                              strict=True)):
-                tap = o.learner
-                obs[name] = self._obs.get(name) if tap.state is None else tap.state
-                rewards[name] = tap.reward if before is not None else 0.0
-                terminal[name] = tap.terminal or bool(tick.battery[j] <= 0.0)
+            self._seen = []
+            for t, heard, gathered in lockstep(self._observers, tick, last, drop):
+                t.take(heard, gathered)
+                self._seen.append(t.agent.observe(t.obs))
+            for j, (name, seen) in enumerate(zip(self.possible_agents, self._seen,
+                                                 strict=True)):
+                obs[name] = seen.state
+                rewards[name] = seen.reward if before is not None and seen.reward is not None \
+                    else 0.0
+                terminal[name] = seen.terminal or bool(tick.battery[j] <= 0.0)
         for name, o in zip(self.possible_agents, self._observers, strict=True):
             self._goal[name] = bool(o.goal_hit)
         self._obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
@@ -325,10 +309,7 @@ class ZuavParallelEnv(ParallelEnv):
         # The approach's own agents, kept across episodes like `zuav sim`'s (the bests
         # C*, C_o* of DACEMAD-DDQN's state span the whole learning cycle).
         self._observers = [make_agent(self.settings, j) for j in range(self.world.n)]
-        for o in self._observers:
-            if isinstance(o, DQNAgent):
-                o.learner = _Tap()
-                o.learning = True  # so that it hands the tap its reward
+        self._seen = []
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self.tick is None or self.world is None:

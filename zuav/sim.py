@@ -17,36 +17,15 @@ import numpy as np
 import torch
 
 from zuav import scenarios
-from zuav.agents import Agent, AgentTick, LocalObs, make_agent
+from zuav.agents import Agent, make_agent
+from zuav.agents.base import lockstep_tick
 from zuav.config import Settings
 from zuav.model.episode import EpisodeEnd, EpisodeRun
-from zuav.model.neighbours import link_drops
 from zuav.model.users import UserSource
 from zuav.model.world import Tick, World
 from zuav.progress import Bar, Progress, learning_note, phase, plural, warmup_note, what_runs
 from zuav.run.learning import learning_line
 from zuav.run.runlog import RunDir, default_run_dir, new_run_id
-
-
-def lockstep_tick(agents: list[Agent], tick: Tick, last: bool,
-                  drop: tuple[int, float] = (0, 0.0)) -> list[np.ndarray | None]:
-    """One tick of every agent: beacons and shares out, beacons and shares in, act.
-    Returns the moves.
-
-    `drop` is (seed, share) of beacons the links lose (`link_drops`); shares, which go
-    to the whole fleet, are not dropped.
-    """
-    ticks = [AgentTick(a, LocalObs.from_tick(tick, j, last)) for j, a in enumerate(agents)]
-    seed, lost = drop
-    moves = []
-    for j, (a, t) in enumerate(zip(agents, ticks, strict=True)):
-        heard = {k: u.beacon for k, u in enumerate(ticks) if a.communicates and k != j
-                 and u.beacon is not None and not link_drops(seed, j, k, tick.episode,
-                                                             tick.tick, lost)}
-        gathered = {k: u.share for k, u in enumerate(ticks) if a.shares and k != j
-                    and u.share is not None}
-        moves.append(t.act(heard, gathered))
-    return moves
 
 
 def run(settings: Settings, out: RunDir | None = None,

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from zuav.config import Settings
-from zuav.model.neighbours import Beacon, NeighbourTable
+from zuav.model.neighbours import Beacon, NeighbourTable, link_drops
+from zuav.model.world import Tick
 
 
 @dataclass(frozen=True)
@@ -195,8 +196,42 @@ class AgentTick:
 
     def act(self, heard: Mapping[int, Beacon], gathered: Mapping[int, Shared]
             ) -> np.ndarray | None:
+        self.take(heard, gathered)
+        return self.agent.act(self.obs)
+
+    def take(self, heard: Mapping[int, Beacon], gathered: Mapping[int, Shared]) -> None:
+        """Hear and gather what reached the agent, by UAV id (step 2). `act` does it; a
+        caller that chooses the moves (PettingZoo) then asks the agent's `observe`."""
         for k in sorted(heard):
             self.agent.hear(heard[k])
         for k in sorted(gathered):
             self.agent.gather(gathered[k])
-        return self.agent.act(self.obs)
+
+
+def lockstep_tick(agents: list[Agent], tick: Tick, last: bool,
+                  drop: tuple[int, float] = (0, 0.0)) -> list[np.ndarray | None]:
+    """One tick of every agent: beacons and shares out, beacons and shares in, act.
+    Returns the moves.
+
+    `drop` is (seed, share) of beacons the links lose (`link_drops`); shares, which go
+    to the whole fleet, are not dropped.
+    """
+    return [t.act(heard, gathered) for t, heard, gathered in lockstep(agents, tick, last, drop)]
+
+
+def lockstep(agents: list[Agent], tick: Tick, last: bool, drop: tuple[int, float] = (0, 0.0)
+             ) -> list[tuple[AgentTick, dict[int, Any], dict[int, Any]]]:
+    """Every agent's `AgentTick` of this tick (its beacon and share made) with the
+    beacons and shares that reach it: what `lockstep_tick` acts on, and PettingZoo
+    observes."""
+    ticks = [AgentTick(a, LocalObs.from_tick(tick, j, last)) for j, a in enumerate(agents)]
+    seed, lost = drop
+    out = []
+    for j, (a, t) in enumerate(zip(agents, ticks, strict=True)):
+        heard = {k: u.beacon for k, u in enumerate(ticks) if a.communicates and k != j
+                 and u.beacon is not None and not link_drops(seed, j, k, tick.episode,
+                                                             tick.tick, lost)}
+        gathered = {k: u.share for k, u in enumerate(ticks) if a.shares and k != j
+                    and u.share is not None}
+        out.append((t, heard, gathered))
+    return out

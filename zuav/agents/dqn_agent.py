@@ -48,6 +48,25 @@ class Measures:
     """e_j"""
 
 
+@dataclass(frozen=True)
+class Observed:
+    """What a DQN agent makes of one tick's observation (`DQNAgent.observe`)."""
+
+    state: np.ndarray
+    """s_t, the approach's state vector."""
+    reward: float | None
+    """r of the transition to this tick; None before the episode's first choice."""
+    terminal: bool
+    """Whether that transition ends the episode for learning (a battery run out, or the
+    goal reached with ``goal.terminal``)."""
+    final: bool
+    """No choice follows: the episode's last tick, or a terminal one."""
+    measures: Measures
+    """This tick's numbers, which the next reward compares with."""
+    before: tuple[np.ndarray, int] | None
+    """(s_{t-1}, a_{t-1}), or None."""
+
+
 @dataclass
 class Bests:
     """The best connectivity seen over the whole learning cycle (all episodes)."""
@@ -197,7 +216,12 @@ class DQNAgent(Agent):
             prev = replace(prev, connected=self.start_c)
         return prev, now
 
-    def act(self, obs: LocalObs) -> np.ndarray | None:
+    def observe(self, obs: LocalObs) -> Observed:
+        """The tick's state s_t, and the reward and terminal flag of the transition
+        (s_{t-1}, a_{t-1}) -> s_t (none before the episode's first choice), with the
+        bests and the goal updated as Algorithm 1 orders them. Stores nothing and
+        chooses nothing: `act` does both, a caller that chooses (PettingZoo) calls
+        `took` with its action."""
         self.neighbours.expire(self._own_xy, obs.tick)
         if obs.tick > 0:  # a step was made to this tick: the running energy figures
             e = self._energy
@@ -211,11 +235,10 @@ class DQNAgent(Agent):
         s = self.state(obs, m)
         self._added = False
         self.goal_hit = False
-        if self._prev is not None:
-            s0, a0, m0 = self._prev
-            r = self.reward(*self.reward_measures(m0, m))
+        prev, r, terminal = self._prev, None, obs.terminal
+        if prev is not None:
+            r = self.reward(*self.reward_measures(prev[2], m))
             self._first_reward = False
-            terminal = obs.terminal
             if not ties:
                 self.bests.update(obs, m)
             if self.goal is not None and self.goal.reached(
@@ -225,22 +248,42 @@ class DQNAgent(Agent):
                 r = self.settings.goal.reward
                 terminal = terminal or self.settings.goal.terminal
             self._stats["reward_sum"] += r
-            if self.learning:
-                self.learner.remember(s0, a0, r, s, terminal=terminal)
-                self._added = True
-                self._stats["transitions"] += 1
         elif not ties:
             self.bests.update(obs, m)
-        if obs.last or obs.terminal:
+        final = obs.last or obs.terminal
+        if final:
             self._prev = None
             self.last_action = HOVER
-            return None if obs.last else self.moves[HOVER]
+        return Observed(s, None if r is None else float(r), bool(terminal), final, m,
+                        None if prev is None else prev[:2])
+
+    def remember(self, seen: Observed) -> None:
+        """Store the transition `observe` saw (while learning)."""
+        if self.learning and seen.before is not None and seen.reward is not None:
+            s0, a0 = seen.before
+            self.learner.remember(s0, a0, seen.reward, seen.state, terminal=seen.terminal)
+            self._added = True
+            self._stats["transitions"] += 1
+
+    def took(self, seen: Observed, a: int) -> None:
+        """Action `a` was chosen in the state `observe` saw: the next reward is of it."""
+        if not seen.final:
+            self._prev = (seen.state, a, seen.measures)
+            self.last_action = a
+
+    def decide(self, seen: Observed) -> int:
+        """a_t: the hover lock's, or the learner's with the episode's epsilon."""
         if self.goal is not None and self.goal.hover_locked:
-            a = HOVER
-        else:
-            a = self.learner.act(s, self.eps)
-        self._prev = (s, a, m)
-        self.last_action = a
+            return HOVER
+        return self.learner.act(seen.state, self.eps)
+
+    def act(self, obs: LocalObs) -> np.ndarray | None:
+        seen = self.observe(obs)
+        self.remember(seen)
+        if seen.final:
+            return None if obs.last else self.moves[HOVER]
+        a = self.decide(seen)
+        self.took(seen, a)
         return self.moves[a]
 
     def learn(self) -> float | None:
