@@ -503,3 +503,25 @@ def test_the_segment_book_counts_a_killed_writers_segment_and_what_ours_replaced
     assert got["segments"][ours.name] == {"every": 1, "spans": [[1, 1, 3]], "closed": True}
     assert "segments_uncounted" not in got
     killed.close()
+
+
+def test_members_follow_the_tokens_and_report_each_change_once() -> None:
+    from zuav.mesh import identity, keys
+    from zuav.nodes.members import Members
+
+    m = Members()
+    creds = identity.generate("r1", 4)  # the keys as tokens carry them: with their proof
+    env = creds["env"].token_key(keys.alive("r1", "env"))
+    three = creds["uav/3"].token_key(keys.alive("r1", "agent", 3))
+    c = m.on_token(env, True)
+    assert c is not None and c.new and (c.role, c.uav) == ("env", None)
+    assert ("env", None) in m
+    c = m.on_token(three, True)
+    assert c is not None and c.new and c.uav == 3 and m.agents() == {3}
+    again = m.on_token(three, True)
+    assert again is not None and not again.new  # a repeated PUT is no news
+    gone = m.on_token(three, False)
+    assert gone is not None and gone.gone and m.agents() == set()
+    twice = m.on_token(three, False)
+    assert twice is not None and not twice.gone  # nor is a repeated DELETE
+    assert m.on_token("zuav/r1/not/a/token", True) is None and m.now == {("env", None)}

@@ -53,3 +53,32 @@ class Adoption:
         """What was known only later (the entry is run.json's own, written on close)."""
         self.entry["first_tick"] = list(first_tick) if first_tick else None
         self.entry["episodes_fetched"] = list(fetched)
+
+
+def take_over(sup: Any) -> Adoption:
+    """The takeover's sequence, run by a supervisor that adopts a run
+    (`zuav.nodes.supervisor.SupervisorNode`): the tokens of what runs, the episode lines
+    published while no supervisor ran (from the env), the checkpoints the dead one was
+    collecting, the agents that died meanwhile; then the restart, on the record."""
+    s = sup.settings
+    ours = set(sup.children.agents)
+    sup.pump(lambda: ("env", None) in sup.members and ours <= sup.members.agents(),
+             timeout=ADOPT_WAIT_S)
+    sup.ledger.fetch(force=True)
+    # The checkpoints of the last checkpoint episode written, where they are missing
+    # (the dead supervisor was collecting them).
+    last = max((e for e in range(sup.ledger.done) if s.is_checkpoint_episode(e)),
+               default=None)
+    if last is not None:
+        sup.collect(last, only={j for j in range(s.world.uavs)
+                                if sup.store.latest.get(j, -1) < last})
+    if not sup.end.lines_in:  # (else the env stayed for its lines: no more ticks)
+        sup.pump(lambda: sup.first_tick is not None, timeout=FIRST_TICK_WAIT_S)
+        sup.children.replace_lost()  # (after the run, its agents left on `done`)
+    adoption = Adoption(
+        segment=sup.recorder.path.name, first_tick=sup.first_tick,
+        lines_before=sup.first_episode, fetched=sup.ledger.fetched,
+        adopted=sup.children.adopted_agents(), lost=list(sup.children.lost),
+        checkpoints=sup.store.latest, torn=list(sup.store.torn_removed))
+    adoption.record(sup.rundir, sup.faults)
+    return adoption

@@ -5,7 +5,8 @@ writes the run directory: what `zuav sim` writes, plus the MCAP recording. With 
 it starts the env and an agent per UAV; with `adopt` it takes over a run whose
 supervisor died. The node only wires and feeds its parts (docs/architecture.md, "The
 supervisor"): `Children`, `CheckpointStore`, `EpisodeLedger`, `WorldLedger`, `Tape`,
-`FaultLog`, `RunEnd`, `Adoption`, `SceneFeed`, `StartWatch`, `Collector`.
+`FaultLog`, `RunEnd`, `Adoption`, `SceneFeed`, `StartWatch`, `Collector`, `Members`,
+`Asks`, `LineWriter`.
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ import zenoh
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import Action, AgentStats, Control, Episode, Starting, WorldState
 from zuav.nodes.actor import Handler, Node
-from zuav.nodes.adoption import ADOPT_WAIT_S, FIRST_TICK_WAIT_S, Adoption
+from zuav.nodes.adoption import Adoption, take_over
+from zuav.nodes.asks import Asks
 from zuav.nodes.checkpoint_store import CheckpointStore
 from zuav.nodes.children import Children
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
+from zuav.nodes.lines import LineWriter
+from zuav.nodes.members import Members
 from zuav.nodes.run_end import END_WAIT_S, TELL_ENV_S, RunEnd
 from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.segments import SegmentBook
@@ -46,12 +50,6 @@ FLUSH_S = 1.0
 line): a supervisor killed outright loses at most about this much of the recording."""
 LOOP_S = 0.25
 """How long the main loop handles messages before it looks at the processes again."""
-STATE_QUERY_S = 5.0
-"""Timeout of one query for an agent's snapshot."""
-EPISODES_QUERY_S = 2.0
-"""Timeout of the query for the env's episode lines."""
-WORLDS_QUERY_S = 2.0
-"""Timeout of a query for the world states of an episode the env still holds."""
 PROGRESS_EVERY = 50
 """The progress bar moves every this many ticks (and at each episode line)."""
 
@@ -76,7 +74,7 @@ class SupervisorNode(Node):
         super().__init__(self.rundir.run_id, conf)
         self.settings = s = self.rundir.settings
         self.config_toml = s.resolved().to_toml()
-        self.members: set[tuple[str, int | None]] = set()
+        self.members = Members()
         self.finished = False
         self.failed: str | None = None
         self.bar: Bar | None = None
@@ -89,12 +87,17 @@ class SupervisorNode(Node):
                                     self.recorder.path)
         self.tape = Tape(self.recorder, self.segments, self.rundir, s.mesh.record_every)
         self.faults = FaultLog(self.recorder.write, first_episode)
-        self.worlds = WorldLedger(self.on_state, self.query_worlds,
+        self.asks = Asks(self.run, self.get, self.fetch, self.reply_body, self.drops)
+        self.worlds = WorldLedger(self.on_state, self.asks.worlds,
                                   None if adopt else (first_episode, -1))
-        self.ledger = EpisodeLedger(first_episode, self.on_line, self.query_episodes)
-        self.store = CheckpointStore(self.rundir, self.faults, self.drops, self.ask_state,
-                                     first_episode, from_disk=adopt)
+        self.ledger = EpisodeLedger(first_episode, self.on_line, self.asks.episodes)
+        self.store = CheckpointStore(
+            self.rundir, self.faults, self.drops,
+            lambda j: self.asks.state(j, self.store.on_state_reply), first_episode,
+            from_disk=adopt)
         self.end = RunEnd(s, self.rundir.path, self.ledger, self.store)
+        self.lines = LineWriter(s, self.rundir, self.recorder, self.segments, self.faults,
+                                self.end)
         self.children = Children(
             self.rundir, self.faults,
             list(range(s.world.uavs)) if agents is None else agents, connect, env_listen,
@@ -159,7 +162,7 @@ class SupervisorNode(Node):
                 self.finished = True  # the dead supervisor saw the run through
                 self.ledger.fetched.append(self.settings.run.episodes - 1)  # no statistics
             if not self.failed:
-                self.adopt_run()
+                self.adoption = take_over(self)
         with Bar(self.settings, quiet=not self.show_progress,
                  first_episode=self.first_episode) as bar:
             self.bar = bar
@@ -255,36 +258,9 @@ class SupervisorNode(Node):
         self.rundir.close(self.end.status(self.failed, self.finished),
                           self.failed or self.end.unsaved)
 
-    def adopt_run(self) -> None:
-        """Take over from a dead supervisor: the tokens of what runs, the episode lines
-        published while no supervisor ran (from the env), the checkpoints it was
-        collecting, the agents that died meanwhile; then record the restart."""
-        s = self.settings
-        ours = set(self.children.agents)
-        self.pump(lambda: ("env", None) in self.members and ours <= self.agents_alive(),
-                  timeout=ADOPT_WAIT_S)
-        self.ledger.fetch(force=True)
-        # The checkpoints of the last checkpoint episode written, where they are missing
-        # (the dead supervisor was collecting them).
-        last = max((e for e in range(self.ledger.done) if s.is_checkpoint_episode(e)),
-                   default=None)
-        if last is not None:
-            self.collect(last, only={j for j in range(s.world.uavs)
-                                     if self.store.latest.get(j, -1) < last})
-        if not self.end.lines_in:  # (else the env stayed for its lines: no more ticks)
-            self.pump(lambda: self.first_tick is not None, timeout=FIRST_TICK_WAIT_S)
-            self.children.replace_lost()  # (after the run, its agents left on `done`)
-        self.adoption = Adoption(
-            segment=self.recorder.path.name, first_tick=self.first_tick,
-            lines_before=self.first_episode, fetched=self.ledger.fetched,
-            adopted=self.children.adopted_agents(), lost=list(self.children.lost),
-            checkpoints=self.store.latest, torn=list(self.store.torn_removed))
-        self.adoption.record(self.rundir, self.faults)
-
     # -- the mesh, for the parts --------------------------------------------------------
     def agents_alive(self) -> set[int]:
-        """The agents whose liveliness tokens are up."""
-        return {u for role, u in self.members if role == "agent" and u is not None}
+        return self.members.agents()
 
     def collect(self, episode: int, only: set[int] | None = None) -> None:
         """Ask every live agent (of `only`) for its snapshot of `episode` or a later one:
@@ -296,49 +272,20 @@ class SupervisorNode(Node):
             alive |= self.acted[1]
         self.store.collect(episode, alive if only is None else alive & only)
 
-    def ask_state(self, j: int) -> None:
-        key = keys.agent_state(self.run, j)
-
-        def on_reply(reply: Any) -> None:
-            data = self.reply_body(reply, key, "state")  # UAV j's own, signed
-            if data is not None:
-                self.store.on_state_reply(key, data)
-        self.get(key, on_reply, timeout=STATE_QUERY_S)
-
-    def query_episodes(self) -> list[Episode]:
-        """Every episode line the env published (one reply per line, all on one key)."""
-        return self.fetch(keys.episodes(self.run), Episode, timeout=EPISODES_QUERY_S)
-
-    def query_worlds(self, episode: int) -> list[WorldState]:
-        """The world states of `episode` the env still holds (those of another episode
-        are dropped)."""
-        key = keys.worlds(self.run, episode)
-        got = self.fetch(key, WorldState, timeout=WORLDS_QUERY_S)
-        for w in got:
-            if w.episode != episode:
-                self.drops.drop(WorldState.KIND, "wrong_episode", key)
-        return [w for w in got if w.episode == episode]
-
     # -- handlers ----------------------------------------------------------------------
     def on_config_query(self, query: Any) -> None:
         query.reply(query.key_expr, self.config_toml.encode())
 
     def on_alive(self, sample: Any) -> None:
-        try:
-            member = keys.parse_alive(str(sample.key_expr))
-        except ValueError:
+        c = self.members.on_token(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+        if c is None:
             return
-        joined = sample.kind == zenoh.SampleKind.PUT
-        was_member = member in self.members
-        (self.members.add if joined else self.members.discard)(member)
-        log.info("%s %s", "joined" if joined else "left", member)
-        role, uav = member
-        if joined and not was_member and self.ledger.done == self.first_episode:
-            self.joining(role, self.members)  # the start-up phases
-        if role == "env" and (joined or was_member):
-            self.children.on_env_token(joined)
-        if role == "agent" and uav is not None and not joined and was_member:
-            self.children.on_agent_down(uav)  # once per token: a repeated DELETE changes nothing
+        if c.new and self.ledger.done == self.first_episode:
+            self.joining(c.role, self.members.now)  # the start-up phases
+        if c.role == "env" and (c.joined or c.was_member):
+            self.children.on_env_token(c.joined)
+        if c.role == "agent" and c.uav is not None and c.gone:
+            self.children.on_agent_down(c.uav)
 
     def handing(self, cls: type, handlers: list[Callable[[Any], Any]]) -> Handler:
         """A sample handler that decodes a `cls` message once and hands it to each of
@@ -370,22 +317,13 @@ class SupervisorNode(Node):
                 self.bar(Progress(w.episode, w.tick, self.tape.ticks, self.last_line))
 
     def on_line(self, e: Episode) -> None:
-        """The ledger's next episode line: recorded, written, checkpoints collected."""
-        self.recorder.write("episode", e)
-        line = dict(e.metrics)
-        faults = self.faults.take_counts(e.episode)
-        line["agent_deaths"] = faults["died"]
-        line["agent_restarts"] = faults["restarted"]
-        self.rundir.note(segments=self.segments.now())  # written with the line
-        self.rundir.write_episode(line)
-        self.recorder.flush()
-        self.faults.at_episode(e.episode + 1)
-        self.last_line = dict(e.metrics)
-        self.end.on_line(e.episode, line)
-        if self.settings.is_checkpoint_episode(e.episode):
-            self.collect(e.episode)
+        """The ledger's next episode line: written, checkpoints collected, shown."""
+        w = self.lines.write(e)
+        self.last_line = w.metrics
+        if w.checkpoint:
+            self.collect(w.episode)
         if self.bar:
-            self.bar(Progress(e.episode, self.settings.run.steps, self.tape.ticks,
+            self.bar(Progress(w.episode, self.settings.run.steps, self.tape.ticks,
                               self.last_line))
 
     def write_learning(self, line: dict[str, Any]) -> None:
