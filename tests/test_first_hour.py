@@ -364,10 +364,10 @@ def twin_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
 
 def captured(monkeypatch) -> list:
-    from zuav import report
+    from zuav.report import figures as report_figures
 
     figures: list = []
-    monkeypatch.setattr(report, "_save", lambda fig, path: figures.append(fig) or path)
+    monkeypatch.setattr(report_figures, "_save", lambda fig, path: figures.append(fig) or path)
     return figures
 
 

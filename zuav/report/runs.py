@@ -1,0 +1,227 @@
+"""The runs a report reads (episodes, settings, what \"after training\" is), and the
+numbers its table and figures share: groups per approach and scenario, differences."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from zuav import registry
+from zuav.config import Settings
+from zuav.errors import InputError, ZuavError
+from zuav.run.runlog import read_episodes, read_run
+
+DPI = 100
+CURVE_SIZE = (9.0, 5.0)
+AFTER_SIZE = (20.0, 5.0)
+TRAJECTORY_PANEL = (7.0, 6.0)
+"""Width and height of one trajectory panel; a figure has two per episode shown."""
+AFTER_SHARE = 0.10
+"""The share of a training run's last episodes that stands for "after training"."""
+METRICS = ("cdr", "ee_bits_per_joule", "energy_j")
+"""What every episode line has."""
+
+REFERENCE = "dacemad"
+PAPER_CLAIMS = {"cmad": {"cdr": -21.0, "ee": -65.0}, "mad": {"cdr": -33.0, "ee": -80.0},
+                "maddpg": {"cdr": -18.0, "ee": -85.0}}
+"""MODEL.md: DACEMAD-DDQN beats CMAD-DDQN, MAD-DDQN and MADDPG in CDR by about 21, 33 and
+18 %, in EE (normalised to DACEMAD-DDQN's mean) by about 65, 80 and 85 %; as differences
+of each approach to DACEMAD-DDQN. The paper measured them in the SUMO city scenario."""
+
+SOURCE_TEXT = {"eval": "greedy evaluation (eval/)", "greedy": "greedy run",
+               "last": "last 10 % of training", "range": "training episodes"}
+
+
+def trajectory_size(shown: int) -> tuple[float, float]:
+    """Figure size (inches) of a trajectory figure with `shown` episodes."""
+    return (2 * TRAJECTORY_PANEL[0], TRAJECTORY_PANEL[1] * shown)
+
+
+def approach_name(approach: str) -> str:
+    return registry.label(approach)  # labels and order: zuav.registry.APPROACHES
+
+
+_order_key = registry.order_key
+
+
+# -- reading runs ------------------------------------------------------------------------
+def _episodes(path: Path) -> list[dict[str, Any]]:
+    try:
+        lines = read_episodes(path)
+    except ValueError as e:
+        if isinstance(e, ZuavError):
+            raise
+        raise InputError(f"{path}/episodes.jsonl is not JSON lines: {e}") from None
+    for line in lines:
+        if not isinstance(line, dict) or not all(
+                isinstance(line.get(k), int | float) for k in ("episode", *METRICS)):
+            raise InputError(f"{path}/episodes.jsonl: a line lacks episode, "
+                             + ", ".join(METRICS))
+    return lines
+
+
+@dataclass
+class Run:
+    """One run directory as the report reads it."""
+
+    path: Path
+    settings: Settings
+    meta: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    after: list[dict[str, Any]] = field(default_factory=list)
+    """The episodes the after-training numbers come from."""
+    source: str = "last"
+    """Where `after` comes from: "eval", "greedy" or "last"."""
+    label: str = ""
+
+    @property
+    def approach(self) -> str:
+        return self.settings.run.approach
+
+    @property
+    def scenario(self) -> str:
+        return self.settings.scenario.name
+
+    @property
+    def seed(self) -> int:
+        return self.settings.run.seed
+
+    def value(self, metric: str) -> float:
+        """The metric after training: its mean over `after` (nan if the lines lack it)."""
+        return float(np.mean([e.get(metric, math.nan) for e in self.after]))
+
+    def curve(self, metric: str) -> tuple[np.ndarray, np.ndarray]:
+        """(episode numbers from 1, values) over the whole run."""
+        x = np.array([e["episode"] + 1 for e in self.episodes], dtype=float)
+        return x, np.array([e[metric] for e in self.episodes], dtype=float)
+
+    def source_text(self) -> str:
+        n = len(self.after)
+        what = SOURCE_TEXT[self.source]
+        if self.source == "range":
+            what += f" {self.after[0]['episode'] + 1}-{self.after[-1]['episode'] + 1}"
+        return f"{what}, {n} episode{'s' if n != 1 else ''}"
+
+
+def parse_after(text: str | None) -> str | tuple[int, int]:
+    """--after: 'auto', 'eval', or 'A-B' -> (A, B), episodes counted from 1."""
+    t = (text or "auto").strip()
+    if t in ("auto", "eval"):
+        return t
+    lo, sep, hi = t.partition("-")
+    try:
+        a, b = int(lo), int(hi)
+    except ValueError:
+        a = b = 0
+    if not sep or a < 1 or b < a:
+        raise InputError(f"--after: expected auto, eval or episodes A-B counted from 1 "
+                         f"(e.g. 201-250), got {text!r}")
+    return (a, b)
+
+
+def load_run(path: str | Path, after: str | tuple[int, int] = "auto") -> Run:
+    """A run directory with its episodes; InputError if it is not one or has none.
+    `after` is what `parse_after` returns."""
+    p = Path(path)
+    settings, meta = read_run(p)
+    episodes = _episodes(p)
+    if not episodes:
+        raise InputError(f"{p} has no finished episodes (episodes.jsonl is empty)")
+    run = Run(p, settings, meta, episodes)
+    ev = p / "eval"
+    if isinstance(after, tuple):
+        a, b = after
+        run.after = [e for e in episodes if a <= e["episode"] + 1 <= b]
+        run.source = "range"
+        if not run.after:
+            raise InputError(f"--after {a}-{b}: {p} has no episodes in that range "
+                             f"(it has {len(episodes)})")
+    elif (ev / "episodes.jsonl").is_file() and (ev / "config.toml").is_file():
+        lines = _episodes(ev)
+        if lines:
+            run.after, run.source = lines, "eval"
+    if not run.after and after == "eval":
+        raise InputError(f"--after eval: {p} has no eval/ run (make one with zuav eval)")
+    if not run.after:
+        if not settings.run.learn:
+            run.after, run.source = episodes, "greedy"
+        else:
+            n = max(1, math.ceil(AFTER_SHARE * len(episodes)))
+            run.after, run.source = episodes[-n:], "last"
+    label = f"{approach_name(run.approach)} / {run.scenario} / seed {run.seed}"
+    if not settings.run.learn:
+        label += " (greedy)"
+    if meta.get("status") != "complete":
+        label += f" ({meta.get('status', 'unknown')})"
+    run.label = label
+    return run
+
+
+def load_runs(paths: Iterable[str | Path],
+              after: str | tuple[int, int] = "auto") -> list[Run]:
+    runs = [load_run(p, after) for p in paths]
+    if not runs:
+        raise InputError("no run directories given")
+    seen: dict[str, int] = {}
+    for r in runs:
+        seen[r.label] = seen.get(r.label, 0) + 1
+    for r in runs:
+        if seen[r.label] > 1:
+            r.label += f" [{r.path.name}]"
+    return runs
+
+
+# -- the numbers -------------------------------------------------------------------------
+@dataclass
+class Group:
+    """The runs of one approach in one scenario (one per seed)."""
+
+    approach: str
+    scenario: str
+    runs: list[Run]
+
+    def values(self, metric: str) -> np.ndarray:
+        return np.array([r.value(metric) for r in self.runs])
+
+    def mean(self, metric: str) -> float:
+        return float(np.mean(self.values(metric)))
+
+    def std(self, metric: str) -> float:
+        """Sample standard deviation over the runs (0 for a single run)."""
+        v = self.values(metric)
+        return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+
+    @property
+    def sources(self) -> str:
+        return "; ".join(sorted({r.source_text() for r in self.runs}))
+
+
+def groups_of(runs: list[Run]) -> list[Group]:
+    """Runs grouped by (approach, scenario), in scenario order then approach order."""
+    out: dict[tuple[str, str], Group] = {}
+    for r in runs:
+        out.setdefault((r.approach, r.scenario), Group(r.approach, r.scenario, [])).runs.append(r)
+    scenarios = list(dict.fromkeys(r.scenario for r in runs))
+    return sorted(out.values(), key=lambda g: (scenarios.index(g.scenario),
+                                               _order_key(g.approach)))
+
+
+def reference(groups: list[Group], scenario: str) -> Group | None:
+    """The DACEMAD-DDQN group of a scenario, if there is one."""
+    return next((g for g in groups if g.scenario == scenario and g.approach == REFERENCE),
+                None)
+
+
+def percent_vs(value: float, ref: float) -> float | None:
+    """(value - ref) / ref x 100, or None when the reference is 0."""
+    return (value - ref) / ref * 100.0 if ref else None
+
+
+def points_vs(value: float, ref: float) -> float:
+    """(value - ref) x 100: the absolute difference of two ratios, in points."""
+    return (value - ref) * 100.0
