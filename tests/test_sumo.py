@@ -18,7 +18,7 @@ import pytest
 from zuav import registry
 from zuav.config import Settings
 from zuav.errors import ConfigError, InputError
-from zuav.scenarios import build_user_source, city, sumo
+from zuav.scenarios import build_user_source, city, sumo, sumo_users
 
 pytest.importorskip("libsumo")
 
@@ -188,7 +188,7 @@ def test_traci_fallback_gives_the_same_users(monkeypatch):
     positions = {}
     for backend in ("libsumo", "traci"):
         if backend == "traci":
-            monkeypatch.setattr(sumo, "_sumo_api", lambda: traci)
+            monkeypatch.setattr(sumo_users, "_sumo_api", lambda: traci)
         with sumo.SumoUsers(city.city_net(), seed=2, warmup=30.0, steps=3) as src:
             assert src.reader == ("direct" if backend == "libsumo" else "context")
             users = run(src, 0, 3)[-1]

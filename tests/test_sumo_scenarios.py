@@ -18,7 +18,7 @@ from click.testing import CliRunner
 from zuav.cli import cli
 from zuav.config import Settings
 from zuav.errors import ConfigError, InputError
-from zuav.scenarios import build_user_source, city, sumo
+from zuav.scenarios import build_user_source, city, sumo, sumo_users
 from zuav.scenarios.sumocfg import parse_time, read_sumocfg, scan_demand
 
 pytest.importorskip("libsumo")
@@ -524,7 +524,7 @@ def test_traci_fallback_runs_a_sumocfg_alike(monkeypatch):
     positions = {}
     for backend in ("libsumo", "traci"):
         if backend == "traci":
-            monkeypatch.setattr(sumo, "_sumo_api", lambda: traci)
+            monkeypatch.setattr(sumo_users, "_sumo_api", lambda: traci)
         with sumo.SumoUsers(cfg=HALF_CFG, warmup=20.0, steps=3) as src:
             users = run(src, 0, 3)[-1]
             positions[backend] = users.xy[np.lexsort(users.xy.T)]
