@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -55,6 +54,7 @@ from zuav.model.world import Border
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
+from zuav.nodes.peer_mail import PeerMail
 from zuav.nodes.procgroup import lifeline_fd
 from zuav.registry import APPROACHES
 from zuav.run import checkpoint
@@ -120,15 +120,10 @@ class AgentNode(Node):
         self.sent: tuple[int, int, bytes] = (-1, -1, b"")  # the last action sent
         self.heard = (-1, 0.0)
         """The latest episode an Obs was accepted of, and when the last Obs came."""
-        # Filled on Zenoh's thread (see `subscribe_direct`); every access holds the lock:
-        # the peers' messages by tick, the traffic counters, the dead peers, and what the
-        # node's thread is waiting for (store name and tick, and the senders missing).
-        self.lock = threading.Lock()
-        self.beacons: dict[tuple[int, int], dict[int, Beacon]] = {}
-        self.shares: dict[tuple[int, int], dict[int, Share]] = {}
-        self.dead_peers: set[int] = set()
-        self.waiting: tuple[str, tuple[int, int]] | None = None
-        self.missing: set[int] = set()
+        # The peers' messages by tick and the traffic counts, filed on Zenoh's threads.
+        self.mail = PeerMail(uav, self.drops, lambda: self.inbox.put((self.on_peers_in, None)),
+                             handled=lambda: self.processed[:2], episode=lambda: self.episode,
+                             lost=self.link_drops)
         self.latest_payload = b""
         self.cell_subs: dict[tuple[int, int], Any] = {}
         self.cell_centres: tuple[tuple[int, int], ...] = ()
@@ -142,7 +137,6 @@ class AgentNode(Node):
         self.learning: Future[float | None] | None = None
         self.stale = 0
         self.drops_before = 0
-        self.reset_traffic()
 
     def on_start(self) -> None:
         run = self.run
@@ -201,64 +195,26 @@ class AgentNode(Node):
             return
         self.heard = (max(self.heard[0], obs.episode), now)
         self.count(bytes_received=len(sample.payload))
-        if obs.again and self.waiting is not None and self.waiting[1] == (obs.episode,
-                                                                          obs.tick):
+        if obs.again and self.mail.waits_for((obs.episode, obs.tick)):
             self.held_again = now  # the env still holds this tick (`wait_peers`)
         self.pending.append(obs)
 
     def count(self, **n: int) -> None:
         """Add to this episode's traffic counters."""
-        with self.lock:
-            for k, v in n.items():
-                self.traffic[k] += v
+        self.mail.count(**n)
 
     def on_beacon(self, sample: Any) -> None:
         """On Zenoh's thread."""
         # Never its own beacon: its publisher does not deliver to its own session.
         b = self.decode(sample, Beacon, cell_size=self.cell_size)
-        if b is None:
-            return
-        with self.lock:
-            self.traffic["bytes_received"] += len(sample.payload)
-            self.traffic["beacons_received"] += 1
-            self._keep_beacon(b)
+        if b is not None:
+            self.mail.keep_beacon(b, bytes_received=len(sample.payload), beacons_received=1)
 
     def on_share(self, sample: Any) -> None:
         """On Zenoh's thread."""
         sh = self.decode(sample, Share)
-        if sh is None:
-            return
-        with self.lock:
-            if sh.uav != self.uav:
-                self.traffic["bytes_received"] += len(sample.payload)
-                self.traffic["shares_received"] += 1
-            self._keep_share(sh)
-
-    def _keep_share(self, sh: Share) -> None:
-        """File a share (the lock is held)."""
-        if sh.uav == self.uav or (sh.episode, sh.tick) <= self.processed[:2]:
-            return
-        if self.ahead(sh):
-            return
-        self._file("shares", sh)
-
-    def ahead(self, msg: Beacon | Share) -> bool:
-        """A peer's message more than an episode ahead of ours: dropped and counted, so
-        that what is held for later ticks stays bounded (the lock is held)."""
-        if self.episode >= 0 and msg.episode > self.episode + 1:
-            self.drops.drop(msg.KIND, "absurd_episode")
-            return True
-        return False
-
-    def _file(self, store: str, msg: Beacon | Share) -> None:
-        """Store a peer's message of its tick; wake the node's thread if it was the last
-        one it waits for (the lock is held)."""
-        tick = (msg.episode, msg.tick)
-        getattr(self, store).setdefault(tick, {})[msg.uav] = msg
-        if self.waiting == (store, tick) and msg.uav in self.missing:
-            self.missing.discard(msg.uav)
-            if not self.missing:
-                self.inbox.put((self.on_peers_in, None))
+        if sh is not None:
+            self.mail.keep_share(sh, bytes_received=len(sample.payload), shares_received=1)
 
     def on_peers_in(self, _: None) -> None:
         """A wake-up only: the peers' messages `pump` waits for are all in."""
@@ -289,19 +245,6 @@ class AgentNode(Node):
         self.ask_supervisor(key, "checkpoint", take, timeout_s=CHECKPOINT_WAIT_S,
                             supervised_s=SETTINGS_SUPERVISED_S, get_s=CHECKPOINT_GET_S)
 
-    def _keep_beacon(self, b: Beacon) -> None:
-        """File a beacon (the lock is held)."""
-        if b.uav == self.uav:
-            return
-        if self.link_drops(b.uav, b.episode, b.tick):
-            self.traffic["beacons_dropped"] += 1  # --chaos drop:beacon: the link lost it
-            return
-        if (b.episode, b.tick) <= self.processed[:2]:
-            return  # a tick already handled
-        if self.ahead(b):
-            return
-        self._file("beacons", b)
-
     def link_drops(self, sender: int, episode: int, tick: int) -> bool:
         c = self.settings.chaos
         return link_drops(c.seed, self.uav, sender, episode, tick, c.drop_beacon)
@@ -328,12 +271,10 @@ class AgentNode(Node):
         if why is not None:
             self.drops.drop(kind.KIND, why, key)
             return
-        with self.lock:
-            self.traffic["beacons_fetched"] += 1
-            if isinstance(b, Share):
-                self._keep_share(b)
-            else:
-                self._keep_beacon(b)
+        if isinstance(b, Share):
+            self.mail.keep_share(b, beacons_fetched=1)
+        else:
+            self.mail.keep_beacon(b, beacons_fetched=1)
 
     def fetch_missing(self, missing: set[int]) -> None:
         for uav in sorted(missing):
@@ -349,12 +290,7 @@ class AgentNode(Node):
         except ValueError:
             return
         if role == "agent" and uav is not None:
-            with self.lock:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self.dead_peers.discard(uav)
-                else:
-                    self.dead_peers.add(uav)
-                    self.missing.discard(uav)  # no longer waited for
+            self.mail.peer(uav, sample.kind == zenoh.SampleKind.PUT)
 
     def on_env_alive(self, sample: Any) -> None:
         self.end.on_env_token(sample.kind == zenoh.SampleKind.PUT)
@@ -509,9 +445,7 @@ class AgentNode(Node):
         checkpoint episode (the supervisor collects it)."""
         self.finish_learning()
         stats = self.agent.end_episode()
-        with self.lock:
-            stats.update(self.traffic)
-            self.reset_traffic()  # the next episode's beacons may already be coming in
+        stats.update(self.mail.take_traffic())
         stats["bad_messages"] = self.drops.total - self.drops_before
         stats["torch_loaded"] = int("torch" in sys.modules)  # a greedy DQN agent: 0 (#15)
         stats["stale_obs"] = self.stale
@@ -552,16 +486,12 @@ class AgentNode(Node):
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
         end, pause = time.monotonic() + wait_s, wait_s / 10
         self.held_again = None
-        held = getattr(self, store)
-        with self.lock:
-            self.missing = expect - self.dead_peers - held.get(tick, {}).keys()
-            self.waiting = (store, tick)
-        while not self.pump(lambda: not self.missing,
-                            timeout=max(0.0, min(pause, end - time.monotonic()))):
+        mail = self.mail
+        mail.expect(store, tick, expect)
+        while not self.pump(mail.all_in, timeout=max(0.0, min(pause, end - time.monotonic()))):
             if self.stop_requested.is_set():
                 break
-            with self.lock:
-                missing = set(self.missing)
+            missing = mail.still_missing()
             away = self.end.env_away()
             if away is not None and away < ENV_GONE_S:
                 # The env is unreachable (frozen, cut off): no tick ends without it, and
@@ -577,12 +507,7 @@ class AgentNode(Node):
                 break
             self.fetch_missing(missing)
             pause *= 2
-        with self.lock:
-            self.waiting, self.missing = None, set()
-            got = held.get(tick, {})
-            for old in [k for k in held if k <= tick]:
-                del held[old]
-        return got
+        return mail.take(store, tick)
 
     def finish_learning(self) -> None:
         if self.learning is not None:
@@ -591,13 +516,6 @@ class AgentNode(Node):
 
     def on_stop(self) -> None:
         self.learner_thread.shutdown(wait=True)
-
-    def reset_traffic(self) -> None:
-        """Per-episode counters (what AgentStats reports)."""
-        self.traffic = {"bytes_sent": 0, "bytes_received": 0, "beacons_sent": 0,
-                        "beacons_received": 0, "beacons_fetched": 0, "beacons_dropped": 0,
-                        "beacon_timeouts": 0, "shares_sent": 0, "shares_received": 0,
-                        "beacons_unaddressed": 0}
 
     def on_unaddressed(self, kind: str, size: int) -> None:
         """A beacon for others only (a UAV in our cells but out of reach): counted in
