@@ -119,14 +119,16 @@ def test_absent_uavs_leave_their_neighbours_expect_lists() -> None:
 def test_an_absent_uav_waits_for_no_beacon_so_that_it_is_back_in_time() -> None:
     # Its neighbours seal no beacon for it: were it to wait for theirs, it would answer
     # every tick late and never be back (a restarted agent stayed out for good).
+    from zuav.mesh import identity
     from zuav.mesh.codec import decode
     from zuav.mesh.messages import Obs
 
     env = env_of(3)
     env.names_live = False
+    env.identity = identity.generate("r1", 3)["env"]  # a tick's Obs are signed once
     sent: dict[int, bytes] = {}
-    env.obs_pub = [SimpleNamespace(put=lambda p, j=j: sent.__setitem__(j, p))
-                   for j in range(3)]  # type: ignore[misc]
+    env.obs_pub = [SimpleNamespace(put_sealed=lambda p, j=j: sent.__setitem__(
+        j, identity.unverified_body(p))) for j in range(3)]  # type: ignore[misc]
     act(env, 0, 0)
     act(env, 1, 0)
     collect(env, 0)  # UAV 2 is absent now

@@ -331,13 +331,24 @@ def test_a_websocket_client_watches_a_live_run(tmp_path):
         assert ticks == sorted(ticks)
     finally:
         proc.send_signal(signal.SIGINT)
+        stuck = ""
         try:
             proc.wait(timeout=180)  # a loaded machine: 1 s alone
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # where it is stuck: zuav's SIGUSR1 dump
+            proc.send_signal(signal.SIGUSR1)
+            end = time.monotonic() + 10
+            while time.monotonic() < end:
+                try:
+                    line = lines.get(timeout=max(0.0, end - time.monotonic()))
+                except queue.Empty:
+                    break
+                if line is None:
+                    break
+                stuck += line
             proc.kill()
             proc.wait(timeout=30)
     status = json.loads((out / "run.json").read_text())["status"]
-    assert status == "interrupted", (status, proc.returncode)  # -9: it did not stop
+    assert status == "interrupted", (status, proc.returncode, stuck[-6000:])
 
 
 async def _watch_when_up(url: str, want: int, timeout: float = 180.0, **kw):

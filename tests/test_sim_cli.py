@@ -425,3 +425,37 @@ def test_inspect_prints_a_failed_runs_error(tmp_path: Path) -> None:
     lines = r.output.splitlines()
     assert lines[0].startswith("run ") and ": failed" in lines[0]
     assert lines[1] == "error: the env stopped the run: agents missing"
+
+
+def test_sigusr1_prints_where_every_thread_is_and_the_run_goes_on(tmp_path: Path) -> None:
+    """`kill -USR1` on a zuav process that seems stuck: every thread's stack on its
+    stderr, and the run goes on (here: to its end on SIGTERM, interrupted)."""
+    import signal
+
+    from meshrun import end_group, start_logged, wait_for
+
+    out, err = tmp_path / "run", tmp_path / "err"
+    proc = start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
+                         "100000", "--steps", "5", "--scenario", "clusters", "--set",
+                         "scenario.users=40", "--greedy", "--out", str(out)], err)
+    try:
+        def episodes_done() -> int:
+            try:
+                return int(json.loads((out / "run.json").read_text()).get("episodes_done", 0))
+            except (OSError, ValueError):
+                return 0
+
+        wait_for(lambda: proc.poll() is not None or episodes_done() >= 1, 120,
+                 "the first episode in run.json")
+        proc.send_signal(signal.SIGUSR1)
+        wait_for(lambda: "most recent call first" in err.read_text(), 60, "the stacks")
+        done = episodes_done()
+        wait_for(lambda: proc.poll() is not None or episodes_done() > done, 120,
+                 "an episode after the dump")
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+    finally:
+        end_group(proc)
+    said = err.read_text()
+    assert rc == 130 and 'File "' in said and "zuav" in said, said[-2000:]

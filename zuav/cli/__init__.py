@@ -12,6 +12,9 @@ The group and the shared options are `zuav.cli.base`; the user's commands
 
 from __future__ import annotations
 
+import faulthandler
+import signal
+
 from zuav.cli import nodes, runs  # noqa: F401  (each registers its commands on `cli`)
 from zuav.cli.base import UserError, cli, resolve_settings, served
 
@@ -19,6 +22,10 @@ __all__ = ["UserError", "cli", "main", "resolve_settings", "served"]
 
 
 def main() -> None:
+    # `kill -USR1 <pid>` prints where every thread of a zuav process is, on its stderr:
+    # for a run that seems stuck (it goes on afterwards).
+    if hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     cli(prog_name="zuav")
 
 
