@@ -348,7 +348,8 @@ def test_a_websocket_client_watches_a_live_run(tmp_path):
             proc.kill()
             proc.wait(timeout=30)
     status = json.loads((out / "run.json").read_text())["status"]
-    assert status == "interrupted", (status, proc.returncode, stuck[-6000:])
+    print(stuck)  # (shown whole with a failure: an assertion's message is cut short)
+    assert status == "interrupted", (status, proc.returncode)
 
 
 async def _watch_when_up(url: str, want: int, timeout: float = 180.0, **kw):

@@ -19,6 +19,15 @@ SDK's server (on a loopback port) as ``foxglove.sdk.v1``, names the answer back,
 then relays the bytes unchanged. A client offering none of `SUBPROTOCOLS` gets a 400 that
 names them, and the first refusal is one line on stderr (`zuav.progress.note`, away from
 the progress bar), the SDK's own "handshake failed" included; later ones are not shown.
+
+The SDK's `Channel.log` keeps the GIL while it hands a message to the sinks, so nothing
+on the SDK's own threads may wait for the GIL while holding what a `log` needs. The sink
+therefore gives the SDK no Python callback: who watches is `_Front`'s count of the
+clients it relays (not a ServerListener, which the SDK calls on its thread as a client
+subscribes or leaves), and only the SDK's warnings and errors reach Python logging
+(`_route_sdk_log`). On CI a `zuav sim --live` whose watcher had just left hung for good,
+Ctrl-C included, twice; a callback waiting for the GIL under a lock the logging thread
+wanted is the likely cause, and this design has none (it was not reproduced here).
 """
 
 from __future__ import annotations
@@ -133,6 +142,9 @@ class _SdkLog(logging.Handler):
 
 
 def _route_sdk_log() -> None:
+    # Only the SDK's warnings and errors reach Python: each record that does takes the
+    # GIL on the SDK's own thread (see the module's docstring).
+    foxglove.set_log_level("WARNING")
     sdk = logging.getLogger("foxglove")
     if not any(isinstance(h, _SdkLog) for h in sdk.handlers):
         sdk.addHandler(_SdkLog(logging.WARNING))
@@ -215,6 +227,8 @@ class _Front:
         self.closed = threading.Event()
         self._conns: set[socket.socket] = set()
         self._lock = threading.Lock()
+        self.watching = 0
+        """Clients upgraded and relayed now (whoever may want a tick)."""
         sock.settimeout(ACCEPT_POLL_S)
         self.thread = threading.Thread(target=self._accept, name="live-front", daemon=True)
         self.thread.start()
@@ -236,6 +250,7 @@ class _Front:
 
     def _serve(self, conn: socket.socket) -> None:
         up = None
+        relayed = False
         self._track(conn)
         try:
             conn.settimeout(HANDSHAKE_S)
@@ -263,6 +278,9 @@ class _Front:
             conn.sendall(head + rest)
             conn.settimeout(None)
             up.settimeout(None)
+            with self._lock:
+                self.watching += 1
+                relayed = True
             back = threading.Thread(target=_pipe, args=(up, conn), name="live-relay",
                                     daemon=True)
             back.start()
@@ -271,6 +289,9 @@ class _Front:
         except OSError:
             pass
         finally:
+            if relayed:
+                with self._lock:
+                    self.watching -= 1
             for x in (conn, up):
                 if x is not None:
                     self._track(x, add=False)
@@ -290,26 +311,6 @@ class _Front:
                 pass
 
 
-class _Watchers:
-    """Counts the subscriptions of the server's clients (the SDK's ServerListener)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.subscribed = threading.Event()
-        self._lock = threading.Lock()
-
-    def on_subscribe(self, client: object, channel: object) -> None:
-        with self._lock:
-            self.count += 1
-            self.subscribed.set()
-
-    def on_unsubscribe(self, client: object, channel: object) -> None:
-        with self._lock:
-            self.count = max(self.count - 1, 0)
-            if not self.count:
-                self.subscribed.clear()
-
-
 class FoxgloveSink:
     """The scene's channels and their sinks; `close` ends both."""
 
@@ -326,7 +327,6 @@ class FoxgloveSink:
         self._fleet = foxglove.Channel("/fleet", schema=FLEET_SCHEMA, context=ctx)
         self._uavs = foxglove.Channel("/uavs", schema=UAVS_SCHEMA, context=ctx)
         self._channels = (self._scene, self._users, self._tf, self._fleet, self._uavs)
-        self.watchers = _Watchers()
         self.writer = foxglove.open_mcap(mcap, context=ctx) if mcap else None
         self.server = None
         self.front: _Front | None = None
@@ -339,8 +339,7 @@ class FoxgloveSink:
             _route_sdk_log()
             try:  # the SDK's own server, on a loopback port only the front connects to
                 self.server = foxglove.start_server(
-                    name="zuav", host="127.0.0.1", port=0, context=ctx,
-                    server_listener=self.watchers)
+                    name="zuav", host="127.0.0.1", port=0, context=ctx)
             except Exception as e:  # noqa: BLE001 - the SDK's error, whatever it is
                 live_socket.close()
                 self.close()
@@ -357,7 +356,7 @@ class FoxgloveSink:
         whose rate allows it)."""
         if self.writer is not None:
             return True
-        if not self.watchers.count:
+        if self.front is None or not self.front.watching:
             return False
         return time.monotonic_ns() - self._last_live >= self._min_gap_ns
 
