@@ -459,3 +459,33 @@ def test_sigusr1_prints_where_every_thread_is_and_the_run_goes_on(tmp_path: Path
         end_group(proc)
     said = err.read_text()
     assert rc == 130 and 'File "' in said and "zuav" in said, said[-2000:]
+
+
+def test_a_ctrl_c_lost_in_a_library_still_stops_the_run_at_the_next_tick() -> None:
+    """A KeyboardInterrupt raised inside a library's callback into Python can be
+    swallowed there; the request is kept (`zuav.interrupt`), and the run stops at the
+    next tick instead of going on."""
+    import os
+    import signal
+
+    from zuav import interrupt, sim
+    from zuav.cli import resolve_settings
+
+    settings = resolve_settings(episodes=3, steps=20, uavs=2, scenario="clusters",
+                                greedy=True, overrides=("scenario.users=20",))
+    ticks: list[int] = []
+
+    def watch(tick, world) -> None:
+        ticks.append(tick.tick)
+        if len(ticks) == 5:
+            try:  # as a C extension that calls back into Python may do
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs between these bytecodes
+                    pass
+            except KeyboardInterrupt:
+                pass
+
+    with interrupt.kept(), pytest.raises(KeyboardInterrupt):
+        sim.run(settings, watch=watch)
+    assert len(ticks) == 5  # not one tick more
+    assert not interrupt.requested()  # (kept only while inside)

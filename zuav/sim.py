@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from zuav import scenarios
+from zuav import interrupt, scenarios
 from zuav.agents import Agent, make_agent
 from zuav.agents.base import lockstep_tick
 from zuav.config import Settings
@@ -63,6 +63,7 @@ def run(settings: Settings, out: RunDir | None = None,
                 if watch:
                     watch(st.tick, world)
             while True:
+                interrupt.check()  # a Ctrl-C whose KeyboardInterrupt was lost: stop here
                 last = ep.last
                 moves = lockstep_tick(agents, ep.tick, last=last, drop=drop)
                 for a in agents:

@@ -235,10 +235,6 @@ live_option = click.option(
          "See docs/foxglove.md.")
 
 
-def raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def start_live(address: str | None, settings: Settings) -> tuple[Any, Any]:
     """(sink, watch) of `--live`, or (None, None) without it."""
     if address is None:

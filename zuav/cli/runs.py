@@ -5,12 +5,12 @@ library (`sim.train`, `launcher.up`, `evaluate`, `report`, `inspect`)."""
 from __future__ import annotations
 
 import shlex
-import signal
 from pathlib import Path
 from typing import Any
 
 import click
 
+from zuav import interrupt
 from zuav.cli.base import (
     HELP_OPTIONS,
     UserError,
@@ -21,7 +21,6 @@ from zuav.cli.base import (
     live_option,
     new_run,
     positive,
-    raise_interrupt,
     resolve_settings,
     run_options,
     start_live,
@@ -50,17 +49,17 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     settings = resolve_settings(**opts)
     sink, watch = start_live(live, settings)  # a busy port is bad input too: one line
     # SIGTERM (a timeout, a job scheduler, `docker stop`) stops the run as Ctrl-C does:
-    # run.json says interrupted, and the last line says where it stopped.
-    term = signal.signal(signal.SIGTERM, raise_interrupt)
+    # run.json says interrupted, and the last line says where it stopped. Either is kept
+    # on record, so a KeyboardInterrupt lost in a library still stops the run.
     try:
-        phase("loading torch and the scenario", quiet)
-        from zuav.sim import RunInterrupted, train
+        with interrupt.kept():
+            phase("loading torch and the scenario", quiet)
+            from zuav.sim import RunInterrupted, train
 
-        path, lines = train(settings, out, show_progress=not quiet, watch=watch)
+            path, lines = train(settings, out, show_progress=not quiet, watch=watch)
     except RunInterrupted:  # it said where it stopped; before the run: one line (cli)
         raise SystemExit(130) from None
     finally:
-        signal.signal(signal.SIGTERM, term)
         if sink:
             sink.close()
     echo_summary(path, lines)
