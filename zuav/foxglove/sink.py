@@ -20,14 +20,14 @@ then relays the bytes unchanged. A client offering none of `SUBPROTOCOLS` gets a
 names them, and the first refusal is one line on stderr (`zuav.progress.note`, away from
 the progress bar), the SDK's own "handshake failed" included; later ones are not shown.
 
-The SDK's `Channel.log` keeps the GIL while it hands a message to the sinks, so nothing
-on the SDK's own threads may wait for the GIL while holding what a `log` needs. The sink
-therefore gives the SDK no Python callback: who watches is `_Front`'s count of the
-clients it relays (not a ServerListener, which the SDK calls on its thread as a client
+The SDK's `Channel.log` keeps the GIL while it hands a message to the sinks, and what
+the SDK calls back into Python runs under it: on its own threads, or on the logging
+thread itself, where an exception raised in Python (a Ctrl-C's KeyboardInterrupt) is
+lost in the SDK. So the sink gives the SDK no Python callback: who watches is `_Front`'s
+count of the clients it relays (not a ServerListener, which the SDK calls as a client
 subscribes or leaves), and only the SDK's warnings and errors reach Python logging
-(`_route_sdk_log`). On CI a `zuav sim --live` whose watcher had just left hung for good,
-Ctrl-C included, twice; a callback waiting for the GIL under a lock the logging thread
-wanted is the likely cause, and this design has none (it was not reproduced here).
+(`_route_sdk_log`). (On CI a `zuav sim --live` whose watcher had just left ran on after
+its Ctrl-C; `zuav.interrupt` is what makes any lost Ctrl-C stop a run.)
 """
 
 from __future__ import annotations
