@@ -22,7 +22,7 @@ the progress bar), the SDK's own "handshake failed" included; later ones are not
 
 The SDK's `Channel.log` keeps the GIL while it hands a message to the sinks, and what
 the SDK calls back into Python runs under it: on its own threads, or on the logging
-thread itself, where an exception raised in Python (a Ctrl-C's KeyboardInterrupt) is
+thread itself, where an exception raised in Python (a Ctrl-C's KeyboardInterrupt) may be
 lost in the SDK. So the sink gives the SDK no Python callback: who watches is `_Front`'s
 count of the clients it relays (not a ServerListener, which the SDK calls as a client
 subscribes or leaves), and only the SDK's warnings and errors reach Python logging
