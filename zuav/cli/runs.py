@@ -317,7 +317,9 @@ def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
         exit_unless_complete(target, rc, "evaluation")
         lines = read_episodes(target)
     else:
-        lines = evaluate(run_dir, episodes, out, show_progress=not quiet, sumo_cfg=sumo_cfg)
+        with interrupt.kept():  # as zuav sim: a Ctrl-C lost in a library still stops it
+            lines = evaluate(run_dir, episodes, out, show_progress=not quiet,
+                             sumo_cfg=sumo_cfg)
     cdr = sum(x["cdr"] for x in lines) / len(lines)
     ee = sum(x["ee_bits_per_joule"] for x in lines) / len(lines)
     click.echo(f"{target}: {len(lines)} greedy episode{'s' if len(lines) != 1 else ''}, "
