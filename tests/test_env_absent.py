@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from zuav.config import Settings
+from zuav.mesh import keys
 from zuav.mesh.messages import Action
 from zuav.nodes.env import BACK_WITHIN, EnvNode
 
@@ -127,6 +128,7 @@ def test_an_absent_uav_waits_for_no_beacon_so_that_it_is_back_in_time() -> None:
     env.names_live = False
     env.identity = identity.generate("r1", 3)["env"]  # a tick's Obs are signed once
     sent: dict[int, bytes] = {}
+    env.obs_keys = [keys.obs("r1", j) for j in range(3)]  # (made in on_start)
     env.obs_pub = [SimpleNamespace(put_sealed=lambda p, j=j: sent.__setitem__(
         j, identity.unverified_body(p))) for j in range(3)]  # type: ignore[misc]
     act(env, 0, 0)

@@ -129,7 +129,8 @@ class EnvNode(Node):
         self.users = build_user_source(self.settings)
         self.world = World(self.settings, self.users)
         self.end = EpisodeEnd(self.settings)
-        self.obs_pub = [self.publisher(keys.obs(run, j)) for j in range(self.n)]
+        self.obs_keys = [keys.obs(run, j) for j in range(self.n)]  # (sealed every tick)
+        self.obs_pub = [self.publisher(k) for k in self.obs_keys]
         self.world_pub = self.publisher(keys.world(run))
         self.episode_pub = self.publisher(keys.episode(run))
         self.control_pub = self.publisher(keys.control(run))
@@ -464,7 +465,7 @@ class EnvNode(Node):
                 live=[k for k in live if k != j])
             if not last:
                 self.tick_obs[j] = obs
-            bodies.append((keys.obs(self.run, j), encode(obs)))
+            bodies.append((self.obs_keys[j], encode(obs)))
         # One signature for the tick's Obs (a Merkle root), not one per UAV.
         assert self.identity is not None
         for pub, payload in zip(self.obs_pub, self.identity.seal_batch(bodies), strict=True):
