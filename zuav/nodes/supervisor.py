@@ -177,7 +177,7 @@ class SupervisorNode(Node):
             # `done` may overtake the last Episode line and the agents' last statistics:
             # wait for them, boundedly (an agent that died since will not send its own),
             # with the bar still up: the last episode's figures end it, on its line.
-            agents = self.agents_alive()  # as `done` came
+            agents = self.members.agents()  # as `done` came
             end = time.monotonic() + END_WAIT_S
             while not self.pump(lambda: self.end.complete(agents), timeout=LOOP_S) \
                     and time.monotonic() < end:
@@ -199,10 +199,10 @@ class SupervisorNode(Node):
     def look(self) -> None:
         """The main loop's round between messages: the processes, the run's start, the
         env's end, the checkpoints due, the lines the env waits with, the recording."""
-        self.failed = self.children.check(self.agents_alive()) or self.failed
+        self.failed = self.children.check(self.members.agents()) or self.failed
         self.learning.absent = set(self.children.given_up)  # not waited for
         if self.first_tick is None and not self.adopt:  # the run's start
-            self.failed = self.start_watch.look(self.agents_alive()) or self.failed
+            self.failed = self.start_watch.look(self.members.agents()) or self.failed
         ended = None if self.failed else self.children.env_ended()
         if ended is not None:  # its `done` came while we could not hear it, or it died
             self.end.env_gone(ended, END_WAIT_S)
@@ -259,15 +259,12 @@ class SupervisorNode(Node):
                           self.failed or self.end.unsaved)
 
     # -- the mesh, for the parts --------------------------------------------------------
-    def agents_alive(self) -> set[int]:
-        return self.members.agents()
-
     def collect(self, episode: int, only: set[int] | None = None) -> None:
         """Ask every live agent (of `only`) for its snapshot of `episode` or a later one:
         those whose tokens are up, and those that acted in its last step seen (a token
         can reach us later than the agent's actions reach the env, through another
         host's router)."""
-        alive = self.agents_alive()
+        alive = self.members.agents()
         if self.acted[0] == episode:
             alive |= self.acted[1]
         self.store.collect(episode, alive if only is None else alive & only)
