@@ -378,25 +378,34 @@ def test_a_second_eval_goes_to_a_free_directory_and_leaves_the_first(tmp_path: P
     assert len((run / "eval-2" / "episodes.jsonl").read_text().splitlines()) == 2
 
 
+def _endless_sim(out: Path, err: Path):
+    """A greedy `zuav sim` that only a signal ends, its stderr in `err`."""
+    from meshrun import start_logged
+
+    return start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
+                         "100000", "--steps", "5", "--scenario", "clusters", "--set",
+                         "scenario.users=40", "--greedy", "--out", str(out)], err)
+
+
+def _episodes_done(out: Path) -> int:
+    """run.json's count, written after each episode line (0 before it is readable)."""
+    try:
+        return int(json.loads((out / "run.json").read_text()).get("episodes_done", 0))
+    except (OSError, ValueError):
+        return 0
+
+
 def test_sigterm_stops_zuav_sim_as_ctrl_c_does(tmp_path: Path) -> None:
     """A timeout, a job scheduler or `docker stop` sends SIGTERM: run.json says
     interrupted (not running), the finished episodes stay, the last line says so."""
     import signal
 
-    from meshrun import end_group, start_logged, wait_for
+    from meshrun import end_group, wait_for
 
     out, err = tmp_path / "run", tmp_path / "err"
-    proc = start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
-                         "100000", "--steps", "5", "--scenario", "clusters", "--set",
-                         "scenario.users=40", "--greedy", "--out", str(out)], err)
+    proc = _endless_sim(out, err)
     try:
-        def episodes_done() -> int:  # run.json's count, written after each episode line
-            try:
-                return int(json.loads((out / "run.json").read_text()).get("episodes_done", 0))
-            except (OSError, ValueError):
-                return 0
-
-        wait_for(lambda: proc.poll() is not None or episodes_done() >= 1, 120,
+        wait_for(lambda: proc.poll() is not None or _episodes_done(out) >= 1, 120,
                  "the first episode in run.json")
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=60)
@@ -432,25 +441,17 @@ def test_sigusr1_prints_where_every_thread_is_and_the_run_goes_on(tmp_path: Path
     stderr, and the run goes on (here: to its end on SIGTERM, interrupted)."""
     import signal
 
-    from meshrun import end_group, start_logged, wait_for
+    from meshrun import end_group, wait_for
 
     out, err = tmp_path / "run", tmp_path / "err"
-    proc = start_logged([sys.executable, "-m", "zuav", "sim", "--uavs", "2", "--episodes",
-                         "100000", "--steps", "5", "--scenario", "clusters", "--set",
-                         "scenario.users=40", "--greedy", "--out", str(out)], err)
+    proc = _endless_sim(out, err)
     try:
-        def episodes_done() -> int:
-            try:
-                return int(json.loads((out / "run.json").read_text()).get("episodes_done", 0))
-            except (OSError, ValueError):
-                return 0
-
-        wait_for(lambda: proc.poll() is not None or episodes_done() >= 1, 120,
+        wait_for(lambda: proc.poll() is not None or _episodes_done(out) >= 1, 120,
                  "the first episode in run.json")
         proc.send_signal(signal.SIGUSR1)
         wait_for(lambda: "most recent call first" in err.read_text(), 60, "the stacks")
-        done = episodes_done()
-        wait_for(lambda: proc.poll() is not None or episodes_done() > done, 120,
+        done = _episodes_done(out)
+        wait_for(lambda: proc.poll() is not None or _episodes_done(out) > done, 120,
                  "an episode after the dump")
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
