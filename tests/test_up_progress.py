@@ -71,3 +71,21 @@ def test_stopping_is_said_once(capsys) -> None:
     for _ in range(5):
         stopping()
     assert capsys.readouterr().err == "stopping: 12 processes left\n"
+
+
+def test_the_estimate_waits_for_learning_only_of_an_approach_that_learns() -> None:
+    # Whether an approach learns is asked of its registry entry, not of a name list.
+    from conftest import make_settings
+
+    from zuav import registry
+    from zuav.agents.hover import HoverAgent
+    from zuav.progress import Bar
+
+    s = make_settings(run__approach="dacemad")
+    assert Bar(s, quiet=True).learn_from == s.agent.batch_size
+    registry.register_approach("still", "Still", HoverAgent, torch="never", learns=False)
+    try:
+        assert Bar(make_settings(run__approach="still"), quiet=True).learn_from == 0
+        assert Bar(make_settings(run__approach="hover"), quiet=True).learn_from == 0
+    finally:
+        del registry.APPROACHES["still"]

@@ -11,6 +11,7 @@ from typing import Any, TextIO
 
 import click
 
+from zuav import registry
 from zuav.config import Settings
 from zuav.run.learning import summary
 
@@ -185,7 +186,7 @@ class Bar:
         self.started: float | None = None  # the first report of ticks done
         # Learning starts once the replay buffers hold a batch (a transition a tick), and
         # a tick then takes many times longer: the estimate is made from ticks after it.
-        learns = settings.run.learn and settings.run.approach not in ("hover", "random")
+        learns = settings.run.learn and registry.learns(settings.run.approach)
         self.learn_from = settings.agent.batch_size if learns and not first_episode else 0
         self.mark: tuple[float, int, int] | None = None
         """(time, ticks, episode) where learning began: the estimate is measured from there."""

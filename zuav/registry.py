@@ -55,6 +55,9 @@ class Approach:
     """Its agents share with the whole fleet each tick (`Agent.shares`: MADDPG's
     centralised critic): the env then names every live UAV in each Obs (`Obs.live`),
     which grows with the fleet, and only then (the env never imports an agent class)."""
+    learns: bool = True
+    """It learns when `run.learn` is on (hover and random never do): a run's progress
+    estimates its time from the ticks after the replay buffers first fill."""
 
     def agent_class(self) -> Any:
         return resolve(self.agent)
@@ -95,15 +98,17 @@ TORCH_USES = ("always", "learning", "never")
 
 
 def register_approach(name: str, label: str, agent: str | Any, *, goal: bool = False,
-                      torch: str = "always", shares: bool = False) -> Approach:
+                      torch: str = "always", shares: bool = False,
+                      learns: bool = True) -> Approach:
     """Add an approach (ValueError if the name is taken). `torch`: see `Approach.torch`
     (a plugin that says nothing is assumed to need torch); `shares`: `Approach.shares`
-    (an agent class that disagrees is refused by `zuav.agents.make_agent`)."""
+    (an agent class that disagrees is refused by `zuav.agents.make_agent`); `learns`:
+    `Approach.learns`."""
     if name in APPROACHES:
         raise ValueError(f"approach {name!r} is already registered")
     if torch not in TORCH_USES:
         raise ValueError(f"torch must be one of {', '.join(TORCH_USES)}, not {torch!r}")
-    APPROACHES[name] = entry = Approach(name, label, agent, goal, torch, shares)
+    APPROACHES[name] = entry = Approach(name, label, agent, goal, torch, shares, learns)
     return entry
 
 
@@ -157,6 +162,12 @@ def label(approach: str) -> str:
     return a.label if a else approach
 
 
+def learns(approach: str) -> bool:
+    """Whether the approach learns when `run.learn` is on (an unknown name: it does)."""
+    a = APPROACHES.get(approach)
+    return a.learns if a else True
+
+
 def order_key(approach: str) -> tuple[int, str]:
     """Sort key: registration order, unknown names last, by name."""
     names = list(APPROACHES)
@@ -188,8 +199,10 @@ register_approach("damad", "DAMAD-DDQN", "zuav.agents.damad:DamadAgent", goal=Tr
 register_approach("cmad", "CMAD-DDQN", "zuav.agents.cmad:CmadAgent", torch="learning")
 register_approach("mad", "MAD-DDQN", "zuav.agents.mad:MadAgent", torch="learning")
 register_approach("maddpg", "MADDPG", "zuav.agents.maddpg:MaddpgAgent", shares=True)
-register_approach("hover", "hover", "zuav.agents.hover:HoverAgent", torch="never")
-register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="never")
+register_approach("hover", "hover", "zuav.agents.hover:HoverAgent", torch="never",
+                  learns=False)
+register_approach("random", "random", "zuav.agents.hover:RandomAgent", torch="never",
+                  learns=False)
 
 # A new scenario: its builder in zuav/scenarios/ and one line here.
 register_scenario("city", "zuav.scenarios.sumo:from_settings", static=False,
