@@ -372,7 +372,7 @@ def test_a_checkpoint_is_missed_only_when_nothing_as_new_comes_in_time(tmp_path:
     assert recorded == [] and {j: c[0] for j, c in store.collecting.items()} == {0: 3, 1: 3}
     assert sorted(asked) == [0, 0, 1, 1]
     store.collecting[0] = (3, 0.0, 0.0, 1)  # UAV 0's time is up (since episode 1's ask)
-    store.ask_due()
+    store.due()
     assert [(f["kind"], f["uav"]) for f in recorded] == [("checkpoint_missed", 0)]
     assert "episode 3 or later" in recorded[0]["detail"]
     assert "since episode 1" in recorded[0]["detail"]
@@ -525,3 +525,82 @@ def test_members_follow_the_tokens_and_report_each_change_once() -> None:
     twice = m.on_token(three, False)
     assert twice is not None and not twice.gone  # nor is a repeated DELETE
     assert m.on_token("zuav/r1/not/a/token", True) is None and m.now == {("env", None)}
+
+
+def test_members_count_an_agent_that_acted_in_the_episode_s_last_step_as_live() -> None:
+    from zuav.nodes.members import Members
+
+    m = Members()
+    m.on_step(2, {0, 1})  # their actions reached the env before their tokens reached us
+    assert m.live(2) == {0, 1} and m.live(3) == set()  # only in that episode
+
+
+class _Sample:
+    def __init__(self, key: str, payload: object) -> None:
+        self.key_expr, self.payload = key, payload
+
+
+class _Node:
+    """What `subscribe_routes` asks of a node: its run, subscribe, decode, drops."""
+
+    def __init__(self) -> None:
+        from zuav.mesh.codec import DropCounter
+
+        self.run, self.subs, self.drops = "r1", {}, DropCounter()
+
+    def subscribe(self, key: str, handler: object) -> None:
+        self.subs[key] = handler
+
+    def decode(self, sample: _Sample, cls: type) -> object | None:
+        return sample.payload if isinstance(sample.payload, cls) else None
+
+
+def test_each_kind_is_decoded_once_and_handed_to_its_parts_in_their_order() -> None:
+    from zuav.mesh.messages import AgentStats, Control
+    from zuav.nodes.routing import route, subscribe_routes
+
+    seen: list[tuple[str, object]] = []
+    node = _Node()
+    subscribe_routes(node, route([
+        {AgentStats: lambda m: seen.append(("a", m))},
+        {AgentStats: lambda m: seen.append(("b", m)) or "refused",  # counted, passed on
+         Control: lambda m: seen.append(("c", m))},
+        {AgentStats: lambda m: seen.append(("d", m))}]))
+    assert set(node.subs) == {"zuav/r1/uav/*/stats", "zuav/r1/control"}
+    st = AgentStats(run="r1", episode=0, uav=2, stats={})
+    node.subs["zuav/r1/uav/*/stats"](_Sample("zuav/r1/uav/2/stats", st))
+    assert [w for w, _ in seen] == ["a", "b", "d"] and all(m is st for _, m in seen)
+    assert node.drops.as_dict() == {"stats:refused": 1}
+    node.subs["zuav/r1/control"](_Sample("zuav/r1/control", b"bad"))  # not decoded
+    assert len(seen) == 3
+
+
+def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run(
+        tmp_path: Path) -> None:
+    from zuav.mesh.messages import Action, AgentStats, Control, WorldState
+    from zuav.nodes.checkpoint_store import CheckpointStore
+    from zuav.nodes.routing import route
+    from zuav.nodes.run_end import RunEnd
+    from zuav.nodes.tape import Tape
+    from zuav.nodes.world_ledger import WorldLedger
+
+    s = Settings()
+    s.world.uavs = 2
+    rd = RunDir.create(tmp_path / "run", s.validate(), "r1")
+    ledger = EpisodeLedger(0, lambda e: None, list)
+    store = CheckpointStore(rd, FaultLog(lambda *a: None), None, lambda j: None)  # type: ignore[arg-type]
+    end = RunEnd(rd.settings, rd.path, ledger, store)
+    tape = Tape(None, None, rd, 1)  # type: ignore[arg-type]
+    worlds = WorldLedger(lambda w: None, lambda e: [], (0, -1))
+    table = route([tape.handles(), worlds.handles(), ledger.handles(), end.handles(),
+                   store.handles()])
+    assert table[WorldState] == [worlds.on_world] and table[Episode] == [ledger.on_episode]
+    assert len(table[AgentStats]) == 3 and len(table[Control]) == 2  # recorded, then handled
+    assert Action not in table  # the tape writes the actions from the world states
+
+    assert not end.finished and not end.over()
+    end.on_control(Control(run="r1", command="stop", episode=0, reason="a bad file"))
+    assert end.stopped == "the env stopped the run: a bad file" and not end.finished
+    end.on_control(Control(run="r1", command="done", episode=0, reason=""))
+    assert end.finished and end.over() and end.status(None) == "interrupted"  # no lines
+    rd.close("interrupted")

@@ -142,10 +142,10 @@ def test_what_the_history_no_longer_holds_is_held_then_given_up_as_a_gap() -> No
     assert got == [(0, 0), (0, 1)] and len(ledger.held) == len(states) - 4
     asked = len(env.asked)
     clock.t += FETCH_EVERY_S / 2
-    ledger.retry()
+    ledger.due()
     assert len(env.asked) == asked  # not yet
     clock.t += GAP_WAIT_S
-    ledger.retry()
+    ledger.due()
     assert len(env.asked) > asked
     assert got == [pos(w) for w in states if pos(w) not in lost] and not ledger.held
     assert ledger.gaps == [((0, 1), (0, 4))] and ledger.fetched == 0
@@ -166,7 +166,7 @@ def test_an_env_out_of_reach_when_asked_closes_the_gap_when_asked_again() -> Non
     assert got == [(0, 0), (0, 1), (0, 2)] and ledger.held
     reachable[0] = True
     clock.t += FETCH_EVERY_S
-    ledger.retry()
+    ledger.due()
     assert got == [pos(w) for w in states] and ledger.gaps == [] and ledger.fetched == 2
 
 

@@ -70,8 +70,8 @@ def take_over(sup: Any) -> Adoption:
     last = max((e for e in range(sup.ledger.done) if s.is_checkpoint_episode(e)),
                default=None)
     if last is not None:
-        sup.collect(last, only={j for j in range(s.world.uavs)
-                                if sup.store.latest.get(j, -1) < last})
+        sup.store.collect(last, {j for j in sup.members.live(last)
+                                 if sup.store.latest.get(j, -1) < last})
     if not sup.end.lines_in:  # (else the env stayed for its lines: no more ticks)
         sup.pump(lambda: sup.first_tick is not None, timeout=FIRST_TICK_WAIT_S)
         sup.children.replace_lost()  # (after the run, its agents left on `done`)

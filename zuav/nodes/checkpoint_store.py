@@ -19,6 +19,7 @@ from zuav.errors import ZuavError
 from zuav.mesh import codec, keys
 from zuav.mesh.messages import AgentStats
 from zuav.nodes.faults import FaultLog
+from zuav.nodes.routing import Part
 from zuav.run import checkpoint
 from zuav.run.files import remove_torn_temps, write_atomic
 from zuav.run.resume import resume_point
@@ -38,7 +39,7 @@ ASK_AGAIN_S = 0.25
 """How soon an agent whose snapshot has not come (or is older) is asked again."""
 
 
-class CheckpointStore:
+class CheckpointStore(Part):
     """Per UAV the episode of its latest stored checkpoint, and the snapshots awaited."""
 
     def __init__(self, rundir: RunDir, faults: FaultLog, drops: codec.DropCounter,
@@ -92,13 +93,13 @@ class CheckpointStore:
                 # or a later one will do, and the clock of the first goes on. No fault
                 # yet: a late reply is still stored, and a newer snapshot supersedes it
                 # (as keep_checkpoints would prune it). A fault is a UAV left with
-                # nothing as new for COLLECT_GIVE_UP_S (ask_due).
+                # nothing as new for COLLECT_GIVE_UP_S (due).
                 self.collecting[j] = (episode, now, before[2], before[3])
             else:
                 self.collecting[j] = (episode, now, now + COLLECT_GIVE_UP_S, episode)
-        self.ask_due()
+        self.due()
 
-    def ask_due(self) -> None:
+    def due(self) -> None:
         """Ask the agents whose snapshot is due again; give up on those past their time."""
         now = time.monotonic()
         for j, (episode, when, give_up, since) in list(self.collecting.items()):
@@ -203,6 +204,15 @@ class CheckpointStore:
             total[j] = total.get(j, 0) + n
         return {"checkpoint_asks": {str(j): n for j, n in sorted(total.items())}} \
             if total else {}
+
+    def handles(self) -> dict[type, Any]:
+        return {AgentStats: self.on_stats}
+
+    def answers(self, run: str) -> dict[str, Any]:
+        """The queryables it answers: ``stored`` (every UAV's), each UAV's checkpoint."""
+        return {keys.query_all("stored", run): self.on_stored_query,
+                **{keys.checkpoint(run, j): (lambda q, j=j: self.on_checkpoint_query(q, j))
+                   for j in range(self.settings.world.uavs)}}
 
     def on_stats(self, st: AgentStats) -> None:
         """An agent's statistics: its first since it started says what it restored."""

@@ -147,6 +147,13 @@ class Children:
         """The env's own endpoint for a process of this host (None: it has none)."""
         return local_endpoint(self.env_listen) if self.env_listen else None
 
+    def note_endpoints(self) -> None:
+        """run.json's ``endpoints``: what a process of this host connects to, the router
+        and the env's own port (the env dials no peer, so one that connects only to the
+        router may never reach it: docs/protocol.md)."""
+        if self.env_local and self.connect:
+            self.rundir.update(endpoints={"router": self.connect, "env": self.env_local})
+
     # -- starting ----------------------------------------------------------------------
     def start(self, first_episode: int) -> None:
         """The env, then every local agent (restoring checkpoints in a resumed run)."""

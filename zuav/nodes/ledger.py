@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from typing import Any
 
 from zuav.mesh.messages import Episode
+from zuav.nodes.routing import Part
 
 FETCH_EVERY_S = 0.5
 """How often the ledger asks the env for its lines, at most, while a line is missing."""
 
 
-class EpisodeLedger:
+class EpisodeLedger(Part):
     """Episode lines in, each written once and in order by `on_line`."""
 
     def __init__(self, first_episode: int, on_line: Callable[[Episode], None],
@@ -32,6 +34,9 @@ class EpisodeLedger:
         self.fetched: list[int] = []
         """The episodes whose lines came from the env's store, not from the stream."""
         self._next_fetch = 0.0
+
+    def handles(self) -> dict[type, Any]:
+        return {Episode: self.on_episode}
 
     def on_episode(self, e: Episode, fetched: bool = False) -> None:
         """An episode line: written now if it is the next one (with those it freed),

@@ -21,10 +21,12 @@ from pathlib import Path
 from typing import Any
 
 from zuav.config import Settings
-from zuav.mesh.messages import AgentStats
+from zuav.mesh import keys
+from zuav.mesh.messages import AgentStats, Control
 from zuav.model.metrics import fleet_hovered
 from zuav.nodes.checkpoint_store import CheckpointStore
 from zuav.nodes.ledger import EpisodeLedger
+from zuav.nodes.routing import Part
 
 log = logging.getLogger("zuav.supervisor")
 
@@ -45,7 +47,7 @@ class Verdict:
     """Every line is written: stay until the env has been told so."""
 
 
-class RunEnd:
+class RunEnd(Part):
     """The end of a run: its episode lines, the last statistics, the env's word."""
 
     def __init__(self, settings: Settings, run_dir: Path, ledger: EpisodeLedger,
@@ -63,6 +65,24 @@ class RunEnd:
         """The env asked `written` with lines missing here: it ended the run meanwhile."""
         self.unsaved: str | None = None
         """Why the run, every episode line written, is not `complete`."""
+        self.finished = False
+        """The run is over: the env said `done`, or ended without it, or (adopting) the
+        supervisor before us saw it through."""
+        self.stopped: str | None = None
+        """Why the env stopped the run (its `stop`): the run failed."""
+
+    def handles(self) -> dict[type, Any]:
+        return {AgentStats: self.on_stats, Control: self.on_control}
+
+    def answers(self, run: str) -> dict[str, Any]:
+        """The queryables it answers: ``written``."""
+        return {keys.written(run): self.on_written_query}
+
+    def over(self) -> bool:
+        """The run is finished, or every episode line is in: an agent that leaves now
+        has finished (it may have waited for its last snapshot to be taken), even
+        before `done` is heard."""
+        return self.finished or self.lines_in
 
     @property
     def lines_in(self) -> bool:
@@ -74,6 +94,24 @@ class RunEnd:
 
     def on_stats(self, st: AgentStats) -> None:
         self.stats_seen[st.episode].add(st.uav)
+
+    def on_control(self, c: Control) -> None:
+        if c.command == "done":
+            self.finished = True
+        elif c.command == "stop":
+            self.stopped = f"the env stopped the run: {c.reason}"
+
+    def due(self) -> None:
+        """Lines we lack, and the env waits with them (it ended the run) or the run is
+        finished: ask the env for them (at most every `FETCH_EVERY_S`)."""
+        if (self.env_waiting or self.finished) and not self.lines_in:
+            self.ledger.fetch()
+
+    def seen_through(self) -> None:
+        """Adopting a run whose every line is in and whose env has left: the dead
+        supervisor saw it through (the last statistics are not waited for)."""
+        self.finished = True
+        self.ledger.fetched.append(self.settings.run.episodes - 1)
 
     def on_written_query(self, query: Any) -> None:
         """How many episode lines are in episodes.jsonl (those of earlier parts too), in
@@ -88,6 +126,7 @@ class RunEnd:
         """The env process ended and its `done` never came (frozen or busy here, or it
         died): the run is finished as after `done`, the lines say which it was."""
         self.env_ended = ended
+        self.finished = True
         log.warning("the env process has ended (%s) but its `done` never came: "
                     "waiting up to %.0f s for the run's last episode lines",
                     "exit code 0" if ended == "cleanly" else
@@ -130,8 +169,8 @@ class RunEnd:
             log.error("run interrupted: %s", why)
         return Verdict(1 if self.unsaved else 0, tell_env=True)
 
-    def status(self, failed: str | None, finished: bool) -> str:
+    def status(self, failed: str | None) -> str:
         """run.json's ``status``."""
         if failed:
             return "failed"
-        return "complete" if finished and self.lines_in and not self.unsaved else "interrupted"
+        return "complete" if self.finished and self.lines_in and not self.unsaved else "interrupted"

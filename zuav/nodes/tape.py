@@ -5,18 +5,27 @@ The recording gets the state (``/world``) and, before it, one ``/action`` record
 that acted in the step to it, every `mesh.record_every` ticks (0: none); the segment
 counts the ticks it holds; the run directory's rows (``steps.csv.gz``,
 ``trajectory.csv.gz``) get every tick. The actions are read from the world state, so
-no agent's action has to reach the supervisor too.
+no agent's action has to reach the supervisor too. Every other recorded kind (the
+agents' statistics, the env's controls, a plugin's) is recorded as it comes (`handles`).
 """
 
 from __future__ import annotations
 
-from zuav.mesh.messages import Action, WorldState
+import time
+from typing import Any
+
+from zuav.mesh.messages import Action, Episode, WorldState, recorded_kinds
+from zuav.nodes.routing import Part
 from zuav.nodes.segments import SegmentBook
 from zuav.run.recording import Recorder
 from zuav.run.runlog import RunDir
 
+FLUSH_S = 1.0
+"""The recording's chunk in progress is ended at least this often (and at every episode
+line): a supervisor killed outright loses at most about this much of the recording."""
 
-class Tape:
+
+class Tape(Part):
     """World states in; the recording, the segment's ticks and the run's rows out."""
 
     def __init__(self, recorder: Recorder, segments: SegmentBook, rundir: RunDir,
@@ -24,6 +33,18 @@ class Tape:
         self.recorder, self.segments, self.rundir, self.every = recorder, segments, rundir, every
         self.ticks = 0
         """Ticks recorded (the reset's state, tick 0, is not one)."""
+
+    def handles(self) -> dict[type, Any]:
+        """The recorded kinds that come in no order of the run's: written as they come
+        (the world states come here in order, from the world ledger; the episode lines
+        from the episode ledger; the actions inside the world states)."""
+        return {cls: (lambda m, kind=cls.KIND: self.recorder.write(kind, m))
+                for cls in recorded_kinds() if cls not in (WorldState, Action, Episode)}
+
+    def due(self) -> None:
+        """The recording flushed if `FLUSH_S` has passed."""
+        if time.monotonic() - self.recorder.flushed_at >= FLUSH_S:
+            self.recorder.flush()
 
     def records(self, tick: int) -> bool:
         """Whether the recording holds this tick's world state and actions."""

@@ -70,20 +70,3 @@ def share_message(sh: Shared, run: str, episode: int) -> Share:
 
 def shared(sh: Share) -> Shared:
     return from_message(Shared, sh)
-
-
-def record_other_kinds(node: Any, write: Any, handled: tuple[type, ...]) -> list[type]:
-    """Subscribe `node` to every recorded message kind (`messages.recorded_kinds`) it does
-    not handle itself, a plugin's for instance: each valid message goes to
-    ``write(kind, msg)``, a bad one is dropped and counted. Returns those kinds."""
-    from zuav.mesh import keys
-    from zuav.mesh.messages import recorded_kinds
-
-    others = [c for c in recorded_kinds() if c not in handled]
-    for cls in others:
-        def on_sample(sample: Any, cls: type = cls) -> None:
-            msg = node.decode(sample, cls)
-            if msg is not None:
-                write(cls.KIND, msg)
-        node.subscribe(keys.message_all(cls.KIND, node.run), on_sample)
-    return others

@@ -21,8 +21,10 @@ import logging
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
+from typing import Any
 
 from zuav.mesh.messages import WorldState
+from zuav.nodes.routing import Part
 
 log = logging.getLogger("zuav.supervisor")
 
@@ -47,7 +49,7 @@ def before(w: WorldState) -> Pos | None:
     return (w.episode - 1 if w.tick == 0 else w.episode, w.previous)
 
 
-class WorldLedger:
+class WorldLedger(Part):
     """World states in, each handed to `on_state` once and in the env's order."""
 
     def __init__(self, on_state: Callable[[WorldState], None],
@@ -71,9 +73,12 @@ class WorldLedger:
         self.gaps: list[tuple[Pos, Pos]] = []
         """The gaps the env's history did not close: (last handed over, next)."""
 
+    def handles(self) -> dict[type, Any]:
+        return {WorldState: self.on_world}
+
     def on_world(self, w: WorldState) -> str | None:
         """A state from the stream: handed over now, or held behind a gap (the env is
-        asked at once, and again by `retry`), or refused: the reason to count it by."""
+        asked at once, and again by `due`), or refused: the reason to count it by."""
         pos, prev = (w.episode, w.tick), before(w)
         if prev is None and self.last is not None and pos != self.last:
             self.give_up()  # a new env's first: what is held came from the one before it
@@ -89,10 +94,10 @@ class WorldLedger:
         if opened:
             self._gap_since = self._clock()
         self.held[pos] = w
-        self.retry(force=opened)
+        self.due(force=opened)
         return None
 
-    def retry(self, force: bool = False) -> None:
+    def due(self, force: bool = False) -> None:
         """While a gap is open: ask the env for its states (at most every
         `FETCH_EVERY_S`), hand over what closes it, and give it up after `GAP_WAIT_S`
         (the env's queryable may be out of reach while its links are made again)."""

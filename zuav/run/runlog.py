@@ -213,6 +213,18 @@ class RunDir:
         self._meta.update(fields)
         self._write_meta()
 
+    def next_episode(self) -> int:
+        """The episode after the last whole line of episodes.jsonl (0 for none)."""
+        lines = read_episodes(self.path)
+        return int(lines[-1]["episode"]) + 1 if lines else 0
+
+    def note_resumed(self, first_episode: int, segment: str, **counters: Any) -> None:
+        """A resumed run's new part, from `first_episode` on, recorded in `segment`: in
+        run.json now, with the supervisor's counters (`counters`)."""
+        self.update(**counters, episodes_done=first_episode, resumes=[
+            *(self.meta.get("resumes") or []),
+            {"time": time.time(), "first_episode": first_episode, "segment": segment}])
+
     def __enter__(self) -> RunDir:
         return self
 

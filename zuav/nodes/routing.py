@@ -1,0 +1,66 @@
+"""The supervisor's parts, and typed messages to the parts that declared them.
+
+A `Part` declares what it handles (`handles()`: a dict from message class to handler),
+the queryables it answers (`answers(run)`: key -> handler) and what it does when its
+time comes (`due()`, called at every round of the supervisor's main loop). `route`
+merges the declarations in the parts' order; `subscribe_routes` makes one subscription
+per kind (every key of the kind), decodes each sample once and hands the message to
+each handler in turn. A handler that returns a string refuses the message: it is
+counted as a drop of that reason (`zuav.mesh.codec.DropCounter`), and the handlers
+after it still see it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+from zuav.mesh import keys
+
+Handle = Callable[[Any], "str | None"]
+Handles = Mapping[type, Handle]
+"""What a part handles: message class -> handler."""
+
+
+class Part:
+    """A job of the supervisor; each declaration is empty unless the part has one."""
+
+    def handles(self) -> Handles:
+        return {}
+
+    def answers(self, run: str) -> dict[str, Callable[[Any], None]]:
+        return {}
+
+    def due(self) -> None:
+        """Called at every round of the main loop (about every 0.25 s, and between
+        messages): what the part does when its time comes (ask again, flush, give up)."""
+
+
+def route(declared: Iterable[Handles]) -> dict[type, list[Handle]]:
+    """The handlers of each message class, in the order of the declarations."""
+    table: dict[type, list[Handle]] = {}
+    for handles in declared:
+        for cls, handle in handles.items():
+            table.setdefault(cls, []).append(handle)
+    return table
+
+
+def handing(node: Any, cls: type, handlers: list[Handle]) -> Callable[[Any], None]:
+    """A sample handler: the sample decoded once as a `cls` message (a bad one dropped
+    and counted by `node.decode`), then handed to each of `handlers`."""
+    def on_sample(sample: Any) -> None:
+        msg = node.decode(sample, cls)
+        if msg is None:
+            return
+        for handle in handlers:
+            why = handle(msg)
+            if why is not None:
+                node.drops.drop(cls.KIND, why, str(sample.key_expr))
+    return on_sample
+
+
+def subscribe_routes(node: Any, table: dict[type, list[Handle]]) -> None:
+    """One subscription of `node` per message class of `table`, on every key of its
+    kind (`zuav.mesh.keys.message_all`)."""
+    for cls, handlers in table.items():
+        node.subscribe(keys.message_all(cls.KIND, node.run), handing(node, cls, handlers))
