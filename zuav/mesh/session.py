@@ -41,7 +41,7 @@ import logging
 import os
 import re
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -374,3 +374,12 @@ def close_session(session: zenoh.Session, timeout_s: float = 5.0) -> bool:
         log.warning("zenoh session close failed: %s", errors[0])
         return False
     return True
+
+
+def on_zenoh_thread(callback: Callable[[Any], None]) -> Any:
+    """`callback` as a Zenoh handler that runs on the Zenoh thread that received the item.
+    zenoh-python's default runs each handler in a Python thread of its own, fed through a
+    channel: a thread per subscriber, queryable and query (an agent had some 20), and a
+    hand-off between threads per message. Every callback of a node only queues the item,
+    or files a beacon away, in microseconds (ZENOH-NOTES: never block one)."""
+    return zenoh.handlers.Callback(callback, indirect=False)

@@ -32,7 +32,6 @@ import queue
 import signal
 import threading
 import time
-import tomllib
 from collections.abc import Callable
 from typing import Any
 
@@ -50,23 +49,20 @@ from zuav.mesh.identity import (
     SignedPublisher,
     SignedQuery,
 )
-from zuav.mesh.session import close_session
+from zuav.mesh.session import close_session, on_zenoh_thread  # noqa: F401 - re-exported
 from zuav.nodes.inbox import Inbox, payload_size
 from zuav.nodes.stall import StallWatch
+from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re-exported
+    SETTINGS_GET_S,
+    SETTINGS_SUPERVISED_S,
+    SETTINGS_WAIT_S,
+    SupervisorAsks,
+)
 
 log = logging.getLogger("zuav.node")
 
 CLOSE_S = 3.0
 """The longest a node waits for its session to close (a frozen peer can hold it ~10 s)."""
-SETTINGS_WAIT_S = 60.0
-"""How long a node keeps asking the supervisor for the run's settings."""
-SETTINGS_SUPERVISED_S = 600.0
-"""How long it keeps asking once the supervisor's token has been seen: it is there,
-only slow to answer (a machine starting a hundred processes at once)."""
-SETTINGS_GET_S = 1.0
-"""How long each ask may take."""
-SETTINGS_RETRY_S = 0.2
-"""The pause between two asks."""
 
 MAX_MESSAGE = 4 * 1024 * 1024
 """The largest publication a node takes, bytes (4 MiB: a world state of some 170 000
@@ -82,15 +78,6 @@ Handler = Callable[[Any], None]
 def STOP(reason: Any) -> None:  # noqa: N802 - a sentinel, named as one
     """The inbox's stop request (a signal, or `request_stop`): `pump` returns on it,
     never calls it."""
-
-
-def on_zenoh_thread(callback: Callable[[Any], None]) -> Any:
-    """`callback` as a Zenoh handler that runs on the Zenoh thread that received the item.
-    zenoh-python's default runs each handler in a Python thread of its own, fed through a
-    channel: a thread per subscriber, queryable and query (an agent had some 20), and a
-    hand-off between threads per message. Every callback of a node only queues the item,
-    or files a beacon away, in microseconds (ZENOH-NOTES: never block one)."""
-    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def _kind_of(key: str) -> str:
@@ -109,7 +96,7 @@ def query_kind(key: str) -> str:
         return "?"
 
 
-class Node:
+class Node(SupervisorAsks):
     """A mesh process. Subclasses implement `on_start`, `main`, and the handlers."""
 
     role = "node"
@@ -440,82 +427,6 @@ class Node:
             if handler is STOP:
                 return False
             handler(item)
-
-    def fetch_settings(self, timeout_s: float = SETTINGS_WAIT_S,
-                       supervised_s: float = SETTINGS_SUPERVISED_S) -> Settings:
-        """The run's settings, from the supervisor's ``config`` queryable (retrying), for
-        up to `timeout_s`, or `supervised_s` once the supervisor's token has been seen."""
-        key = keys.config(self.run)
-
-        def take(body: bytes) -> Settings | None:
-            try:
-                text = body.decode("utf-8")
-                return Settings.from_dict(tomllib.loads(text), source=key).validate()
-            except (UnicodeDecodeError, tomllib.TOMLDecodeError, ZuavError) as e:
-                self.drops.drop("config", "bad_settings", key)
-                log.warning("unusable settings from %s: %s", key, e)
-                return None
-
-        got = self.ask_supervisor(key, "config", take, timeout_s=timeout_s,
-                                  supervised_s=supervised_s, get_s=SETTINGS_GET_S)
-        if got is None:
-            raise ZuavError(f"stopped before the settings of run {self.run!r} came")
-        return got
-
-    def ask_supervisor(self, key: str, kind: str, take: Callable[[bytes], Any], *,
-                       timeout_s: float, supervised_s: float, get_s: float) -> Any:
-        """Ask the supervisor's queryable `key` (each ask waiting up to `get_s`, a pause
-        between asks) until `take` makes something (not None) of a reply's body, checked
-        as the supervisor's (`reply_body`, counted under `kind` if refused); return it.
-        Gives up after `timeout_s` of asking, or `supervised_s` once the supervisor's
-        token has been seen (`watch_supervisor`), with a one-line ZuavError; None if the
-        node is asked to stop meanwhile. Bounded by time, not by a number of asks: an ask
-        that reaches no queryable yet (a session whose routes are still coming) returns
-        at once. Between asks the inbox is handled (the env, ending, answers `episodes`
-        while it asks `written`)."""
-        seen, watch = self.watch_supervisor()
-        try:
-            start = time.monotonic()
-            while not self.stop_requested.is_set():
-                if time.monotonic() - start >= (supervised_s if seen.is_set() else timeout_s):
-                    break
-                for reply in self.get(key, timeout=get_s):
-                    body = self.reply_body(reply, key, kind)
-                    if body is None:
-                        continue
-                    got = take(body)
-                    if got is not None:
-                        return got
-                self.pump(timeout=SETTINGS_RETRY_S)  # what comes meanwhile is handled
-        finally:
-            watch.undeclare()
-        if self.stop_requested.is_set():
-            return None
-        if seen.is_set():
-            raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
-                            f"on {key} within {supervised_s:.0f} s")
-        raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
-                        f"within {timeout_s:.0f} s")
-
-    def watch_supervisor(self) -> tuple[threading.Event, Any]:
-        """An Event set once the supervisor's (proven) liveliness token has been seen,
-        and the subscriber to undeclare when done: a node that asks the supervisor for
-        something waits longer once it knows there is one, only slow. Not cleared when
-        the token goes: on a loaded machine a slow supervisor's token lapses and comes
-        back (its lease), and an ask that gave up at such an instant lost the run."""
-        assert self.session is not None and self.identity is not None
-        seen = threading.Event()
-        check = self.identity.check_token
-
-        def on_token(sample: Any) -> None:  # Zenoh's thread: an Event is all it touches
-            try:
-                check(str(sample.key_expr))
-            except Refused:
-                return
-            if sample.kind == zenoh.SampleKind.PUT:
-                seen.set()
-        return seen, self.session.liveliness().declare_subscriber(
-            keys.alive_signed(self.run, "supervisor"), on_zenoh_thread(on_token), history=True)
 
     def decode(self, sample: Any, expect: type, **checks: Any) -> Any | None:
         """Check and decode a sample: its size, its signature and signer, the message,
