@@ -46,6 +46,23 @@ def mlp(inputs: int, hidden: list[int], outputs: int,
     return nn.Sequential(*layers)
 
 
+def warm_up() -> None:
+    """Run once what a learner's first update runs, so that a process forked after it
+    starts warm (`zuav.nodes.zygote`): torch's first optimiser imports its compiler
+    (`torch._dynamo`: 1.4 s of CPU here, in every agent process that had not), and the
+    first forward, backward and step set up their dispatch. On one torch thread, with
+    the random generators left as they were."""
+    torch.set_num_threads(1)  # no OpenMP pool before a fork; an agent sets its own count
+    with torch.random.fork_rng(devices=[]):
+        net = mlp(2, [2], 1)
+        for opt in (torch.optim.RMSprop(net.parameters(), lr=1e-3),
+                    torch.optim.Adam(net.parameters(), lr=1e-3)):  # DQN's, MADDPG's
+            opt.zero_grad(set_to_none=True)
+            net(torch.zeros(1, 2)).pow(2).mean().backward()
+            opt.step()
+            opt.load_state_dict(opt.state_dict())
+
+
 def q_network(obs_dim: int, hidden: list[int], n_actions: int) -> nn.Sequential:
     """obs -> hidden (ReLU) ... -> one Q-value per action (27 -> 128 -> 64 -> 5)."""
     return mlp(obs_dim, hidden, n_actions)

@@ -4,8 +4,10 @@ Importing torch costs every agent process about 2 s of CPU (measured: 2.0 s user
 `python -c "import torch"` here), the most of an agent's start: 4 agents, 9 s of a small
 run's 23 s of CPU; 100 agents on two cores, about 100 s before the first tick. The
 supervisor therefore starts one *zygote* (`Zygote`, ``python -m zuav zygote``) that
-imports what an agent needs (torch, numpy, zenoh, `zuav.nodes.agent`), starts no thread
-of its own and opens no session, and forks each local agent from it (the way a
+imports what an agent needs (torch, numpy, zenoh, `zuav.nodes.agent`) and runs a
+learner's first update once (`zuav.agents.learner.warm_up`: torch's first optimiser
+imports its compiler, 1.4 s of CPU more per agent), starts no thread of its own and
+opens no session, and forks each local agent from it (the way a
 `multiprocessing` forkserver does; its own API cannot give the child a command line
 and file descriptors of the supervisor's choosing). A fork of a process that has
 imported torch but run nothing is what torch's DataLoader workers are.
@@ -164,9 +166,11 @@ def serve(fd: int, torch: bool = True) -> int:
     import zuav.nodes.agent  # noqa: F401
     if torch:
         try:
-            import torch as _  # noqa: F401
+            from zuav.agents.learner import warm_up
         except ImportError:  # a torch-free install: its agents need none
             pass
+        else:
+            warm_up()  # what each agent's first learner would do (1.4 s of CPU) done once
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)
