@@ -164,7 +164,6 @@ def test_build_user_source(tmp_path: Path) -> None:
     assert build_user_source(s).reset(0).xy.tolist() == [[5, 6], [7, 8]]
     # The run seed picks the layout.
     s2 = Settings()
-    s2.scenario.name = "clusters"
+    s2.scenario.name, s2.scenario.users = "clusters", 123
     s2.run.seed = 1
-    assert not np.array_equal(build_user_source(s2).reset(0).xy,
-                              build_user_source(Settings()).reset(0).xy)
+    assert not np.array_equal(build_user_source(s2).reset(0).xy, u0.xy)
