@@ -60,15 +60,16 @@ def session_members(sid: int) -> list[psutil.Process]:
     return out
 
 
-def end_session(sid: int) -> None:
-    """SIGTERM, then SIGKILL, every process of session `sid` (the ones we started)."""
+def end_session(sid: int, grace: float = 15.0) -> None:
+    """SIGTERM, then after `grace` seconds SIGKILL, every process of session `sid` (the
+    ones we started)."""
     procs = session_members(sid)
     for p in procs:
         try:
             p.terminate()
         except psutil.Error:
             pass
-    _, alive = psutil.wait_procs(procs, timeout=15)
+    _, alive = psutil.wait_procs(procs, timeout=grace)
     for p in alive:
         try:
             p.kill()
@@ -108,7 +109,9 @@ def ray_cluster() -> Iterator[str]:
     finally:
         if head.poll() is None:
             head.kill()
-        end_session(head.pid)
+        # A throwaway cluster, its folder removed next: no grace (some of Ray's daemons
+        # took the whole 15 s of one to leave on SIGTERM).
+        end_session(head.pid, grace=1.0)
         assert not session_members(head.pid), "a Ray process outlived the test"
         RAY_ENV.clear()
         shutil.rmtree(tmp, ignore_errors=True)
