@@ -39,21 +39,25 @@ def test_the_ledger_writes_each_line_once_and_in_order() -> None:
         fetches.append(len(written))
         return list(store)
 
-    ledger = EpisodeLedger(0, lambda e: written.append(e.episode), fetch)
-    ledger.on_episode(episode(0))
+    ledger = EpisodeLedger(0, fetch)
+
+    def take(e: int) -> None:
+        written.extend(x.episode for x in ledger.on_episode(episode(e)))  # what it released
+
+    take(0)
     assert written == [0] and fetches == []
-    ledger.on_episode(episode(2))  # overtook episode 1: held, and the env is asked
+    take(2)  # overtook episode 1: held, and the env is asked
     assert written == [0, 1, 2] and fetches == [1] and ledger.fetched == [1]
     for e in (0, 1, 2):
-        ledger.on_episode(episode(e))  # repeats change nothing
+        take(e)  # repeats change nothing
     assert written == [0, 1, 2] and ledger.done == 3 and not ledger.held
 
 
 def test_a_resumed_ledger_starts_at_its_first_episode() -> None:
     written: list[int] = []
-    ledger = EpisodeLedger(5, lambda e: written.append(e.episode), list)
-    ledger.on_episode(episode(4))
-    ledger.on_episode(episode(5))
+    ledger = EpisodeLedger(5, list)
+    for e in (4, 5):
+        written.extend(x.episode for x in ledger.on_episode(episode(e)))
     assert written == [5]
 
 
@@ -560,17 +564,20 @@ def test_each_kind_is_decoded_once_and_handed_to_its_parts_in_their_order() -> N
     from zuav.nodes.routing import route, subscribe_routes
 
     seen: list[tuple[str, object]] = []
+    delivered: list[object] = []
     node = _Node()
     subscribe_routes(node, route([
         {AgentStats: lambda m: seen.append(("a", m))},
         {AgentStats: lambda m: seen.append(("b", m)) or "refused",  # counted, passed on
          Control: lambda m: seen.append(("c", m))},
-        {AgentStats: lambda m: seen.append(("d", m))}]))
+        {AgentStats: lambda m: seen.append(("d", m)) or [m.uav, "next"]}]),  # events
+        {int: lambda n: delivered.append(("int", n)), str: lambda t: delivered.append(t)})
     assert set(node.subs) == {"zuav/r1/uav/*/stats", "zuav/r1/control"}
     st = AgentStats(run="r1", episode=0, uav=2, stats={})
     node.subs["zuav/r1/uav/*/stats"](_Sample("zuav/r1/uav/2/stats", st))
     assert [w for w, _ in seen] == ["a", "b", "d"] and all(m is st for _, m in seen)
     assert node.drops.as_dict() == {"stats:refused": 1}
+    assert delivered == [("int", 2), "next"]  # each event to its type's handler, in order
     node.subs["zuav/r1/control"](_Sample("zuav/r1/control", b"bad"))  # not decoded
     assert len(seen) == 3
 
@@ -587,11 +594,11 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     s = Settings()
     s.world.uavs = 2
     rd = RunDir.create(tmp_path / "run", s.validate(), "r1")
-    ledger = EpisodeLedger(0, lambda e: None, list)
+    ledger = EpisodeLedger(0, list)
     store = CheckpointStore(rd, FaultLog(lambda *a: None), None, lambda j: None)  # type: ignore[arg-type]
     end = RunEnd(rd.settings, rd.path, ledger, store)
     tape = Tape(None, None, rd, 1)  # type: ignore[arg-type]
-    worlds = WorldLedger(lambda w: None, lambda e: [], (0, -1))
+    worlds = WorldLedger(lambda e: [], (0, -1))
     table = route([tape.handles(), worlds.handles(), ledger.handles(), end.handles(),
                    store.handles()])
     assert table[WorldState] == [worlds.on_world] and table[Episode] == [ledger.on_episode]

@@ -75,15 +75,39 @@ class Clock:
         return self.t
 
 
+class Handed:
+    """A ledger whose released states (what its methods return) are noted in `got`."""
+
+    def __init__(self, ledger: WorldLedger, got: list[Pos]) -> None:
+        self.ledger, self.got = ledger, got
+
+    def _note(self, out: str | list[WorldState]) -> str | None:
+        if isinstance(out, str):
+            return out
+        self.got.extend(pos(w) for w in out)
+        return None
+
+    def on_world(self, w: WorldState) -> str | None:
+        return self._note(self.ledger.on_world(w))
+
+    def due(self) -> None:
+        self._note(self.ledger.due())
+
+    def give_up(self) -> None:
+        self._note(self.ledger.give_up())
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.ledger, name)
+
+
 def run(env: Env, lost: set[Pos], start: Pos | None = (0, -1),
         stream: list[WorldState] | None = None, clock: Clock | None = None,
         fetch: Callable[[int], list[WorldState]] | None = None,
-        ) -> tuple[list[Pos], WorldLedger]:
+        ) -> tuple[list[Pos], Handed]:
     """The positions the supervisor handles, in order, when the stream loses `lost`."""
     env.asked = []
     got: list[Pos] = []
-    ledger = WorldLedger(lambda w: got.append(pos(w)), fetch or env.ask, start,
-                         clock=clock or Clock())
+    ledger = Handed(WorldLedger(fetch or env.ask, start, clock=clock or Clock()), got)
     for w in env.states() if stream is None else stream:
         if pos(w) not in lost:
             ledger.on_world(w)

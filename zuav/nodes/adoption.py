@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 from zuav.nodes.faults import FaultLog
+from zuav.nodes.routing import deliver
 from zuav.run.runlog import RunDir
 
 ADOPT_WAIT_S = 5.0
@@ -64,7 +65,7 @@ def take_over(sup: Any) -> Adoption:
     ours = set(sup.children.agents)
     sup.pump(lambda: ("env", None) in sup.members and ours <= sup.members.agents(),
              timeout=ADOPT_WAIT_S)
-    sup.ledger.fetch(force=True)
+    deliver(sup.events, sup.ledger.fetch(force=True))
     # The checkpoints of the last checkpoint episode written, where they are missing
     # (the dead supervisor was collecting them).
     last = max((e for e in range(sup.ledger.done) if s.is_checkpoint_episode(e)),

@@ -4,7 +4,8 @@ The env publishes an ``Episode`` message at each episode's end; one can overtake
 earlier one, or be lost while no supervisor ran. The ledger holds a line that comes
 before an earlier one until that one is in, asks the env for every line it published
 when there is a gap (``episodes`` queryable, at most every `FETCH_EVERY_S`), and drops
-repeats. Writing is the supervisor's (`on_line`).
+repeats. Its methods return the lines released, in order: writing them is the
+supervisor's.
 """
 
 from __future__ import annotations
@@ -21,13 +22,12 @@ FETCH_EVERY_S = 0.5
 
 
 class EpisodeLedger(Part):
-    """Episode lines in, each written once and in order by `on_line`."""
+    """Episode lines in; each released once and in order, as what its methods return."""
 
-    def __init__(self, first_episode: int, on_line: Callable[[Episode], None],
-                 fetch: Callable[[], Iterable[Episode]]) -> None:
+    def __init__(self, first_episode: int, fetch: Callable[[], Iterable[Episode]]) -> None:
         self.done = first_episode
-        """Episodes written (a resumed or adopted run has those before it already)."""
-        self.on_line = on_line
+        """Episodes released (a resumed or adopted run has those before it already)."""
+        self._out: list[Episode] = []
         self._fetch = fetch
         self.held: dict[int, Episode] = {}
         """Lines that came before an earlier one (written once that one is in)."""
@@ -38,25 +38,39 @@ class EpisodeLedger(Part):
     def handles(self) -> dict[type, Any]:
         return {Episode: self.on_episode}
 
-    def on_episode(self, e: Episode, fetched: bool = False) -> None:
-        """An episode line: written now if it is the next one (with those it freed),
-        held if an earlier one is missing (and the env is asked), dropped if a repeat."""
+    def on_episode(self, e: Episode) -> list[Episode]:
+        """An episode line: the lines it releases (itself, if it is the next one, with
+        those it freed); held if an earlier one is missing (and the env is asked),
+        dropped if a repeat."""
+        self._take(e, fetched=False)
+        return self._released()
+
+    def fetch(self, force: bool = False) -> list[Episode]:
+        """Ask the env for every line it published (at most every FETCH_EVERY_S): the
+        lines that releases."""
+        self._ask(force)
+        return self._released()
+
+    def _released(self) -> list[Episode]:
+        out, self._out = self._out, []
+        return out
+
+    def _take(self, e: Episode, fetched: bool) -> None:
         if e.episode < self.done or e.episode in self.held:
             return
         self.held[e.episode] = e
         if fetched:
             self.fetched.append(e.episode)
         while self.done in self.held:
-            self.on_line(self.held.pop(self.done))
+            self._out.append(self.held.pop(self.done))
             self.done += 1
         if self.held:
-            self.fetch()
+            self._ask(False)
 
-    def fetch(self, force: bool = False) -> None:
-        """Ask the env for every line it published (at most every FETCH_EVERY_S)."""
+    def _ask(self, force: bool) -> None:
         now = time.monotonic()
         if not force and now < self._next_fetch:
             return
         self._next_fetch = now + FETCH_EVERY_S
         for e in sorted(self._fetch(), key=lambda e: e.episode):
-            self.on_episode(e, fetched=True)
+            self._take(e, fetched=True)

@@ -5,9 +5,11 @@ the queryables it answers (`answers(run)`: key -> handler) and what it does when
 time comes (`due()`, called at every round of the supervisor's main loop). `route`
 merges the declarations in the parts' order; `subscribe_routes` makes one subscription
 per kind (every key of the kind), decodes each sample once and hands the message to
-each handler in turn. A handler that returns a string refuses the message: it is
-counted as a drop of that reason (`zuav.mesh.codec.DropCounter`), and the handlers
-after it still see it.
+each handler in turn. What a handler returns is None, a refusal or events: a string
+refuses the message, counted as a drop of that reason (`zuav.mesh.codec.DropCounter`;
+the handlers after it still see it); a list holds typed events for the node (the world
+states and episode lines a ledger releases, in order), each `deliver`ed to the node's
+handler of its type. `due()` returns events the same way. Parts never call the node.
 """
 
 from __future__ import annotations
@@ -17,7 +19,10 @@ from typing import Any
 
 from zuav.mesh import keys
 
-Handle = Callable[[Any], "str | None"]
+Events = "list[Any] | None"
+"""What a part's handler or `due` returns for the node: typed events (the world states
+and episode lines a ledger releases, in order), each delivered by its type."""
+Handle = Callable[[Any], "str | list[Any] | None"]
 Handles = Mapping[type, Handle]
 """What a part handles: message class -> handler."""
 
@@ -31,9 +36,11 @@ class Part:
     def answers(self, run: str) -> dict[str, Callable[[Any], None]]:
         return {}
 
-    def due(self) -> None:
+    def due(self) -> Events:
         """Called at every round of the main loop (about every 0.25 s, and between
-        messages): what the part does when its time comes (ask again, flush, give up)."""
+        messages): what the part does when its time comes (ask again, flush, give up);
+        the events that releases."""
+        return None
 
 
 def route(declared: Iterable[Handles]) -> dict[type, list[Handle]]:
@@ -45,22 +52,35 @@ def route(declared: Iterable[Handles]) -> dict[type, list[Handle]]:
     return table
 
 
-def handing(node: Any, cls: type, handlers: list[Handle]) -> Callable[[Any], None]:
+def deliver(events: Mapping[type, Callable[[Any], None]], out: Any) -> None:
+    """Hand each event of `out` (a list, or None) to the handler of its type."""
+    for event in out or ():
+        events[type(event)](event)
+
+
+def handing(node: Any, cls: type, handlers: list[Handle],
+            events: Mapping[type, Callable[[Any], None]]) -> Callable[[Any], None]:
     """A sample handler: the sample decoded once as a `cls` message (a bad one dropped
-    and counted by `node.decode`), then handed to each of `handlers`."""
+    and counted by `node.decode`), then handed to each of `handlers`; what one returns
+    is a refusal (a string: counted) or events (`deliver`ed through `events`)."""
     def on_sample(sample: Any) -> None:
         msg = node.decode(sample, cls)
         if msg is None:
             return
         for handle in handlers:
-            why = handle(msg)
-            if why is not None:
-                node.drops.drop(cls.KIND, why, str(sample.key_expr))
+            out = handle(msg)
+            if isinstance(out, str):
+                node.drops.drop(cls.KIND, out, str(sample.key_expr))
+            else:
+                deliver(events, out)
     return on_sample
 
 
-def subscribe_routes(node: Any, table: dict[type, list[Handle]]) -> None:
+def subscribe_routes(node: Any, table: dict[type, list[Handle]],
+                     events: Mapping[type, Callable[[Any], None]]) -> None:
     """One subscription of `node` per message class of `table`, on every key of its
-    kind (`zuav.mesh.keys.message_all`)."""
+    kind (`zuav.mesh.keys.message_all`); the events its handlers return go through
+    `events` (event class -> the node's handler)."""
     for cls, handlers in table.items():
-        node.subscribe(keys.message_all(cls.KIND, node.run), handing(node, cls, handlers))
+        node.subscribe(keys.message_all(cls.KIND, node.run),
+                       handing(node, cls, handlers, events))

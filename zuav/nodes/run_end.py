@@ -22,7 +22,7 @@ from typing import Any
 
 from zuav.config import Settings
 from zuav.mesh import keys
-from zuav.mesh.messages import AgentStats, Control
+from zuav.mesh.messages import AgentStats, Control, Episode
 from zuav.model.metrics import fleet_hovered
 from zuav.nodes.checkpoint_store import CheckpointStore
 from zuav.nodes.ledger import EpisodeLedger
@@ -101,11 +101,13 @@ class RunEnd(Part):
         elif c.command == "stop":
             self.stopped = f"the env stopped the run: {c.reason}"
 
-    def due(self) -> None:
+    def due(self) -> list[Episode]:
         """Lines we lack, and the env waits with them (it ended the run) or the run is
-        finished: ask the env for them (at most every `FETCH_EVERY_S`)."""
+        finished: ask the env for them (at most every `FETCH_EVERY_S`); the lines that
+        releases."""
         if (self.env_waiting or self.finished) and not self.lines_in:
-            self.ledger.fetch()
+            return self.ledger.fetch()
+        return []
 
     def seen_through(self) -> None:
         """Adopting a run whose every line is in and whose env has left: the dead

@@ -28,7 +28,7 @@ from zuav.nodes.faults import FaultLog
 from zuav.nodes.ledger import EpisodeLedger
 from zuav.nodes.lines import LineWriter
 from zuav.nodes.members import Members
-from zuav.nodes.routing import Part, route, subscribe_routes
+from zuav.nodes.routing import Part, deliver, route, subscribe_routes
 from zuav.nodes.run_end import END_WAIT_S, TELL_ENV_S, RunEnd
 from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.screen import Screen
@@ -75,9 +75,8 @@ class SupervisorNode(Node):
         self.tape = Tape(self.recorder, self.segments, self.rundir, s.mesh.record_every)
         self.faults = FaultLog(self.recorder.write, first_episode)
         self.asks = Asks(self.run, self.get, self.fetch, self.reply_body, self.drops)
-        self.worlds = WorldLedger(self.on_state, self.asks.worlds,
-                                  None if adopt else (first_episode, -1))
-        self.ledger = EpisodeLedger(first_episode, self.on_line, self.asks.episodes)
+        self.worlds = WorldLedger(self.asks.worlds, None if adopt else (first_episode, -1))
+        self.ledger = EpisodeLedger(first_episode, self.asks.episodes)
         self.store = CheckpointStore(
             self.rundir, self.faults, self.drops,
             lambda j: self.asks.state(j, self.store.on_state_reply), first_episode,
@@ -94,8 +93,8 @@ class SupervisorNode(Node):
         self.screen = Screen(s, progress, first_episode, adopt)
         self.parts: tuple[Part, ...] = (self.tape, self.worlds, self.ledger, self.end, self.store)
         """The parts that declare what they handle, answer and do in time (`Part`)."""
+        self.events = {WorldState: self.on_state, Episode: self.on_line}  # what they return
 
-    # -- lifecycle ---------------------------------------------------------------------
     def on_start(self) -> None:
         run, s = self.run, self.settings
         self.segments.count_earlier()
@@ -111,7 +110,8 @@ class SupervisorNode(Node):
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
         subscribe_routes(self, route([  # each kind handed to the parts in their order
             *(part.handles() for part in self.parts),
-            {AgentStats: lambda st: self.learning.add(st.episode, st.uav, st.stats)}]))
+            {AgentStats: lambda st: self.learning.add(st.episode, st.uav, st.stats)}]),
+            self.events)
         starting = self.publisher(keys.message_key(Starting.KIND, run))
         self.start_watch = StartWatch(
             self.children.agents, s.mesh.start_timeout_s,
@@ -150,9 +150,9 @@ class SupervisorNode(Node):
                 if self.stop_requested.is_set():
                     return 130
                 self.store.due()
-                self.end.due()
-        self.worlds.due(force=True)  # the last world states behind a gap, if any
-        self.worlds.give_up()
+                deliver(self.events, self.end.due())
+        for out in (self.worlds.due(force=True), self.worlds.give_up()):
+            deliver(self.events, out)  # the last world states behind a gap, if any
         verdict = self.end.verdict()
         self.failed = self.failed or self.end.stopped or verdict.failed
         if verdict.tell_env:  # the env stays until it is told every line is written:
@@ -174,7 +174,7 @@ class SupervisorNode(Node):
         if ended is not None:  # its `done` came while we could not hear it, or it died
             self.end.env_gone(ended, END_WAIT_S)
         for part in self.parts:
-            part.due()
+            deliver(self.events, part.due())
 
     def on_failure(self, exc: BaseException) -> None:
         if isinstance(exc, OSError) and is_storage_error(exc):  # one line; on_stop: `failed`
@@ -188,7 +188,7 @@ class SupervisorNode(Node):
         # What is held behind a gap, and the checkpoints still awaited, are recorded
         # before the recording closes; on a full disk each step fails on its own (those
         # with no reason: on_failure said why; the SDK's MCAP writer raises RuntimeError).
-        for step, why in ((self.worlds.give_up, None),
+        for step, why in ((lambda: deliver(self.events, self.worlds.give_up()), None),
                           (lambda: self.store.give_up_all("before the run ended"), None),
                           (self.recorder.close, lambda e: describe_os_error(
                               e, self.recorder.path)),

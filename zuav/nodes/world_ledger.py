@@ -50,12 +50,13 @@ def before(w: WorldState) -> Pos | None:
 
 
 class WorldLedger(Part):
-    """World states in, each handed to `on_state` once and in the env's order."""
+    """World states in; each handed over once and in the env's order, as the events
+    its methods return (the states released, in order)."""
 
-    def __init__(self, on_state: Callable[[WorldState], None],
-                 fetch: Callable[[int], Iterable[WorldState]], last: Pos | None,
+    def __init__(self, fetch: Callable[[int], Iterable[WorldState]], last: Pos | None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.on_state = on_state
+        self._out: list[WorldState] = []
+        """The states handed over by the call under way (returned at its end)."""
         self._fetch = fetch
         """The states of an episode the env still holds (the ``worlds`` queryable; the
         supervisor drops, and counts, a reply of another episode)."""
@@ -76,31 +77,45 @@ class WorldLedger(Part):
     def handles(self) -> dict[type, Any]:
         return {WorldState: self.on_world}
 
-    def on_world(self, w: WorldState) -> str | None:
-        """A state from the stream: handed over now, or held behind a gap (the env is
-        asked at once, and again by `due`), or refused: the reason to count it by."""
+    def on_world(self, w: WorldState) -> str | list[WorldState]:
+        """A state from the stream: the states it releases (itself first, unless it is
+        held behind a gap: the env is asked at once, and again by `due`), or refused:
+        the reason to count it by."""
         pos, prev = (w.episode, w.tick), before(w)
         if prev is None and self.last is not None and pos != self.last:
-            self.give_up()  # a new env's first: what is held came from the one before it
+            self._give_up()  # a new env's first: what is held came from the one before it
             self._hand(w)
-            return None
+            return self._released()
         if self.last is not None and (pos <= self.last or pos in self.held):
             return "out_of_order"  # a copy (the env puts its last once more), or late
         if self.last is None or prev == self.last:
             self._hand(w)
             self._release()  # (it may close a gap: those held after it follow)
-            return None
+            return self._released()
         opened = not self.held
         if opened:
             self._gap_since = self._clock()
         self.held[pos] = w
-        self.due(force=opened)
-        return None
+        self._due(force=opened)
+        return self._released()
 
-    def due(self, force: bool = False) -> None:
+    def due(self, force: bool = False) -> list[WorldState]:
         """While a gap is open: ask the env for its states (at most every
         `FETCH_EVERY_S`), hand over what closes it, and give it up after `GAP_WAIT_S`
         (the env's queryable may be out of reach while its links are made again)."""
+        self._due(force)
+        return self._released()
+
+    def give_up(self) -> list[WorldState]:
+        """Hand over every state held, in order, each gap before one recorded as lost."""
+        self._give_up()
+        return self._released()
+
+    def _released(self) -> list[WorldState]:
+        out, self._out = self._out, []
+        return out
+
+    def _due(self, force: bool) -> None:
         now = self._clock()
         if not self.held or (not force and now < self._next_fetch):
             return
@@ -115,10 +130,9 @@ class WorldLedger(Part):
                     self.held[pos] = w
         self._release()
         if self.held and now - self._gap_since >= GAP_WAIT_S:
-            self.give_up()
+            self._give_up()
 
-    def give_up(self) -> None:
-        """Hand over every state held, in order, each gap before one recorded as lost."""
+    def _give_up(self) -> None:
         for pos in sorted(self.held):
             w = self.held.pop(pos)
             if before(w) not in (self.last, None):
@@ -144,7 +158,7 @@ class WorldLedger(Part):
 
     def _hand(self, w: WorldState) -> None:
         self.last = (w.episode, w.tick)
-        self.on_state(w)
+        self._out.append(w)
 
 
 class WorldHistory:
