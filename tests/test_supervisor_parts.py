@@ -608,6 +608,7 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     assert not end.finished and not end.over()
     end.on_control(Control(run="r1", command="stop", episode=0, reason="a bad file"))
     assert end.stopped == "the env stopped the run: a bad file" and not end.finished
+    assert end.over()  # its agents leave on their own, saying why: not ended, not restarted
     end.on_control(Control(run="r1", command="done", episode=0, reason=""))
     assert end.finished and end.over() and end.status(None) == "interrupted"  # no lines
     rd.close("interrupted")

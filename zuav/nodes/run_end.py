@@ -79,10 +79,11 @@ class RunEnd(Part):
         return {keys.written(run): self.on_written_query}
 
     def over(self) -> bool:
-        """The run is finished, or every episode line is in: an agent that leaves now
-        has finished (it may have waited for its last snapshot to be taken), even
-        before `done` is heard."""
-        return self.finished or self.lines_in
+        """The run is finished, or every episode line is in, or the env stopped it: an
+        agent that leaves now has finished (it may have waited for its last snapshot to
+        be taken, even before `done` is heard; after a `stop` it leaves saying why), so
+        it is neither restarted nor ended before it leaves on its own."""
+        return self.finished or self.lines_in or self.stopped is not None
 
     @property
     def lines_in(self) -> bool:
