@@ -9,6 +9,7 @@ import subprocess
 import sys
 from contextlib import nullcontext
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from click.testing import CliRunner
@@ -597,13 +598,18 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     ledger = EpisodeLedger(0, list)
     store = CheckpointStore(rd, FaultLog(lambda *a: None), None, lambda j: None)  # type: ignore[arg-type]
     end = RunEnd(rd.settings, rd.path, ledger, store)
-    tape = Tape(None, None, rd, 1)  # type: ignore[arg-type]
+    recorded: list[object] = []
+    recorder = SimpleNamespace(write_message=recorded.append)  # what the tape records with
+    tape = Tape(recorder, None, rd, 1)  # type: ignore[arg-type]
     worlds = WorldLedger(lambda e: [], (0, -1))
     table = route([tape.handles(), worlds.handles(), ledger.handles(), end.handles(),
                    store.handles()])
     assert table[WorldState] == [worlds.on_world] and table[Episode] == [ledger.on_episode]
     assert len(table[AgentStats]) == 3 and len(table[Control]) == 2  # recorded, then handled
     assert Action not in table  # the tape writes the actions from the world states
+    st = AgentStats(run="r1", episode=0, uav=1, stats={})
+    table[AgentStats][0](st)
+    assert recorded == [st]  # recorded as it comes, on its kind's channel
 
     assert not end.finished and not end.over()
     end.on_control(Control(run="r1", command="stop", episode=0, reason="a bad file"))

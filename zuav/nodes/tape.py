@@ -38,7 +38,7 @@ class Tape(Part):
         """The recorded kinds that come in no order of the run's: written as they come
         (the world states come here in order, from the world ledger; the episode lines
         from the episode ledger; the actions inside the world states)."""
-        return {cls: (lambda m, kind=cls.KIND: self.recorder.write(kind, m))
+        return {cls: self.recorder.write_message
                 for cls in recorded_kinds() if cls not in (WorldState, Action, Episode)}
 
     def due(self) -> None:
