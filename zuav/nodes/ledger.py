@@ -27,7 +27,6 @@ class EpisodeLedger(Part):
     def __init__(self, first_episode: int, fetch: Callable[[], Iterable[Episode]]) -> None:
         self.done = first_episode
         """Episodes released (a resumed or adopted run has those before it already)."""
-        self._out: list[Episode] = []
         self._fetch = fetch
         self.held: dict[int, Episode] = {}
         """Lines that came before an earlier one (written once that one is in)."""
@@ -51,10 +50,6 @@ class EpisodeLedger(Part):
         self._ask(force)
         return self._released()
 
-    def _released(self) -> list[Episode]:
-        out, self._out = self._out, []
-        return out
-
     def _take(self, e: Episode, fetched: bool) -> None:
         if e.episode < self.done or e.episode in self.held:
             return
@@ -62,7 +57,7 @@ class EpisodeLedger(Part):
         if fetched:
             self.fetched.append(e.episode)
         while self.done in self.held:
-            self._out.append(self.held.pop(self.done))
+            self._emit(self.held.pop(self.done))
             self.done += 1
         if self.held:
             self._ask(False)

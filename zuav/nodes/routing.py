@@ -19,10 +19,10 @@ from typing import Any
 
 from zuav.mesh import keys
 
-Events = "list[Any] | None"
+Events = list[Any] | None
 """What a part's handler or `due` returns for the node: typed events (the world states
 and episode lines a ledger releases, in order), each delivered by its type."""
-Handle = Callable[[Any], "str | list[Any] | None"]
+Handle = Callable[[Any], str | Events]
 Handles = Mapping[type, Handle]
 """What a part handles: message class -> handler."""
 
@@ -41,6 +41,14 @@ class Part:
         messages): what the part does when its time comes (ask again, flush, give up);
         the events that releases."""
         return None
+
+    def _emit(self, event: Any) -> None:
+        """Release `event`: the call under way returns it (`_released`)."""
+        self.__dict__.setdefault("_out", []).append(event)
+
+    def _released(self) -> list[Any]:
+        """The events released since the last call, in order (and none kept)."""
+        return self.__dict__.pop("_out", [])
 
 
 def route(declared: Iterable[Handles]) -> dict[type, list[Handle]]:

@@ -55,8 +55,6 @@ class WorldLedger(Part):
 
     def __init__(self, fetch: Callable[[int], Iterable[WorldState]], last: Pos | None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self._out: list[WorldState] = []
-        """The states handed over by the call under way (returned at its end)."""
         self._fetch = fetch
         """The states of an episode the env still holds (the ``worlds`` queryable; the
         supervisor drops, and counts, a reply of another episode)."""
@@ -111,10 +109,6 @@ class WorldLedger(Part):
         self._give_up()
         return self._released()
 
-    def _released(self) -> list[WorldState]:
-        out, self._out = self._out, []
-        return out
-
     def _due(self, force: bool) -> None:
         now = self._clock()
         if not self.held or (not force and now < self._next_fetch):
@@ -158,7 +152,7 @@ class WorldLedger(Part):
 
     def _hand(self, w: WorldState) -> None:
         self.last = (w.episode, w.tick)
-        self._out.append(w)
+        self._emit(w)
 
 
 class WorldHistory:
