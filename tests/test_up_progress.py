@@ -3,9 +3,11 @@ writes (the same as `zuav sim`'s), and the way out after repeated Ctrl-C."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
+import sys
 from pathlib import Path
 
 import pytest
@@ -89,3 +91,34 @@ def test_the_estimate_waits_for_learning_only_of_an_approach_that_learns() -> No
         assert Bar(make_settings(run__approach="hover"), quiet=True).learn_from == 0
     finally:
         del registry.APPROACHES["still"]
+
+
+class _Writes(io.RawIOBase):
+    """A raw stream that keeps each write: what a pipe's reader gets, write by write."""
+
+    def __init__(self) -> None:
+        self.writes: list[bytes] = []
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:  # type: ignore[override]
+        if len(b):  # (an empty write reaches no reader)
+            self.writes.append(bytes(b))
+        return len(b)
+
+
+def test_a_line_said_is_one_write_on_a_shared_stderr(monkeypatch) -> None:
+    # A process's stderr on a pipe (the launcher's, shared by every process of the run)
+    # is unbuffered and writes through: print's text and newline are two writes, which
+    # another process's line can come between.
+    from zuav.progress import say
+
+    raw = _Writes()
+    monkeypatch.setattr(sys, "stderr", io.TextIOWrapper(raw, write_through=True))
+    line = "zuav agent 1: the env stopped the run (agents missing); leaving"
+    print(line, file=sys.stderr, flush=True)
+    assert raw.writes == [line.encode(), b"\n"]  # what say is there for
+    raw.writes.clear()
+    say(line)
+    assert raw.writes == [line.encode() + b"\n"]

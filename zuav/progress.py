@@ -78,10 +78,17 @@ def duration(seconds: float) -> str:
     return f"{d} d {h} h"
 
 
+def say(message: str) -> None:
+    """One line on stderr, in one write. The processes of a run share their launcher's
+    stderr, which writes through: `print`'s text and its newline are two writes there,
+    and another process's line can come between them."""
+    click.echo(message, err=True)
+
+
 def phase(message: str, quiet: bool = False) -> None:
     """One line of what is going on (start-up, shutdown), unless quiet."""
     if not quiet:
-        click.echo(message, err=True)
+        say(message)
 
 
 def note(message: str) -> None:

@@ -56,6 +56,7 @@ from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
 from zuav.nodes.peer_mail import PeerMail
 from zuav.nodes.procgroup import lifeline_fd
+from zuav.progress import say
 from zuav.registry import APPROACHES
 from zuav.run import checkpoint
 
@@ -372,14 +373,14 @@ class AgentNode(Node):
                 return 130
             lost = None if self.pending else self.end.env_lost()
             if lost is not None:
-                print(f"zuav agent {self.uav}: {lost}; leaving", file=sys.stderr, flush=True)
+                say(f"zuav agent {self.uav}: {lost}; leaving")
                 return 1
             while self.pending:
                 self.step(self.pending.pop(0))
             self.ask_stored()
         if self.end.stopped_by is not None:  # not the run's end: say so, and fail
-            print(f"zuav agent {self.uav}: the env stopped the run ({self.end.stopped_by}); "
-                  "leaving", file=sys.stderr, flush=True)
+            say(f"zuav agent {self.uav}: the env stopped the run ({self.end.stopped_by}); "
+                "leaving")
             return 1
         return 0
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import sys
 import time
 from typing import Any
 
@@ -57,6 +56,7 @@ from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_GET_S, Node
 from zuav.nodes.procgroup import lifeline_fd
 from zuav.nodes.world_ledger import WorldHistory
+from zuav.progress import say
 from zuav.registry import APPROACHES
 from zuav.scenarios import build_user_source
 
@@ -312,8 +312,8 @@ class EnvNode(Node):
 
     def say(self, how: str) -> None:
         """The one line an env no `zuav up` started leaves with."""
-        print(f"zuav env: run {self.run} ended ({self.settings.run.episodes} episodes); "
-              f"{how}; leaving", file=sys.stderr, flush=True)
+        say(f"zuav env: run {self.run} ended ({self.settings.run.episodes} episodes); "
+            f"{how}; leaving")
 
     def run_episode(self, episode: int) -> bool:
         ep = EpisodeRun(self.world, self.end, episode, self.settings.world.pre_move)

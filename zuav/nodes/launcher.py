@@ -282,7 +282,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     router = supervisor = None
-    from zuav.progress import Stopping, phase
+    from zuav.progress import Stopping, phase, say
 
     stopping = Stopping(lambda: len(group_members(pgid)), quiet=not progress)
 
@@ -318,15 +318,13 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             if stop or not died(rc, run_dir):
                 return rc
             if restarts >= max_supervisor_restarts:
-                print(f"zuav up: the supervisor died ({how(rc)}) after {restarts} restarts; "
-                      f"giving up: the run stops (`zuav up --resume {run_dir}` continues it)",
-                      file=sys.stderr, flush=True)
+                say(f"zuav up: the supervisor died ({how(rc)}) after {restarts} restarts; "
+                    f"giving up: the run stops (`zuav up --resume {run_dir}` continues it)")
                 _mark(run_dir, "interrupted", f"the supervisor died {restarts + 1} times")
                 return rc if rc > 0 else 1
             restarts += 1
-            print(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
-                  f"(restart {restarts} of at most {max_supervisor_restarts})",
-                  file=sys.stderr, flush=True)
+            say(f"zuav up: the supervisor died ({how(rc)}); a new one adopts the run "
+                f"(restart {restarts} of at most {max_supervisor_restarts})")
             supervisor = start([*command, "--adopt"], fds)
             pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
     finally:
@@ -358,14 +356,14 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
 
 def _mark(run_dir: Path, status: str, error: str) -> None:
     """Set run.json's status, or leave it as it is if it cannot be written (full disk)."""
+    from zuav.progress import say
     from zuav.run.files import describe_os_error
     from zuav.run.runlog import set_status
 
     try:
         set_status(run_dir, status, error)
     except OSError as e:
-        print(f"zuav up: cannot mark the run {status}: {describe_os_error(e, run_dir)}",
-              file=sys.stderr, flush=True)
+        say(f"zuav up: cannot mark the run {status}: {describe_os_error(e, run_dir)}")
 
 
 def _wait(supervisor: subprocess.Popen[bytes], stop: list[int], keep: set[int],

@@ -11,7 +11,6 @@ takes.
 from __future__ import annotations
 
 import socket
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ from zuav.foxglove.scene import SceneState
 from zuav.foxglove.sink import FoxgloveSink, live_line, parse_address
 from zuav.mesh.messages import WorldState
 from zuav.model.coverage import auto_radius
+from zuav.progress import say
 
 
 def scene_path(run_dir: Path) -> Path:
@@ -48,10 +48,9 @@ class SceneFeed:
             host, port = parse_address(live)
             try:
                 self.live = FoxgloveSink(live=(host, port))
-                print(live_line(host, self.live.port), file=sys.stderr, flush=True)
+                say(live_line(host, self.live.port))
             except InputError as e:  # the run goes on unwatched
-                print(f"zuav supervisor: {e}; the run goes on without --live",
-                      file=sys.stderr, flush=True)
+                say(f"zuav supervisor: {e}; the run goes on without --live")
         w = settings.world
         self.coverage_radius = settings.radio.coverage_radius or auto_radius(
             w.width, w.height, w.uavs)
