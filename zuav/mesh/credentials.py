@@ -18,7 +18,7 @@ Files
 -----
 `make_run_credentials` writes ``<run dir>/keys/{env,supervisor,uav-<j>}.key`` (the
 folder 0700, the files 0600), one JSON object each (`Identity.to_json`). `load` reads
-one. The crypto is `cryptography`'s (OpenSSL's Ed25519 and ChaCha20-Poly1305) and
+one. The crypto is libsodium's Ed25519 and ChaCha20-Poly1305 (`zuav.mesh.crypto`) and
 hashlib's BLAKE2b and HMAC: no hand-made primitive here.
 """
 
@@ -34,14 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cryptography.hazmat.primitives.asymmetric.ed25519 import (
-    Ed25519PrivateKey,
-    Ed25519PublicKey,
-)
-from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
-
 from zuav.errors import InputError
 from zuav.mesh import keys
+from zuav.mesh.crypto import SigningKey, VerifyKey
 
 if TYPE_CHECKING:
     from zuav.mesh.identity import Identity
@@ -73,10 +68,6 @@ def principal_code(name: str) -> int:
     return int(j)
 
 
-def _pub_raw(k: Ed25519PublicKey) -> bytes:
-    return k.public_bytes(Encoding.Raw, PublicFormat.Raw)
-
-
 def _b64(b: bytes) -> str:
     return base64.b64encode(b).decode("ascii")
 
@@ -103,10 +94,10 @@ class Roster:
     def __post_init__(self) -> None:
         keys_ = {ENV: self.env, SUPERVISOR: self.supervisor,
                  **dict(enumerate(self.uavs))}
-        object.__setattr__(self, "_keys", {c: Ed25519PublicKey.from_public_bytes(k)
+        object.__setattr__(self, "_keys", {c: VerifyKey(k)
                                            for c, k in keys_.items()})
 
-    def key(self, code: int) -> Ed25519PublicKey | None:
+    def key(self, code: int) -> VerifyKey | None:
         return self._keys.get(code)  # type: ignore[attr-defined]
 
     def codes(self) -> list[int]:
@@ -155,8 +146,8 @@ def generate(run: str, uavs: int) -> dict[str, Identity]:
     """Fresh credentials of every node of a run of `uavs` UAVs, by principal."""
     from zuav.mesh.identity import Identity
     names = ["env", "supervisor", *(f"uav/{j}" for j in range(uavs))]
-    sks = {n: Ed25519PrivateKey.generate() for n in names}
-    pub = {n: _pub_raw(k.public_key()) for n, k in sks.items()}
+    sks = {n: SigningKey.generate() for n in names}
+    pub = {n: k.public.raw for n, k in sks.items()}
     roster = Roster(run, pub["env"], pub["supervisor"],
                     tuple(pub[f"uav/{j}"] for j in range(uavs)))
     env_master, sup_master = os.urandom(KEY_LEN), os.urandom(KEY_LEN)
@@ -232,8 +223,7 @@ def load(path: str | Path, *, run: str | None = None,
         principal_code(who)
     except ValueError as e:
         raise InputError(f"{what}: {e}") from None
-    sk = Ed25519PrivateKey.from_private_bytes(_unb64(d.get("private_key"),
-                                                     f"{what}: private_key", 32))
+    sk = SigningKey(_unb64(d.get("private_key"), f"{what}: private_key", 32))
     master = None if d.get("master") is None else _unb64(d["master"], f"{what}: master",
                                                          KEY_LEN)
     given = d.get("pairs") or {}

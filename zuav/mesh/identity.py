@@ -70,13 +70,6 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from cryptography.exceptions import InvalidSignature, InvalidTag
-from cryptography.hazmat.primitives.asymmetric.ed25519 import (
-    Ed25519PrivateKey,
-)
-from cryptography.hazmat.primitives.ciphers.aead import ChaCha20Poly1305
-from cryptography.hazmat.primitives.serialization import Encoding
-
 from zuav.errors import InputError
 from zuav.mesh import keys
 from zuav.mesh.credentials import (
@@ -86,7 +79,6 @@ from zuav.mesh.credentials import (
     SUPERVISOR,
     Roster,
     _b64,
-    _pub_raw,
     credential_path,
     directed,
     generate,
@@ -99,6 +91,7 @@ from zuav.mesh.credentials import (
     principals,
     supervisor_key,
 )
+from zuav.mesh.crypto import Aead, BadSeal, BadSignature, SigningKey
 from zuav.mesh.envelope import (
     _ROOT,
     BATCHED,
@@ -202,7 +195,7 @@ class Identity:
     `master`: the env's (pair keys with every node) or the supervisor's (with every UAV);
     `pairs`: the pair keys given outright, by the other node's code."""
 
-    def __init__(self, run: str, principal: str, private: Ed25519PrivateKey,
+    def __init__(self, run: str, principal: str, private: SigningKey,
                  roster: Roster, master: bytes | None = None,
                  pairs: dict[int, bytes] | None = None) -> None:
         self.run = keys.check_run(run)
@@ -211,7 +204,7 @@ class Identity:
         self._sk = private
         self.roster = roster
         own = roster.key(self.code)
-        if own is None or _pub_raw(own) != _pub_raw(private.public_key()):
+        if own is None or own.raw != private.public.raw:
             raise InputError(f"credentials of {principal}: the private key is not the "
                              "roster's key of that node")
         if master is not None and (len(master) != KEY_LEN or self.code not in (
@@ -366,11 +359,11 @@ class Identity:
         sealed for the node that answers there."""
         return self.seal(key, struct.pack(">Q", time.time_ns()) + os.urandom(16))
 
-    def _aead(self, a: int, b: int) -> ChaCha20Poly1305 | None:
+    def _aead(self, a: int, b: int) -> Aead | None:
         k = self._key_out(b) if a == self.code else self._key_in(a)
         if k is None:
             return None
-        return ChaCha20Poly1305(hmac.digest(k, b"zuav seal", "sha256"))
+        return Aead(hmac.digest(k, b"zuav seal", "sha256"))
 
     def seal_reply(self, key: str, body: bytes, asker: int) -> bytes:
         """A reply on `key` to `asker`: encrypted for it, then signed and sealed for it."""
@@ -453,7 +446,7 @@ class Identity:
                       else b"".join((key.encode(), b"\0", p.raw_signer, body)))
             try:
                 pub.verify(p.sig, signed)
-            except InvalidSignature:
+            except BadSignature:
                 with self._lock:
                     self.budget.charge(p.signer)
                 raise Refused("bad_signature", principal_name(p.signer)) from None
@@ -488,7 +481,7 @@ class Identity:
         aad = key.encode() + b"\0" + self._id(signer) + self._signer
         try:
             return aead.decrypt(sealed[:NONCE_LEN], sealed[NONCE_LEN:], aad)
-        except InvalidTag:
+        except BadSeal:
             raise Refused("bad_seal", principal_name(signer)) from None
 
     def check_token(self, key: str) -> None:
@@ -508,16 +501,14 @@ class Identity:
         try:
             sig = base64.urlsafe_b64decode(p.proof + "=" * (-len(p.proof) % 4))
             pub.verify(sig, key[:-len(p.proof) - 1].encode())
-        except (InvalidSignature, ValueError):
+        except (BadSignature, ValueError):
             with self._lock:
                 self.budget.charge(code)
             raise Refused("bad_signature", principal_name(code)) from None
 
     # -- files ------------------------------------------------------------------------
     def to_json(self) -> str:
-        from cryptography.hazmat.primitives.serialization import NoEncryption, PrivateFormat
-
-        raw = self._sk.private_bytes(Encoding.Raw, PrivateFormat.Raw, NoEncryption())
+        raw = self._sk.raw
         d: dict[str, Any] = {"zuav_credentials": FORMAT, "run": self.run,
                              "principal": self.principal, "private_key": _b64(raw),
                              "roster": self.roster.to_dict()}
