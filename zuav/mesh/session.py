@@ -192,8 +192,13 @@ CLIENT_OPEN_WAIT_MS = 120_000
 """How long a client's `zenoh.open` waits for its router (`connect/timeout_ms`): an agent
 of `zuav up` may start before its env listens, one on another host before that host's
 router (the run's own start timeout is 120 s by default)."""
-CLIENT_RX_THREADS = 2
-"""A client's receiving threads (Zenoh's default): it has one link, to its router."""
+CLIENT_RX_THREADS = 1
+"""A client's receiving threads: one, not Zenoh's default of 2. A client has one link, to
+its router; closing it when it is cut holds that thread (`RX_THREADS`) only while the
+link is cut, when there is nothing else to receive, and the close ends once the link is
+back. With two, both wake for every message (one works, the other looks for work):
+one thread makes a 10-UAV greedy tick about 10 % cheaper and faster (docs/performance.md
+section 7)."""
 _OURS = {"client": f"(rx: (worker_threads: {CLIENT_RX_THREADS}))",
          "peer": f"(rx: (worker_threads: {RX_THREADS}))"}
 
