@@ -47,6 +47,7 @@ import json
 import math
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -162,11 +163,16 @@ def ping_pong(quick: bool) -> dict[str, float]:
             "cpu_per_message_us": cpu_per_rtt / 2 * 1e6}
 
 
+ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-[0-9]+")
+"""The name of a thread of one of Zenoh's runtimes."""
+
+
 def cpu_s(pid: int) -> tuple[float, float] | None:
     """(all threads, Zenoh's threads) utime + stime of a process, seconds; None once it
-    is gone. Zenoh's runtime threads are the ones not named after the interpreter
-    (``rx-0``, ``tx-0``, ``net-0``, ``acc-0``, ``app-0``); Python threads keep the
-    process's name, so the rest is Python, numpy and torch."""
+    is gone. Zenoh's runtime threads are named after their runtime (``rx-0``, ``tx-0``,
+    ``net-0``, ``acc-0``, ``app-0``); Python threads keep the process's name (its
+    executable's path, cut to 15 characters, or the title a zygote's fork sets), so the
+    rest is Python, numpy and torch."""
     total = zenoh_s = 0.0
     try:
         tids = os.listdir(f"/proc/{pid}/task")
@@ -182,7 +188,7 @@ def cpu_s(pid: int) -> tuple[float, float] | None:
         rest = stat[stat.rindex(")") + 1:].split()
         c = (int(rest[11]) + int(rest[12])) / CLK_TCK
         total += c
-        if not name.startswith("python"):
+        if ZENOH_THREAD.fullmatch(name):
             zenoh_s += c
     return total, zenoh_s
 
