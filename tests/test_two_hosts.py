@@ -5,9 +5,9 @@ remaining `zuav agent`s, with the commands deploy/README.md gives.
 
 - plain TCP, B's agent started late: the run completes and equals `zuav sim`;
 - mutual TLS with name checking on, certificates from deploy/make-certs.sh: the same;
-- a 5 s cut of B's link (two agents there): A's world keeps at least 80 % of its uncut
-  pace and A's agents miss no tick, B's agents rejoin; then a permanent cut: B's agents
-  leave with a one-line message within a bounded time.
+- a 5 s cut of B's link (two agents there, peers or clients of A's router): A's world
+  keeps at least 80 % of its uncut pace and A's agents miss no tick, B's agents rejoin;
+  then a permanent cut: B's agents leave with a one-line message within a bounded time.
 """
 
 from __future__ import annotations
@@ -188,11 +188,25 @@ def ticks_per_s(times: list[int], start_ns: int, end_ns: int) -> float:
     return sum(start_ns <= t < end_ns for t in times) / ((end_ns - start_ns) / 1e9)
 
 
-def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Path) -> None:
+def as_client(words: list[str]) -> list[str]:
+    """The printed agent command with the agent a Zenoh client of what it connects to (A's
+    router), with no --listen: its one link crosses the cut."""
+    i = words.index("--listen")
+    return [*words[:i], *words[i + 2:], "--client"]
+
+
+@pytest.mark.parametrize("mode", ["peer", "client"])
+def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Path,
+                                                                   mode: str) -> None:
+    # As clients, B's agents have one link each, to A's router, and one receiving thread
+    # (`session.CLIENT_RX_THREADS`): the close of that link, blocked while it is cut,
+    # must not keep them from rejoining once it is back.
     out = tmp_path / "up"
     with two_hosts() as hosts:
         up = start_up(hosts, out, "0-1", run_args=CUT)
         words = printed_command(up, out)
+        if mode == "client":
+            words = as_client(words)
         bs = {u: start_agent(hosts, words, u, out) for u in B_UAVS}
         wait_for(lambda: episode_lines(out), RUN_S, "the first episode")
         # A's pace uncut is measured over the CUT_S before the cut, its pace cut over the
