@@ -249,3 +249,14 @@ def test_a_token_lost_after_a_stall_is_waited_for_past_relink_s_until_it_is_back
     env.pump(timeout=0.05)
     watch.ago = RELINK_MAX_S + 1.0
     assert not env.relinking()
+
+
+def test_a_tick_cut_short_by_a_stop_makes_no_uav_absent(caplog) -> None:
+    # Ctrl-C stops every process of the run: the agents that no longer answer are not
+    # late, and the env says nothing of them.
+    env = env_of(3)
+    env.stop_requested.set()
+    with caplog.at_level("WARNING", logger="zuav.env"):
+        missed, timed_out, _ = collect(env, 0)
+    assert missed == [0, 1, 2] and not timed_out
+    assert env.absent == set() and "missed the deadline" not in caplog.text

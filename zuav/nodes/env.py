@@ -375,15 +375,18 @@ class EnvNode(Node):
             self.world_again()
         self.current = (-1, -1)
         self.tick_obs = {}
-        timed_out = bool(self.waiting & self.live)
-        for j in sorted(self.waiting & self.live):  # live, silent to the deadline: absent
+        stopping = self.stop_requested.is_set()
+        timed_out = bool(self.waiting & self.live) and not stopping
+        for j in sorted(self.waiting & self.live if timed_out else ()):
+            # live, silent to the deadline: absent (not so when the run is being stopped:
+            # a Ctrl-C stops the agents too, and none of them is late)
             log.warning("UAV %d missed the deadline: not waited for until it acts again", j)
             self.absent.add(j)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
         missed = sorted(set(range(self.n)) - set(self.actions))
-        return moves, missed, timed_out and not self.stop_requested.is_set()
+        return moves, missed, timed_out
 
     @property
     def relink_s(self) -> float:
