@@ -10,6 +10,7 @@ declared it (`zuav.nodes.routing`) and acts on what they return (docs/architectu
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from pathlib import Path
@@ -186,17 +187,19 @@ class SupervisorNode(Node):
     def on_stop(self) -> None:
         self.children.stop()
         # What is held behind a gap, and the checkpoints still awaited, are recorded
-        # before the recording closes; on a full disk each step fails on its own (those
-        # with no reason: on_failure said why; the SDK's MCAP writer raises RuntimeError).
-        for step, why in ((lambda: deliver(self.events, self.worlds.give_up()), None),
-                          (lambda: self.store.give_up_all("before the run ended"), None),
-                          (self.recorder.close, lambda e: describe_os_error(
-                              e, self.recorder.path)),
-                          (self.scene.close, lambda e: f"cannot close scene.mcap: {e}")):
-            try:
-                step()
-            except (OSError, RuntimeError) as e:
-                self.failed = self.failed or (why(e) if why else None)
+        # before the recording closes; on a full disk each step fails on its own.
+        with contextlib.suppress(OSError):  # (on_failure said why)
+            deliver(self.events, self.worlds.give_up())
+        with contextlib.suppress(OSError):
+            self.store.give_up_all("before the run ended")
+        try:
+            self.recorder.close()
+        except OSError as e:
+            self.failed = self.failed or describe_os_error(e, self.recorder.path)
+        try:
+            self.scene.close()
+        except (OSError, RuntimeError) as e:  # the SDK's MCAP writer, on a full disk
+            self.failed = self.failed or f"cannot close scene.mcap: {e}"
         try:
             self._close_rundir()
         except OSError as e:  # run.json could not be written: it is left as it was
