@@ -375,18 +375,17 @@ class EnvNode(Node):
             self.world_again()
         self.current = (-1, -1)
         self.tick_obs = {}
-        stopping = self.stop_requested.is_set()
-        timed_out = bool(self.waiting & self.live) and not stopping
-        for j in sorted(self.waiting & self.live if timed_out else ()):
-            # live, silent to the deadline: absent (not so when the run is being stopped:
-            # a Ctrl-C stops the agents too, and none of them is late)
+        # Live and silent to the deadline: absent. Not when the run is being stopped: a
+        # Ctrl-C stops the agents too, and none of them is late.
+        late = set() if self.stop_requested.is_set() else self.waiting & self.live
+        for j in sorted(late):
             log.warning("UAV %d missed the deadline: not waited for until it acts again", j)
             self.absent.add(j)
         moves = np.zeros((self.n, 2))
         for j, a in self.actions.items():
             moves[j] = (a.dx, a.dy)
         missed = sorted(set(range(self.n)) - set(self.actions))
-        return moves, missed, timed_out
+        return moves, missed, bool(late)
 
     @property
     def relink_s(self) -> float:
