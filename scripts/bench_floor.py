@@ -23,8 +23,6 @@ import argparse
 import collections
 import os
 import queue
-import re
-import socket
 import subprocess
 import sys
 import threading
@@ -34,22 +32,16 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import zenoh  # noqa: E402
+from bench_mesh import ZENOH_THREAD  # noqa: E402
 
-from zuav.mesh.session import make_config, on_zenoh_thread, runtime_env  # noqa: E402
+from zuav.mesh.session import make_config, on_zenoh_thread  # noqa: E402
+from zuav.nodes.launcher import free_port  # noqa: E402
 
 OBS_BYTES, BEACON_BYTES, ACTION_BYTES, WORLD_BYTES = 330, 190, 125, 2900
 """About the sealed sizes of a 10-UAV greedy run's messages (the world state with 1000
 users' serving UAVs)."""
-ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-[0-9]+")
-"""The name of a thread of one of Zenoh's runtimes (any other is Python's)."""
 WARM_TICKS = 100
 """Ticks before the measured ones (links made, caches warm)."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def heard(i: int, n: int, k: int) -> list[int]:
@@ -64,7 +56,6 @@ def tick_of(payload: bytes) -> int:
 
 def agent(endpoint: str, i: int, n: int, k: int) -> None:
     """One UAV: on its Obs, a beacon; once the beacons it hears are in, its action."""
-    runtime_env("client")
     with zenoh.open(make_config("client", connect=[endpoint])) as s:
         beacon = s.declare_publisher(f"floor/beacon/{i}")
         action = s.declare_publisher(f"floor/action/{i}")
@@ -100,7 +91,6 @@ def agent(endpoint: str, i: int, n: int, k: int) -> None:
 
 def supervisor(endpoint: str) -> None:
     """The world state's receiver, which only counts."""
-    runtime_env("client")
     done = threading.Event()
     with zenoh.open(make_config("client", connect=[endpoint])) as s:
         sub = s.declare_subscriber("floor/world", on_zenoh_thread(
@@ -135,7 +125,6 @@ def hub(uavs: int, k: int, ticks: int) -> None:
     """The env: Obs out, actions in, the world state out, tick after tick."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    runtime_env("router")
     with zenoh.open(make_config("router", listen=[endpoint], gossip=False)) as s:
         obs = [s.declare_publisher(f"floor/obs/{i}") for i in range(uavs)]
         world = s.declare_publisher("floor/world")

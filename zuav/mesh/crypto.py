@@ -81,7 +81,6 @@ class Aead:
     """ChaCha20-Poly1305 (IETF: a 12-byte nonce, a 16-byte tag after the ciphertext)."""
 
     __slots__ = ("_key",)
-    NONCE_BYTES = 12
 
     def __init__(self, key: bytes) -> None:
         if len(key) != 32:
