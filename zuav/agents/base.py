@@ -62,14 +62,20 @@ class LocalObs:
     @classmethod
     def from_tick(cls, tick: Any, uav: int, last: bool) -> LocalObs:
         """UAV `uav`'s view of a world `Tick`."""
-        return cls(
-            episode=tick.episode, tick=tick.tick, uav=uav,
-            x=float(tick.uav_xy[uav, 0]), y=float(tick.uav_xy[uav, 1]), h=float(tick.altitude),
-            connected=int(tick.connected[uav]), energy=float(tick.energy[uav]),
-            users=tick.n_users, battery=float(tick.battery[uav]), last=last,
-            terminal=bool(tick.battery[uav] <= 0.0), covered=int(tick.covered[uav]),
-            fairness=float(tick.fairness),
-        )
+        return cls.of_tick(tick, last)[uav]
+
+    @classmethod
+    def of_tick(cls, tick: Any, last: bool) -> list[LocalObs]:
+        """Every UAV's view of a world `Tick`, in UAV order (the arrays read once, not
+        element by element: the env makes these every tick)."""
+        episode, t, h, users = tick.episode, tick.tick, float(tick.altitude), tick.n_users
+        fairness = float(tick.fairness)
+        return [cls(episode=episode, tick=t, uav=j, x=x, y=y, h=h, connected=c, energy=e,
+                    users=users, battery=b, last=last, terminal=b <= 0.0, covered=cov,
+                    fairness=fairness)
+                for j, ((x, y), c, e, b, cov) in enumerate(zip(
+                    tick.uav_xy.tolist(), tick.connected.tolist(), tick.energy.tolist(),
+                    tick.battery.tolist(), tick.covered.tolist(), strict=True))]
 
 
 @dataclass(frozen=True)
@@ -224,7 +230,7 @@ def lockstep(agents: list[Agent], tick: Tick, last: bool, drop: tuple[int, float
     """Every agent's `AgentTick` of this tick (its beacon and share made) with the
     beacons and shares that reach it: what `lockstep_tick` acts on, and PettingZoo
     observes."""
-    ticks = [AgentTick(a, LocalObs.from_tick(tick, j, last)) for j, a in enumerate(agents)]
+    ticks = [AgentTick(a, o) for a, o in zip(agents, LocalObs.of_tick(tick, last), strict=True)]
     seed, lost = drop
     out = []
     for j, (a, t) in enumerate(zip(agents, ticks, strict=True)):

@@ -5,9 +5,9 @@ waits for the tick's `Action` of every live agent up to the deadline, and steps 
 world. A UAV whose action is late or missing hovers for that tick and the miss is
 counted: a dead or slow agent never holds the world up for longer than the deadline.
 After each step it publishes the `WorldState` (for the supervisor's recording, the
-actions it applied included), and at
-the end of an episode its `Episode` line: the episode is the same `EpisodeRun` as
-`zuav sim`.
+actions it applied included), right after the next tick's Obs, so that the agents do
+not wait for it; and at the end of an episode its `Episode` line: the episode is the
+same `EpisodeRun` as `zuav sim`.
 
 Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists,
 and waited for while it answers: one that misses a deadline is *absent*, not waited for
@@ -323,9 +323,13 @@ class EnvNode(Node):
             else:  # the pre-move: no agent's, the world's own
                 self.publish_world(st.tick, [], users=self.users.dynamic, moves=st.moves,
                                    actions=st.actions)
+        world: tuple[Tick, list[int], np.ndarray] | None = None
         while True:
             last = ep.last
             self.publish_obs(ep.tick, last)
+            if world is not None:  # after the Obs: the agents' next tick does not wait for it
+                self.publish_world(world[0], world[1], users=self.users.dynamic, moves=world[2])
+                world = None
             if last:
                 break
             moves, missed, timed_out = self.collect_actions(episode, ep.tick.tick)
@@ -340,8 +344,7 @@ class EnvNode(Node):
                 # the same tick again, marked last, tells the agents so.
                 self.publish_obs(ep.tick, True)
                 break
-            tick = ep.move(moves)
-            self.publish_world(tick, missed, users=self.users.dynamic, moves=moves)
+            world = (ep.move(moves), missed, moves)
         ep.meter.count("late_actions", self.late)
         ep.meter.count("bad_messages", self.drops.total - self.drops_before)
         self.late, self.drops_before = 0, self.drops.total
@@ -449,7 +452,10 @@ class EnvNode(Node):
         live[awaited] = True
         near = (d <= self.expect_range) & live[None, :]
         np.fill_diagonal(near, False)
-        return [np.flatnonzero(row).tolist() for row in near]
+        rows, cols = np.nonzero(near)  # row-major: each row's columns in order
+        ends = np.searchsorted(rows, np.arange(1, self.n + 1)).tolist()
+        cols = cols.tolist()
+        return [cols[a:b] for a, b in zip([0, *ends], ends)]
 
     def publish_obs(self, tick: Tick, last: bool) -> None:
         awaited = sorted(self.expected() - self.absent)
@@ -458,11 +464,11 @@ class EnvNode(Node):
         live = awaited if self.names_live else []
         self.tick_obs = {}
         bodies = []
-        for j in range(self.n):
+        for j, local in enumerate(LocalObs.of_tick(tick, last)):
             # An absent UAV waits for no beacon (none is sealed for it): it acts at once,
             # its action comes in time, and it is back.
             obs = wire.obs_message(
-                LocalObs.from_tick(tick, j, last), self.run, deadline_ms=deadline_ms,
+                local, self.run, deadline_ms=deadline_ms,
                 expect=[] if j in self.absent else expect[j],
                 live=[k for k in live if k != j])
             if not last:
