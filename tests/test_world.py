@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import P_REF
 
-from zuav.model.world import ACTIONS, HOVER
+from zuav.model.world import ACTIONS, HOVER, Border
 
 # 16 Ah * 3600 * 22.2 V
 FULL = 16 * 3600 * 22.2
@@ -190,3 +190,14 @@ def test_seeded_takeoff_layout_is_inside_and_stable(small_settings, world_factor
     s2 = small_settings(world__uavs=6, world__takeoff_seed=8)
     c = world_factory(s2, [[0.0, 0.0]]).reset(0).uav_xy
     assert c.tolist() != a.tolist()
+
+
+@pytest.mark.parametrize("reflect", [False, True])
+def test_a_point_moves_into_the_box_as_an_array_of_points_does(reflect: bool) -> None:
+    border = Border((10.0, 20.0, 990.0, 1980.0), reflect)
+    rng = np.random.default_rng(3)
+    xy = np.vstack([rng.uniform(-200.0, 2200.0, (500, 2)),
+                    [[10.0, 20.0], [990.0, 1980.0], [-5.0, 2000.0], [1000.0, 0.0]]])
+    whole = border(xy)
+    assert [border.point(float(x), float(y)) for x, y in xy] == [tuple(p) for p in whole.tolist()]
+    assert border.point(-5.0, 2000.0) == ((25.0, 1960.0) if reflect else (10.0, 1980.0))

@@ -101,6 +101,15 @@ class Border:
             xy = np.where(xy > self.hi, 2.0 * self.hi - xy, xy)
         return np.clip(xy, self.lo, self.hi)
 
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        """One position moved into the box, as `__call__` moves it, in plain floats (the
+        agent node's look-ahead, every tick: no arrays for two numbers)."""
+        (lx, ly), (hx, hy) = self.lo.tolist(), self.hi.tolist()
+        if self.reflect:
+            x, y = (2.0 * lx - x if x < lx else x), (2.0 * ly - y if y < ly else y)
+            x, y = (2.0 * hx - x if x > hx else x), (2.0 * hy - y if y > hy else y)
+        return min(max(x, lx), hx), min(max(y, ly), hy)
+
 
 class World:
     """UAVs, users, radio and energy; no I/O, no learning."""

@@ -418,7 +418,8 @@ class AgentNode(Node):
             if obs.last:
                 self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
             elif move is not None:
-                self.follow((obs.x, obs.y), self.border((obs.x + move[0], obs.y + move[1])))
+                self.follow((obs.x, obs.y), self.border.point(obs.x + float(move[0]),
+                                                              obs.y + float(move[1])))
         if move is not None:
             payload = encode(Action(run=self.run, episode=obs.episode, tick=obs.tick, uav=self.uav,
                                     dx=float(move[0]), dy=float(move[1]), action=agent.last_action,

@@ -17,8 +17,10 @@ model object             message                     added on the wire
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import fields
 from functools import cache
+from operator import attrgetter
 from typing import Any, TypeVar
 
 from zuav.agents.base import LocalObs, Shared
@@ -36,6 +38,16 @@ def _names(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in fields(cls))
 
 
+@cache
+def _getter(cls: type) -> Callable[[Any], tuple[Any, ...]]:
+    """The values of model class `cls`'s fields, in their order, read off any object in
+    one call; its fields are its constructor's positional parameters, in that order."""
+    fs = fields(cls)
+    assert all(f.init and not f.kw_only for f in fs), f"{cls.__name__}: positional fields"
+    get = attrgetter(*(f.name for f in fs))
+    return get if len(fs) > 1 else lambda obj: (get(obj),)
+
+
 def to_message(cls: type[T], obj: Any, **wire: Any) -> T:
     """The message of class `cls` for model object `obj`: its fields by name, plus the
     wire-only fields given as keywords (run, episode...)."""
@@ -44,7 +56,7 @@ def to_message(cls: type[T], obj: Any, **wire: Any) -> T:
 
 def from_message(cls: type[T], msg: Any) -> T:
     """The model object of class `cls` a message carries (its fields by name)."""
-    return cls(**{n: getattr(msg, n) for n in _names(cls)})
+    return cls(*_getter(cls)(msg))
 
 
 def obs_message(local: LocalObs, run: str, **wire: Any) -> Obs:
