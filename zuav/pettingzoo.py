@@ -251,13 +251,15 @@ class ZuavParallelEnv(ParallelEnv):
         rewards: dict[str, float] = {}
         terminal: dict[str, bool] = {}
         if self.continuous:
+            views = LocalObs.of_tick(tick, last)
+            earlier = LocalObs.of_tick(before, False) if before is not None else None
             for j, (name, o) in enumerate(zip(self.possible_agents, self._observers,
                                               strict=True)):
-                now = LocalObs.from_tick(tick, j, last)
+                now = views[j]
                 obs[name] = o.observe(now)
                 r = 0.0
-                if before is not None and moves is not None:
-                    hit = o.leaves_area(LocalObs.from_tick(before, j, False), moves[j])
+                if earlier is not None and moves is not None:
+                    hit = o.leaves_area(earlier[j], moves[j])
                     r = o.reward(now, hit)
                 rewards[name], terminal[name] = float(r), now.terminal
         else:  # the approach's own tick: beacons out and in, then what it observes

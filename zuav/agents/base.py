@@ -61,7 +61,8 @@ class LocalObs:
 
     @classmethod
     def from_tick(cls, tick: Any, uav: int, last: bool) -> LocalObs:
-        """UAV `uav`'s view of a world `Tick`."""
+        """UAV `uav`'s view of a world `Tick` (every UAV's are made: a loop over the
+        UAVs takes `of_tick` once instead)."""
         return cls.of_tick(tick, last)[uav]
 
     @classmethod

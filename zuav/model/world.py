@@ -88,6 +88,7 @@ class Border:
         self.lo = np.array(box[:2], dtype=np.float64)
         self.hi = np.array(box[2:], dtype=np.float64)
         self.reflect = reflect
+        self._box = (*self.lo.tolist(), *self.hi.tolist())  # `point`'s, in floats
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Border:
@@ -104,7 +105,7 @@ class Border:
     def point(self, x: float, y: float) -> tuple[float, float]:
         """One position moved into the box, as `__call__` moves it, in plain floats (the
         agent node's look-ahead, every tick: no arrays for two numbers)."""
-        (lx, ly), (hx, hy) = self.lo.tolist(), self.hi.tolist()
+        lx, ly, hx, hy = self._box
         if self.reflect:
             x, y = (2.0 * lx - x if x < lx else x), (2.0 * ly - y if y < ly else y)
             x, y = (2.0 * hx - x if x > hx else x), (2.0 * hy - y if y > hy else y)

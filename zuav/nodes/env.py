@@ -36,6 +36,7 @@ does not communicate ignores `expect`, and the env never imports torch.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import time
 from typing import Any
@@ -455,7 +456,7 @@ class EnvNode(Node):
         rows, cols = np.nonzero(near)  # row-major: each row's columns in order
         ends = np.searchsorted(rows, np.arange(1, self.n + 1)).tolist()
         cols = cols.tolist()
-        return [cols[a:b] for a, b in zip([0, *ends], ends)]
+        return [cols[a:b] for a, b in itertools.pairwise([0, *ends])]
 
     def publish_obs(self, tick: Tick, last: bool) -> None:
         awaited = sorted(self.expected() - self.absent)
