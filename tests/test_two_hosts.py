@@ -248,8 +248,21 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
     times = [t for t, _ in recorded]
     uncut = ticks_per_s(times, uncut_from, cut_from)
     cut = ticks_per_s(times, cut_from, cut_to)
-    # A's world went on at its own pace during the cut: B's UAVs cost it one deadline.
-    assert uncut > 0 and cut >= 0.8 * uncut, (uncut, cut)
+    # A's world went on during the cut: B's UAVs cost it one deadline, in the tick under
+    # way when the link went, and none after (absent, they are not waited for, nor until
+    # their tokens lapse). Counted in ticks, which load does not change, over the
+    # episodes that ran in the cut (the one under way at the heal left out). The pace
+    # then only bounds a stall of another kind (a put blocked on the cut link), which
+    # would cost far more than a shared machine's swings from one 5 s to the next.
+    span: dict[int, list[int]] = {}
+    for t, w in recorded:
+        span.setdefault(w["episode"], []).append(t)
+    during = {e for e, ts in span.items()
+              if max(ts) < cut_to and any(t >= cut_from for t in ts)}
+    held = [(e["episode"], e["deadline_ticks"]) for e in episode_lines(out)
+            if e["episode"] in during and e["deadline_ticks"]]
+    assert len(during) > 1 and sum(n for _, n in held) <= 1, (len(during), held)
+    assert uncut > 0 and cut >= 0.5 * uncut, (uncut, cut)
     missed = [(w["episode"], w["tick"], w["missed"]) for _, w in recorded if w["missed"]]
     # A's agents never missed a tick, whatever happened to B's link.
     assert not [m for m in missed if {0, 1} & set(m[2])], missed[:20]
