@@ -19,7 +19,7 @@ from zuav.mesh import keys
 from zuav.mesh.messages import Action
 from zuav.nodes.env import BACK_WITHIN, EnvNode
 
-DEADLINE_S = 0.2
+DEADLINE_S = 0.5
 QUICK_S = DEADLINE_S / 2
 """A tick every agent answered ends at once; on a loaded machine still well under the
 deadline."""

@@ -247,8 +247,10 @@ def test_a_supervisor_frozen_over_the_runs_end_loses_no_episode_line(
         try:
             wait_for(lambda: done, 120, "the env to end the run (`done`)")
             # Past the agents' old grace after `done`: they used to leave with their last
-            # snapshots untaken, and the run then ended `complete` without policies.
-            time.sleep(max(0.0, done[0] + DONE_GRACE_S + 5 - time.monotonic()))
+            # snapshots untaken, and the run then ended `complete` without policies. (The
+            # supervisor killed, its successor's adoption is the point: no need to wait.)
+            if then == "woken":
+                time.sleep(max(0.0, done[0] + DONE_GRACE_S + 5 - time.monotonic()))
             tokens = {keys.parse_alive(str(r.ok.key_expr)) for r in
                       session.liveliness().get(keys.alive_all(run_id), timeout=10) if r.ok}
             assert {("agent", j) for j in range(4)} <= tokens, f"an agent left: {tokens}"

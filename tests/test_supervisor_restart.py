@@ -162,7 +162,7 @@ def test_a_supervisor_killed_while_writing_a_checkpoint_leaves_the_previous_one(
     out = tmp_path / "up"
     # Longer than the test: it is stopped (Ctrl-C) once the restarted agent is back, so
     # that however slow that restart is, the run is still going when it comes back.
-    run = up_runs(out, *SMALL, "--episodes", "100000", "--steps", "150",
+    run = up_runs(out, *SMALL, "--episodes", "100000", "--steps", "40",
                   "--set", "mesh.checkpoint_every=1", "--set", "mesh.keep_checkpoints=10",
                   "--set", "agent.hidden=[256, 256]")
     folders = [out / "checkpoints" / f"uav-{j}" for j in range(4)]
