@@ -16,9 +16,10 @@ from zuav.model.world import World
 # at a time (`--dist loadfile`, and `--no-loadscope-reorder` so that xdist keeps this
 # order), the suite ends soonest when they start first rather than last (measured with
 # --durations on 2 cores: each takes minutes).
-FIRST = ("test_lose_nothing.py", "test_faults.py", "test_tell_the_truth.py",
-         "test_supervisor_restart.py", "test_ablation.py", "test_reproduce.py",
-         "test_study.py", "test_up.py", "test_presets.py", "test_two_hosts.py")
+FIRST = ("test_lose_nothing.py", "test_faults.py", "test_two_hosts.py", "test_identity.py",
+         "test_study.py", "test_ablation.py", "test_up.py", "test_slow_not_dead.py",
+         "test_prepare.py", "test_supervisor_restart.py", "test_presets.py",
+         "test_reproduce.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
