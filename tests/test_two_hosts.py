@@ -248,20 +248,30 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
     times = [t for t, _ in recorded]
     uncut = ticks_per_s(times, uncut_from, cut_from)
     cut = ticks_per_s(times, cut_from, cut_to)
-    # A's world went on during the cut: B's UAVs cost it one deadline, in the tick under
-    # way when the link went, and none after (absent, they are not waited for, nor until
-    # their tokens lapse). Counted in ticks, which load does not change, over the
-    # episodes that ran in the cut (the one under way at the heal left out). The pace
-    # then only bounds a stall of another kind (a put blocked on the cut link), which
-    # would cost far more than a shared machine's swings from one 5 s to the next.
+    # A's world went on during the cut: each of B's UAVs cost it one deadline, in the
+    # first tick it missed, and none after (absent, it is not waited for, nor until its
+    # token lapses). Two such ticks when the cut falls between B's agents' answers of a
+    # tick: the one whose action went before it is waited for in the next. So the ticks
+    # the deadline closed are counted against the ticks in which a UAV began to miss,
+    # over the episodes that ran in the cut (the one under way at the heal left out):
+    # counts, which load does not change. The pace then only bounds a stall of another
+    # kind (a put blocked on the cut link), which would cost far more than a shared
+    # machine's swings from one 5 s to the next.
     span: dict[int, list[int]] = {}
+    began: dict[int, int] = {}  # episode: ticks in which a UAV began to miss
+    before: set[int] = set()
     for t, w in recorded:
         span.setdefault(w["episode"], []).append(t)
+        if w["moves"] is None:  # an episode's reset: no step, no one answered or missed
+            continue
+        if set(w["missed"]) - before:
+            began[w["episode"]] = began.get(w["episode"], 0) + 1
+        before = set(w["missed"])
     during = {e for e, ts in span.items()
               if max(ts) < cut_to and any(t >= cut_from for t in ts)}
-    held = [(e["episode"], e["deadline_ticks"]) for e in episode_lines(out)
-            if e["episode"] in during and e["deadline_ticks"]]
-    assert len(during) > 1 and sum(n for _, n in held) <= 1, (len(during), held)
+    held = sum(e["deadline_ticks"] for e in episode_lines(out) if e["episode"] in during)
+    onsets = sum(began.get(e, 0) for e in during)
+    assert len(during) > 1 and held <= onsets, (sorted(during), held, onsets)
     assert uncut > 0 and cut >= 0.5 * uncut, (uncut, cut)
     missed = [(w["episode"], w["tick"], w["missed"]) for _, w in recorded if w["missed"]]
     # A's agents never missed a tick, whatever happened to B's link.

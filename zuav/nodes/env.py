@@ -12,10 +12,11 @@ same `EpisodeRun` as `zuav sim`.
 Membership is liveliness: an agent is live while its token ``alive/agent/<j>`` exists,
 and waited for while it answers: one that misses a deadline is *absent*, not waited for
 (nor its beacon by its neighbours: it leaves their `Obs.expect`) until an action of its
-arrives, so the other UAVs' ticks go on at their own pace. A cut-off host costs the rest
-one deadline, not one per tick until its tokens lapse; so does a token that outlives its
-agent (a process on the mesh that saw the token key can declare it again; a hung process
-keeps its session).
+arrives, so the other UAVs' ticks go on at their own pace. A UAV that falls silent
+costs the rest one deadline, in the first tick it misses, not one per tick until its
+token lapses: a cut-off host one (two when the cut falls between its agents' answers of
+a tick), a token that outlives its agent one (a process on the mesh that saw the token
+key can declare it again; a hung process keeps its session).
 The world never runs ahead of a silent fleet: with no agent to wait for (every one
 absent or gone), a tick still waits the deadline for any action, so that agents that
 come back find the tick they can answer, and the env does not finish the run alone.
