@@ -91,7 +91,7 @@ def lockstep(settings, ticks: int):
     log: list[list[Shared]] = []
     tick = world.reset(0)
     for _ in range(ticks):
-        obs_now = [LocalObs.from_tick(tick, j, False) for j in range(world.n)]
+        obs_now = LocalObs.of_tick(tick, False)
         shared = [a.share(o) for a, o in zip(agents, obs_now, strict=True)]
         log.append(shared)
         for j, a in enumerate(agents):

@@ -245,8 +245,8 @@ def test_maddpg_agents_through_the_env_reproduce_zuav_sim():
             a.begin_episode(episode)
         while True:
             last = not env.agents
-            shared = [a.observe(LocalObs.from_tick(env.tick, j, last))
-                      for j, a in enumerate(agents)]
+            shared = [a.observe(o) for a, o in zip(agents, LocalObs.of_tick(env.tick, last),
+                                                   strict=True)]
             assert all(np.array_equal(shared[j], obs[n])
                        for j, n in enumerate(env.possible_agents))
             sim.lockstep_tick(agents, env.tick, last=last)

@@ -60,12 +60,6 @@ class LocalObs:
     """Jain's index of the users' coverage so far in the episode."""
 
     @classmethod
-    def from_tick(cls, tick: Any, uav: int, last: bool) -> LocalObs:
-        """UAV `uav`'s view of a world `Tick` (every UAV's are made: a loop over the
-        UAVs takes `of_tick` once instead)."""
-        return cls.of_tick(tick, last)[uav]
-
-    @classmethod
     def of_tick(cls, tick: Any, last: bool) -> list[LocalObs]:
         """Every UAV's view of a world `Tick`, in UAV order (the arrays read once, not
         element by element: the env makes these every tick)."""
