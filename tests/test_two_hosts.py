@@ -264,9 +264,10 @@ def test_a_cut_host_does_not_stall_the_other_and_rejoins_or_leaves(tmp_path: Pat
         span.setdefault(w["episode"], []).append(t)
         if w["moves"] is None:  # an episode's reset: no step, no one answered or missed
             continue
-        if set(w["missed"]) - before:
+        now = set(w["missed"])
+        if now - before:
             began[w["episode"]] = began.get(w["episode"], 0) + 1
-        before = set(w["missed"])
+        before = now
     during = {e for e, ts in span.items()
               if max(ts) < cut_to and any(t >= cut_from for t in ts)}
     held = sum(e["deadline_ticks"] for e in episode_lines(out) if e["episode"] in during)
