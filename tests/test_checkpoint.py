@@ -172,6 +172,22 @@ def test_a_crash_during_a_write_leaves_the_previous_file(tmp_path: Path, monkeyp
     assert path.read_bytes() == b"old"
 
 
+def test_a_refused_write_names_the_file_it_was_for(tmp_path: Path, monkeypatch) -> None:
+    # write() and fsync() on a full disk raise an OSError that names no file: the error
+    # that leaves write_atomic names the file it was writing, and leaves no temp file.
+    import errno
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    path = tmp_path / "uav-0" / "ep-0.pt"
+    with pytest.raises(OSError) as e:
+        checkpoint.write_atomic(path, b"new")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(path)
+    assert list(path.parent.iterdir()) == []
+
+
 def test_schema_1_policies_still_load(tmp_path: Path) -> None:
     """A run directory saved before schema 2 (uav-<j>.pt, torch.save) evaluates alike."""
     import json

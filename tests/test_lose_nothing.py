@@ -303,6 +303,22 @@ def test_after_the_router_died_no_checkpoint_is_lost_silently(tmp_path: Path, up
                 or (j, e) in missed, (j, e, sorted(missed))
 
 
+def fill(disk: Path, leave: int = 0) -> Path:
+    """Fill `disk` up to its last `leave` bytes; returns the filler file."""
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+    try:
+        while os.write(fd, b"\0" * 65536) > 0:
+            pass
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+    if leave:
+        os.truncate(filler, max(0, filler.stat().st_size - leave))
+    return filler
+
+
 @pytest.fixture
 def tiny_disk(tmp_path: Path):
     """A 16 MiB tmpfs (root only: skipped elsewhere), unmounted at the end."""
@@ -324,15 +340,7 @@ def test_a_full_disk_fails_the_run_in_one_line_and_resume_works_with_space(
     ckpt = out / "checkpoints"
     wait_for(lambda: all((ckpt / f"uav-{j}" / "ep-0.pt").exists() for j in range(4)), 180,
              "the checkpoints of episode 0")
-    filler = tiny_disk / "filler"
-    fd = os.open(filler, os.O_WRONLY | os.O_CREAT)  # the disk fills up
-    try:
-        while os.write(fd, b"\0" * 65536) > 0:
-            pass
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+    filler = fill(tiny_disk)  # the disk fills up
     rc, _, err = run.wait(timeout=300)
     assert rc == 1, err[-3000:]
     assert "No space left on device (ENOSPC)" in err, err[-3000:]
@@ -350,6 +358,28 @@ def test_a_full_disk_fails_the_run_in_one_line_and_resume_works_with_space(
     assert rc == 0, err[-3000:]
     assert (out / "episodes.jsonl").read_bytes() == \
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
+
+
+@pytest.mark.parametrize("leave", [0, 192 * 1024], ids=["full", "fills-during-the-run"])
+def test_zuav_sim_on_a_full_disk_says_so_in_one_line(tiny_disk: Path, leave: int) -> None:
+    # A disk full before the run (its first file) or during it (the per-step files):
+    # one line naming the run directory or the file and ENOSPC, exit code 1, no
+    # traceback; the episodes written before it stay.
+    fill(tiny_disk, leave)
+    out = tiny_disk / "sim"
+    r = subprocess.run([sys.executable, "-m", "zuav", "sim", "--uavs", "3", "--episodes",
+                        "30", "--steps", "300", "--scenario", "clusters", "--greedy",
+                        "--quiet", "--out", str(out)],
+                       stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    [line] = [x for x in r.stderr.splitlines() if "ENOSPC" in x]
+    assert line.startswith(f"zuav sim: {out}") and line.endswith(
+        "No space left on device (ENOSPC)"), line
+    if leave:
+        assert lines_of(out), "no episode finished before the disk filled up"
+    if out.exists():
+        assert not list(out.rglob(".*.tmp")), "a temporary file was left behind"
 
 
 def test_resume_never_starts_past_the_last_episode_line(tmp_path: Path) -> None:

@@ -119,12 +119,15 @@ def served(node: Any) -> int:
 
 
 def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn ZuavError from the library into UserError."""
+    """Turn ZuavError from the library into UserError, and a write the disk refused
+    anywhere in the command (`storage_errors`) into one line and exit code 1."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
-            return fn(*args, **kwargs)
+            where = kwargs.get("out") or "the output directory"
+            with storage_errors(click.get_current_context().command_path, Path(where)):
+                return fn(*args, **kwargs)
         except ZuavError as e:
             raise UserError(str(e)) from None
 

@@ -33,8 +33,10 @@ def write_atomic(path: Path, data: bytes | str) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError:
+    except OSError as e:
         tmp.unlink(missing_ok=True)  # a full disk or a refused write leaves no temp file
+        if e.filename is None:  # a refused write() names no file: name the one it was for
+            raise OSError(e.errno, e.strerror, str(path)) from e
         raise
     fd = os.open(path.parent, os.O_RDONLY)
     try:
