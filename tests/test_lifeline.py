@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import shlex
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -91,6 +93,58 @@ def test_ctrl_c_stops_zuav_up_under_a_wrapper(tmp_path: Path, wrapper: str) -> N
         raise
     os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C
     stopped_cleanly(out, proc)
+
+
+@pytest.mark.parametrize("command", ["up", "sim"])
+def test_a_closed_terminal_stops_the_run_cleanly(tmp_path: Path, command: str) -> None:
+    # An SSH session that drops: the run's terminal hangs up (writing to it fails with
+    # EIO from then on) and its shell sends SIGHUP to the job's process group. The run
+    # stops as on Ctrl-C, though its lines on the way out ("stopping: ...", "interrupted
+    # after ...") cannot be written: every process ends, run.json says `interrupted`.
+    out = tmp_path / command
+    argv = [sys.executable, "-m", "zuav", command, "--out", str(out), *ARGS]
+    if command == "up":
+        argv += ["--port", str(free_port())]
+    master, terminal = os.openpty()
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=terminal, stderr=terminal,
+                            start_new_session=True)
+    os.close(terminal)
+    shown = Terminal(master)
+    try:
+        wait_for(lambda: learning(out), 600, "an episode done")
+    except AssertionError:
+        stopped_cleanly(out, proc)
+        raise
+    finally:
+        shown.hang_up()
+    assert b"episode" in shown.text, shown.text  # it was writing to the terminal
+    os.killpg(proc.pid, signal.SIGHUP)  # the shell's SIGHUP to its job
+    stopped_cleanly(out, proc)
+
+
+class Terminal:
+    """A pty's master side: shows (keeps) what the run writes, until it hangs up."""
+
+    def __init__(self, master: int) -> None:
+        self.master = master
+        self.text = b""
+        self.closing = threading.Event()
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        while not self.closing.is_set():
+            if select.select([self.master], [], [], 0.1)[0]:
+                try:
+                    self.text += os.read(self.master, 65536)
+                except OSError:
+                    return
+
+    def hang_up(self) -> None:
+        """Close the terminal: from now on the run's writes to it fail with EIO."""
+        self.closing.set()
+        self.reader.join(timeout=10)
+        os.close(self.master)
 
 
 def test_a_killed_launcher_leaves_nothing_behind(tmp_path: Path, up_runs) -> None:

@@ -1,4 +1,6 @@
-"""Ctrl-C and SIGTERM for a run in this process (`zuav sim`, `zuav eval`): kept on record.
+"""Ctrl-C, SIGTERM and SIGHUP for a run in this process (`zuav sim`, `zuav eval`): kept on
+record. The signals that stop a run as Ctrl-C does (`STOP_SIGNALS`) are named here for
+every zuav process.
 
 Python turns SIGINT into a KeyboardInterrupt raised wherever the main thread is. Raised
 inside a C extension's callback into Python (a library's logging hook, a listener), it
@@ -10,24 +12,51 @@ KeyboardInterrupt was lost still stops the run, at the next tick.
 
 from __future__ import annotations
 
+import os
 import signal
+import stat
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["check", "kept", "requested"]
+__all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "requested"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""What stops a run as Ctrl-C does: Ctrl-C (SIGINT), SIGTERM (a timeout, a job scheduler,
+`docker stop`) and SIGHUP (its terminal closed: an SSH session that dropped; the shell
+sends it to the job's processes). Without a handler SIGHUP killed every process outright:
+`run.json` stayed `running` and the recording unclosed."""
 
 _requested = threading.Event()
 
 
+def hung_up(signum: int) -> None:
+    """After SIGHUP, what this process writes to a terminal (now hung up: every write
+    fails with EIO) goes to /dev/null instead, so that a line on the way out cannot turn a
+    clean stop into an error. Standard output and error that are files or pipes are kept."""
+    if signum != signal.SIGHUP:
+        return
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for fd in (1, 2):
+            try:
+                if stat.S_ISCHR(os.fstat(fd).st_mode):
+                    os.dup2(null, fd)
+            except OSError:
+                pass  # closed: nothing writes there
+    finally:
+        os.close(null)
+
+
 def _handler(signum: int, frame: Any) -> None:
+    hung_up(signum)
     _requested.set()
     raise KeyboardInterrupt
 
 
 def requested() -> bool:
-    """Whether Ctrl-C or SIGTERM came since `kept` began."""
+    """Whether a stop signal (`STOP_SIGNALS`) came since `kept` began."""
     return _requested.is_set()
 
 
@@ -39,10 +68,10 @@ def check() -> None:
 
 @contextmanager
 def kept() -> Iterator[None]:
-    """SIGINT and SIGTERM raise KeyboardInterrupt and are kept on record while inside;
-    the previous handlers come back after."""
+    """The stop signals (`STOP_SIGNALS`) raise KeyboardInterrupt and are kept on record
+    while inside; the previous handlers come back after."""
     _requested.clear()
-    old = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
     try:
         yield
     finally:

@@ -93,8 +93,8 @@ class OneLineGroup(click.Group):
 
 def served(node: Any) -> int:
     """Run a node process to its end; once it has stopped, a further Ctrl-C (a terminal
-    sends one to the whole group each time) is ignored, so that it cannot interrupt the
-    interpreter's own shutdown with a traceback."""
+    sends one to the whole group each time) or hang-up is ignored, so that it cannot
+    interrupt the interpreter's own shutdown with a traceback."""
     import os
 
     from zuav.nodes.procgroup import LIFELINE_CHILD_DELAY_S, watch_lifeline
@@ -106,6 +106,7 @@ def served(node: Any) -> int:
         rc = node.serve()
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     if not node.closed_cleanly:
         # Its Zenoh session is still closing on Zenoh's threads (a hundred peers: more
         # than the close's bound). Left to the interpreter's shutdown, those threads were

@@ -39,6 +39,7 @@ import zenoh
 
 from zuav.config import Settings
 from zuav.errors import ZuavError
+from zuav.interrupt import STOP_SIGNALS, hung_up
 from zuav.mesh import codec, keys
 from zuav.mesh.identity import (
     DUPLICATE,
@@ -144,7 +145,7 @@ class Node(SupervisorAsks):
         """Run the node to completion; returns the process exit code."""
         if self.needs_identity:
             self._check_identity()
-        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
         try:
             try:
                 self.session = zenoh.open(self.conf)
@@ -182,6 +183,7 @@ class Node(SupervisorAsks):
         self.inbox.put((STOP, reason))
 
     def _on_signal(self, signum: int, frame: Any) -> None:
+        hung_up(signum)
         self.request_stop(signal.Signals(signum).name)
 
     def close(self) -> None:

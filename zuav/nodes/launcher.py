@@ -34,6 +34,7 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
+from zuav.interrupt import STOP_SIGNALS, hung_up
 from zuav.mesh.session import local_endpoint, parse_endpoint
 from zuav.nodes.procgroup import (
     LIFELINE_ENV,
@@ -278,9 +279,10 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     stop: list[int] = []
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
+        hung_up(signum)
         stop.append(signum)
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS}
     router = supervisor = None
     from zuav.progress import Stopping, phase, say
 
@@ -328,8 +330,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             supervisor = start([*command, "--adopt"], fds)
             pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
         if supervisor is not None and supervisor.poll() is None:
             supervisor.send_signal(signal.SIGINT)
             try:

@@ -153,7 +153,8 @@ def serve(fd: int, torch: bool = True) -> int:
     of a greedy fleet never import it), then fork one per request on socket `fd` until
     it closes."""
     sock = socket.socket(fileno=fd)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the supervisor's to handle
+    for sig in (signal.SIGINT, signal.SIGHUP):  # a Ctrl-C or a hang-up: the supervisor's
+        signal.signal(sig, signal.SIG_IGN)  # to handle; it ends when its socket closes
     import setproctitle
 
     # Its first call takes over the memory of argv (and moves environ): here, while both
@@ -242,7 +243,7 @@ def _fork(data: bytes, fds: list[int], sock: socket.socket, close: tuple[int, ..
         signal.set_wakeup_fd(-1)
         for f in close:
             os.close(f)
-        for sig in (signal.SIGCHLD, signal.SIGTERM):
+        for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGHUP):
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         for number, f in zip(numbers, fds, strict=True):
