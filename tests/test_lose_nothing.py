@@ -382,6 +382,38 @@ def test_zuav_sim_on_a_full_disk_says_so_in_one_line(tiny_disk: Path, leave: int
         assert not list(out.rglob(".*.tmp")), "a temporary file was left behind"
 
 
+@pytest.mark.parametrize("command", ["up", "sim"])
+def test_a_run_directory_removed_while_it_runs_stops_the_run_in_one_line(
+        tmp_path: Path, command: str) -> None:
+    # Before, the run went on to its end writing into the removed files, recreated a
+    # run.json at the path, and `zuav up` ended on "is not a run directory", exit code 2.
+    import shutil
+
+    out = tmp_path / command
+    argv = [sys.executable, "-m", "zuav", command, "--out", str(out), "--uavs", "2",
+            "--episodes", "100000", "--steps", "50", "--greedy", "--scenario", "clusters",
+            "--quiet"]
+    if command == "up":
+        from zuav.nodes.launcher import free_port
+
+        argv += ["--port", str(free_port())]
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for(lambda: lines_of(out) or proc.poll() is not None, 300, "an episode done")
+        shutil.rmtree(out)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 1, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert f"{out}: the run directory was removed or replaced while the run was going" \
+        in err, err[-3000:]
+    assert not out.exists(), sorted(out.rglob("*"))
+
+
 def test_resume_never_starts_past_the_last_episode_line(tmp_path: Path) -> None:
     # Checkpoints of episodes 0 and 1, but only episode 0's line (its supervisor was
     # frozen when episode 1's came): the run goes on at episode 1, not 2.

@@ -121,6 +121,37 @@ def test_a_run_directory_closed_in_its_block_keeps_that_status(tmp_path: Path) -
     assert meta["status"] == "failed" and meta["error"] == "the env stopped the run"
 
 
+@pytest.mark.parametrize("how", ["removed", "replaced"])
+def test_a_run_directory_removed_under_its_writer_stops_it_and_is_not_made_again(
+        tmp_path: Path, how: str) -> None:
+    # `rm -rf RUN_DIR` (or a new directory put in its place) while the run goes: the
+    # next episode's end raises RunDirGone, a storage error (one line, no restart), and
+    # closing writes no run.json: nothing is made again at the path, nor written into
+    # the directory that took its place.
+    import shutil
+
+    from zuav.run.files import RunDirGone, describe_os_error, is_storage_error
+
+    path = tmp_path / "run"
+    with pytest.raises(RunDirGone) as e:
+        with RunDir.create(path, small_settings(), "r1") as run:
+            run.write_episode({"episode": 0, "cdr": 1.0})
+            assert not run.gone()
+            if how == "removed":
+                shutil.rmtree(path)
+            else:
+                path.rename(tmp_path / "moved")
+                path.mkdir()
+            assert run.gone()
+            run.write_episode({"episode": 1, "cdr": 1.0})
+    assert is_storage_error(e.value)
+    assert describe_os_error(e.value) == (f"{path}: the run directory was removed or replaced "
+                                          "while the run was going; the run stops (ENOENT)")
+    assert not path.exists() if how == "removed" else list(path.iterdir()) == []
+    if how == "replaced":  # the moved directory kept what was written before
+        assert read_episodes(tmp_path / "moved") == [{"episode": 0, "cdr": 1.0}]
+
+
 def test_segments_are_listed_in_the_order_they_were_written(tmp_path: Path) -> None:
     for n in (0, 1, 2, 10):
         (tmp_path / ("recording.mcap" if n == 0 else f"recording-{n}.mcap")).write_bytes(b"")

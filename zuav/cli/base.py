@@ -210,7 +210,10 @@ def exit_unless_complete(path: Path, rc: int, what: str) -> None:
     with its status and exit with its code (killed by signal N: 128 + N)."""
     from zuav.run.runlog import read_run
 
-    _, meta = read_run(path)
+    try:
+        _, meta = read_run(path)
+    except ZuavError:  # removed while it ran (the supervisor said so)
+        meta = {"status": "gone: no run directory left there"}
     if rc != 0 or meta.get("status") != "complete":
         click.echo(f"{path}: {what} {meta.get('status')} (exit code {rc})", err=True)
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)

@@ -54,12 +54,23 @@ def remove_torn_temps(folder: Path) -> list[Path]:
     return gone
 
 
+class RunDirGone(OSError):
+    """The run directory a writer holds open was removed, or replaced by another, while
+    the run was going: what it writes goes nowhere a user can find, so the run stops."""
+
+    def __init__(self, path: str | Path) -> None:
+        import errno
+
+        super().__init__(errno.ENOENT, "the run directory was removed or replaced while the "
+                         "run was going; the run stops", str(path))
+
+
 def is_storage_error(e: BaseException) -> bool:
-    """A write the disk or the file system refused (full, read-only, no permission, I/O):
-    an error a restart cannot cure."""
+    """A write the disk or the file system refused (full, read-only, no permission, I/O),
+    or a run directory gone (`RunDirGone`): an error a restart cannot cure."""
     import errno
 
-    return isinstance(e, OSError) and e.errno in {
+    return isinstance(e, RunDirGone) or isinstance(e, OSError) and e.errno in {
         errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EIO,
         errno.EFBIG}
 

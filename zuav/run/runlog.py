@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.run.files import write_atomic
+from zuav.run.files import RunDirGone, write_atomic
 
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
 TRAJECTORY_HEADER = "episode,tick,uav,x,y,connected,energy_j,bits,battery_j\n"
@@ -108,6 +108,10 @@ class RunDir:
         self._meta: dict[str, Any] = {"run": run_id, "status": "running",
                                       "started": time.time(), "episodes_done": 0}
         self._episodes = open(path / "episodes.jsonl", "a", encoding="utf-8")
+        st = os.fstat(self._episodes.fileno())
+        self._identity = (st.st_dev, st.st_ino)
+        """Which episodes.jsonl this writer holds: the one at its path, unless the run
+        directory was removed or replaced meanwhile (`gone`)."""
         self._learning = open(path / "learning.jsonl", "a", encoding="utf-8")
         self._tb = None
         if settings.run.tensorboard:  # optional: scalars beside the run directory's lines
@@ -159,7 +163,20 @@ class RunDir:
         """run.json as it will be written (read only)."""
         return dict(self._meta)
 
+    def gone(self) -> bool:
+        """Whether the run directory was removed or replaced since this writer opened it
+        (its episodes.jsonl is no longer the one at its path)."""
+        try:
+            st = os.stat(self.path / "episodes.jsonl")
+        except FileNotFoundError:
+            return True
+        return (st.st_dev, st.st_ino) != self._identity
+
     def _write_meta(self) -> None:
+        """run.json, at every episode's end and status change; `RunDirGone` (never a new
+        directory in its place) if the run directory is gone."""
+        if self.gone():
+            raise RunDirGone(self.path)
         write_atomic(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
 
     def write_tick(self, state: TickRows) -> None:
@@ -183,6 +200,8 @@ class RunDir:
         self._traj.write("".join(rows))
 
     def write_episode(self, line: dict[str, Any]) -> None:
+        if self.gone():  # nothing more into a directory moved away, nor where it was
+            raise RunDirGone(self.path)
         # The CSV members end here: whole, and their sizes in run.json (`adopt` starts
         # looking for a torn member there).
         sizes = {"steps.csv.gz": self._steps.end_member(),
@@ -252,7 +271,8 @@ class RunDir:
             f.close()
         if self._tb:
             self._tb.close()
-        self._write_meta()
+        if not self.gone():  # a removed directory is not made again for its status
+            self._write_meta()
 
 
 def prepare(path: str | Path, settings: Settings, run_id: str, **meta: Any) -> Path:
