@@ -147,6 +147,12 @@ def test_malformed_toml(tmp_path: Path) -> None:
     assert "bad.toml" in msg and "TOML" in msg
 
 
+def test_a_config_saved_with_a_byte_order_mark_loads(tmp_path: Path) -> None:
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf[run]\r\nepisodes = 3\r\n")
+    assert Settings.load(p).run.episodes == 3
+
+
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="nope.toml"):
         Settings.load(tmp_path / "nope.toml")

@@ -103,6 +103,13 @@ def test_csv_without_header(tmp_path: Path) -> None:
     assert static.read_csv(write(tmp_path, "1,2\n3,4"), W, H).tolist() == [[1, 2], [3, 4]]
 
 
+def test_csv_as_a_spreadsheet_saves_it(tmp_path: Path) -> None:
+    # "CSV UTF-8" from Excel or Notepad: a byte order mark first, CRLF line ends.
+    p = tmp_path / "users.csv"
+    p.write_bytes(b"\xef\xbb\xbfx,y\r\n10,20\r\n30,40\r\n")
+    assert static.read_csv(p, W, H).tolist() == [[10.0, 20.0], [30.0, 40.0]]
+
+
 @pytest.mark.parametrize("text, line", [
     ("1,2\nabc,3\n", 2),
     ("1,2\n3,4,5\n", 2),

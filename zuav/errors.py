@@ -21,7 +21,7 @@ def read_user_text(path: str | Path, what: str, error: type[ZuavError]) -> str:
     """A user's text file, or `error` saying in one line why it cannot be read."""
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8-sig")  # a leading BOM (Excel, Notepad) dropped
     except FileNotFoundError:
         raise error(f"{what} {p} does not exist") from None
     except (OSError, UnicodeDecodeError) as e:
