@@ -401,7 +401,10 @@ def test_a_run_directory_removed_while_it_runs_stops_the_run_in_one_line(
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         wait_for(lambda: lines_of(out) or proc.poll() is not None, 300, "an episode done")
-        shutil.rmtree(out)
+        for _ in range(5):  # `rm -rf` again if a file came in while it ran (ENOTEMPTY)
+            shutil.rmtree(out, ignore_errors=True)
+            if not out.exists():
+                break
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:

@@ -21,7 +21,7 @@ from zuav.mesh.messages import AgentStats
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.routing import Part
 from zuav.run import checkpoint
-from zuav.run.files import RunDirGone, remove_torn_temps, write_atomic
+from zuav.run.files import RunDirGone, remove_torn_temps
 from zuav.run.resume import resume_point
 from zuav.run.runlog import (
     RunDir,
@@ -145,22 +145,10 @@ class CheckpointStore(Part):
         # else a late reply to a collection given up or overtaken: newer than what is
         # stored, so a restart loads it rather than an older one.
         path = self.path(j, episode)
-        self.write(path, data)
-        self.write(path.with_name("latest"), path.name.encode())
+        self.rundir.write_inside(path, data)
+        self.rundir.write_inside(path.with_name("latest"), path.name.encode())
         self.latest[j] = episode
         self.prune()
-
-    def write(self, path: Path, data: bytes) -> None:
-        """`write_atomic` into the run directory, never into a new one where it was
-        removed: `RunDirGone` instead (also when the removal came during the write)."""
-        if self.rundir.gone():
-            raise RunDirGone(self.run_dir)
-        try:
-            write_atomic(path, data)
-        except FileNotFoundError as e:
-            if self.rundir.gone():
-                raise RunDirGone(self.run_dir) from e
-            raise
 
     def prune(self) -> None:
         """Per UAV, remove all but its newest `mesh.keep_checkpoints` checkpoints, and

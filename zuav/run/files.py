@@ -20,12 +20,13 @@ def temp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp")
 
 
-def write_atomic(path: Path, data: bytes | str) -> None:
+def write_atomic(path: Path, data: bytes | str, make_folder: bool = True) -> None:
     """Write `data` (text as UTF-8) to `path` so that a crash at any point leaves either
     the old file or the new one, never a torn one: a temporary file, fsync, rename, fsync
-    the folder. The folder is made if it is not there."""
+    the folder. The folder is made if it is not there, unless not `make_folder`."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if make_folder:
+        path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_name(path)
     try:
         with open(tmp, "wb") as f:

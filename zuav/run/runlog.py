@@ -172,12 +172,26 @@ class RunDir:
             return True
         return (st.st_dev, st.st_ino) != self._identity
 
-    def _write_meta(self) -> None:
-        """run.json, at every episode's end and status change; `RunDirGone` (never a new
-        directory in its place) if the run directory is gone."""
+    def write_inside(self, path: Path, data: bytes | str) -> None:
+        """`write_atomic` of a file of the run directory (run.json, a checkpoint), never
+        into a new directory where it was removed: `RunDirGone` instead, also when the
+        removal came during the write."""
         if self.gone():
             raise RunDirGone(self.path)
-        write_atomic(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
+        try:
+            folder = self.path
+            for part in path.parent.relative_to(self.path).parts:  # never the run's own
+                folder = folder / part
+                folder.mkdir(exist_ok=True)
+            write_atomic(path, data, make_folder=False)
+        except FileNotFoundError as e:
+            if self.gone():
+                raise RunDirGone(self.path) from e
+            raise
+
+    def _write_meta(self) -> None:
+        """run.json, at every episode's end and status change."""
+        self.write_inside(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
 
     def write_tick(self, state: TickRows) -> None:
         """One tick of the world (a `Tick` in `zuav sim`, the env's `WorldState` in the
