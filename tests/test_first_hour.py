@@ -266,6 +266,25 @@ def test_tensorboard_without_tensorboardx_is_one_line(monkeypatch, tmp_path: Pat
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("option", ["--port", "--env-port"])
+def test_a_taken_port_is_one_line_before_anything_starts(tmp_path: Path, option: str) -> None:
+    # Another program listens on the port (on every address): before, the launcher took
+    # its answer for the router's, the router failed to bind, and the run went on
+    # without it, exit code 0.
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("0.0.0.0", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = invoke("up", "--out", str(tmp_path / "r"), *SMALL, option, str(port))
+    assert r.exit_code == 2
+    assert r.stderr.strip() == (f"zuav: error: {option} {port}: another process listens "
+                                f"there (127.0.0.1); give another, or leave {option} out "
+                                "for a free one")
+    assert not (tmp_path / "r").exists()
+
+
 # -- --threads -----------------------------------------------------------------------
 
 def test_threads_are_a_setting_recorded_in_config_toml(tmp_path: Path) -> None:

@@ -68,6 +68,18 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def port_free(host: str, port: int) -> bool:
+    """Whether a listener can bind host:port (as Zenoh's does, a port in TIME_WAIT is)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
 def wait_for_port(host: str, port: int, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
     """Until something accepts on host:port; ZuavError if `proc` dies or time runs out."""
     end = time.monotonic() + timeout_s
@@ -142,6 +154,10 @@ class Layout:
             raise ZuavError(f"--listen-host {listen_host}: cannot listen there ({e})") from None
         if port is not None and port == env_port:
             raise ZuavError(f"--env-port {env_port} is the router's --port: give another")
+        for option, given in (("--port", port), ("--env-port", env_port)):
+            if given is not None and not port_free(host, given):
+                raise ZuavError(f"{option} {given}: another process listens there "
+                                f"({host}); give another, or leave {option} out for a free one")
         path = None if zenoh_config is None else str(Path(zenoh_config).resolve())
         return cls(host, port or bind, env_port or free_port(host), protocol, path)
 
