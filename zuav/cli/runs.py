@@ -219,7 +219,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     with storage_errors("zuav up", path):
         if resume_dir is None:
             prepare_mesh_run(path, settings, run_id)
-            click.echo(f"run {run_id}: {n} agents, writing {path}", err=True)
+            click.echo(f"run {run_id}: {plural(n, 'agent')}, writing {path}", err=True)
         else:  # written only now that the input is checked
             resume.apply()
             make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
