@@ -122,6 +122,31 @@ def test_a_closed_terminal_stops_the_run_cleanly(tmp_path: Path, command: str) -
     stopped_cleanly(out, proc)
 
 
+def test_a_run_under_nohup_outlives_its_terminal(tmp_path: Path) -> None:
+    # `nohup zuav up ... &`: SIGHUP is ignored, and stays so in every process of the run
+    # (the agents forked by the zygote included): a hang-up stops nothing.
+    out = tmp_path / "up"
+    proc = subprocess.Popen(["nohup", *zuav_up(out)], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        wait_for(lambda: learning(out), 600, "an episode done")
+        run_id = run_id_of(out)
+        before = set(run_pids(run_id, out))
+        assert len(before) >= 5, before  # the launcher, router, supervisor, env, agents
+        os.killpg(proc.pid, signal.SIGHUP)
+        done = (out / "episodes.jsonl").read_text().count("\n")
+        wait_for(lambda: (out / "episodes.jsonl").read_text().count("\n") >= done + 2, 300,
+                 "two more episodes after the hang-up")
+        assert before <= set(run_pids(run_id, out)), "a process of the run ended on SIGHUP"
+        assert status(out) == "running"
+    except BaseException:
+        stopped_cleanly(out, proc)
+        raise
+    os.killpg(proc.pid, signal.SIGINT)
+    stopped_cleanly(out, proc)
+
+
 class Terminal:
     """A pty's master side: shows (keeps) what the run writes, until it hangs up."""
 

@@ -20,13 +20,21 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "requested"]
+__all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "requested", "stop_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """What stops a run as Ctrl-C does: Ctrl-C (SIGINT), SIGTERM (a timeout, a job scheduler,
 `docker stop`) and SIGHUP (its terminal closed: an SSH session that dropped; the shell
 sends it to the job's processes). Without a handler SIGHUP killed every process outright:
 `run.json` stayed `running` and the recording unclosed."""
+
+
+def stop_signals() -> tuple[signal.Signals, ...]:
+    """`STOP_SIGNALS` but SIGHUP when this process ignores it: started under `nohup` (or
+    by a zuav process that was), the run is meant to outlive its terminal."""
+    if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
+        return tuple(s for s in STOP_SIGNALS if s != signal.SIGHUP)
+    return STOP_SIGNALS
 
 _requested = threading.Event()
 
@@ -68,10 +76,10 @@ def check() -> None:
 
 @contextmanager
 def kept() -> Iterator[None]:
-    """The stop signals (`STOP_SIGNALS`) raise KeyboardInterrupt and are kept on record
+    """The stop signals (`stop_signals`) raise KeyboardInterrupt and are kept on record
     while inside; the previous handlers come back after."""
     _requested.clear()
-    old = {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
+    old = {s: signal.signal(s, _handler) for s in stop_signals()}
     try:
         yield
     finally:

@@ -39,7 +39,7 @@ import zenoh
 
 from zuav.config import Settings
 from zuav.errors import ZuavError
-from zuav.interrupt import STOP_SIGNALS, hung_up
+from zuav.interrupt import hung_up, stop_signals
 from zuav.mesh import codec, keys
 from zuav.mesh.identity import (
     DUPLICATE,
@@ -145,7 +145,7 @@ class Node(SupervisorAsks):
         """Run the node to completion; returns the process exit code."""
         if self.needs_identity:
             self._check_identity()
-        previous = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
+        previous = {s: signal.signal(s, self._on_signal) for s in stop_signals()}
         try:
             try:
                 self.session = zenoh.open(self.conf)

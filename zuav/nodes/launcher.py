@@ -34,7 +34,7 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
-from zuav.interrupt import STOP_SIGNALS, hung_up
+from zuav.interrupt import hung_up, stop_signals
 from zuav.mesh.session import local_endpoint, parse_endpoint
 from zuav.nodes.procgroup import (
     LIFELINE_ENV,
@@ -298,7 +298,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         hung_up(signum)
         stop.append(signum)
 
-    previous = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS}
+    previous = {s: signal.signal(s, on_signal) for s in stop_signals()}
     router = supervisor = None
     from zuav.progress import Stopping, phase, say
 
@@ -346,7 +346,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             supervisor = start([*command, "--adopt"], fds)
             pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
     finally:
-        for s in STOP_SIGNALS:
+        for s in previous:
             signal.signal(s, signal.SIG_IGN)
         if supervisor is not None and supervisor.poll() is None:
             supervisor.send_signal(signal.SIGINT)

@@ -153,6 +153,7 @@ def serve(fd: int, torch: bool = True) -> int:
     of a greedy fleet never import it), then fork one per request on socket `fd` until
     it closes."""
     sock = socket.socket(fileno=fd)
+    hang_up = signal.getsignal(signal.SIGHUP)  # what its children get (SIG_IGN: nohup)
     for sig in (signal.SIGINT, signal.SIGHUP):  # a Ctrl-C or a hang-up: the supervisor's
         signal.signal(sig, signal.SIG_IGN)  # to handle; it ends when its socket closes
     import setproctitle
@@ -192,7 +193,7 @@ def serve(fd: int, torch: bool = True) -> int:
                     data, fds = b"", []
                 if not data:
                     return 0  # the supervisor is gone: our children go on
-                pid = _fork(data, fds, sock, (wake_r, wake_w, sel.fileno()))
+                pid = _fork(data, fds, sock, (wake_r, wake_w, sel.fileno()), hang_up)
                 for f in fds:
                     os.close(f)
                 if pid > 0:
@@ -224,8 +225,10 @@ def _reap(sock: socket.socket, children: set[int]) -> None:
             _tell(sock, {"exit": pid, "code": os.waitstatus_to_exitcode(status)})
 
 
-def _fork(data: bytes, fds: list[int], sock: socket.socket, close: tuple[int, ...]) -> int:
-    """Fork a child running the request; its pid (-1 if the fork or the request failed)."""
+def _fork(data: bytes, fds: list[int], sock: socket.socket, close: tuple[int, ...],
+          hang_up: Any = signal.SIG_DFL) -> int:
+    """Fork a child running the request, with SIGHUP as `hang_up` (as the zygote found
+    it: ignored under nohup); its pid (-1 if the fork or the request failed)."""
     try:
         req = json.loads(data)
         argv, env, numbers = list(req["argv"]), dict(req["env"]), list(req["fds"])
@@ -243,8 +246,9 @@ def _fork(data: bytes, fds: list[int], sock: socket.socket, close: tuple[int, ..
         signal.set_wakeup_fd(-1)
         for f in close:
             os.close(f)
-        for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGHUP):
+        for sig in (signal.SIGCHLD, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
+        signal.signal(signal.SIGHUP, hang_up)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         for number, f in zip(numbers, fds, strict=True):
             if f != number:
