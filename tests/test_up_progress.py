@@ -75,6 +75,15 @@ def test_stopping_is_said_once(capsys) -> None:
     assert capsys.readouterr().err == "stopping: 12 processes left\n"
 
 
+def test_counts_read_as_english() -> None:
+    from zuav.progress import ordinal, plural
+
+    assert [ordinal(n) for n in (1, 2, 3, 4, 5, 11, 12, 13, 21, 22, 23, 101, 111, 112)] == [
+        "1st", "2nd", "3rd", "4th", "5th", "11th", "12th", "13th", "21st", "22nd", "23rd",
+        "101st", "111th", "112th"]
+    assert (plural(1, "agent"), plural(2, "agent")) == ("1 agent", "2 agents")
+
+
 def test_the_estimate_waits_for_learning_only_of_an_approach_that_learns() -> None:
     # Whether an approach learns is asked of its registry entry, not of a name list.
     from conftest import make_settings

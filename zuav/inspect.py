@@ -21,7 +21,7 @@ from typing import Any
 
 from zuav.errors import InputError
 from zuav.nodes.procgroup import command_line
-from zuav.progress import plural
+from zuav.progress import ordinal, plural
 from zuav.run.recording import read_messages, segments, tick_report
 from zuav.run.resume import resume_point
 from zuav.run.runlog import latest_checkpoint, read_episodes, read_run
@@ -227,12 +227,12 @@ def format_summary(s: dict[str, Any]) -> str:
         state = ""
     out = [
         f"run {s['run']}: {s['status']}{state}"
-        + f", {s['approach']} on {s['scenario']}, {s['uavs']} UAVs"
+        + f", {s['approach']} on {s['scenario']}, {plural(s['uavs'], 'UAV')}"
         + (f"\nerror: {s['error']}" if s.get("error") else ""),
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done",
-        f"ticks recorded: {sum(per_ep.values())} in {len(per_ep)} episodes"
+        f"ticks recorded: {sum(per_ep.values())} in {plural(len(per_ep), 'episode')}"
         + (f", every episode all {steps}" if per_ep and not short and every == 1 else "")
-        + (f", every {every}th tick of each (mesh.record_every)" if per_ep and not short
+        + (f", every {ordinal(every)} tick of each (mesh.record_every)" if per_ep and not short
            and every > 1 else "")
         + (f"; short or over: {short}" if short else ""),
     ]

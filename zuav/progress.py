@@ -34,6 +34,12 @@ def plural(n: int, word: str, many: str | None = None) -> str:
     return f"{n} {word if n == 1 else many or word + 's'}"
 
 
+def ordinal(n: int) -> str:
+    """'2nd', '3rd', '11th', '21st'."""
+    last = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{last}"
+
+
 class Stopping:
     """Says "stopping: k processes left" the first time it is called (the way out of
     `zuav up`, after Ctrl-C), once: the run's last line says how it ended."""

@@ -29,7 +29,7 @@ from zuav.cli.base import (
     user_errors,
     zenoh_config_option,
 )
-from zuav.progress import learning_note, phase, plural, what_runs
+from zuav.progress import learning_note, ordinal, phase, plural, what_runs
 
 
 @cli.command()
@@ -233,7 +233,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
     every = settings.mesh.checkpoint_every
     phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
           "continues it from its last checkpoint (after "
-          + ("every episode)" if every == 1 else f"the first, every {every}th and the last "
+          + ("every episode)" if every == 1 else f"the first, every {ordinal(every)} and the last "
              "episode)"), quiet)
     if first_episode == 0:
         note = learning_note(settings)
