@@ -105,6 +105,11 @@ def test_a_closed_terminal_stops_the_run_cleanly(tmp_path: Path, command: str) -
     argv = [sys.executable, "-m", "zuav", command, "--out", str(out), *ARGS]
     if command == "up":
         argv += ["--port", str(free_port())]
+    # SIGHUP as a terminal's job has it, whatever this process has (`nohup ./.ci/run`
+    # passes on an ignored one).
+    argv = [sys.executable, "-c", "import os, signal, sys; "
+            "signal.signal(signal.SIGHUP, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])",
+            *argv]
     master, terminal = os.openpty()
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=terminal, stderr=terminal,
                             start_new_session=True)
