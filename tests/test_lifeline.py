@@ -152,6 +152,32 @@ def test_a_run_under_nohup_outlives_its_terminal(tmp_path: Path) -> None:
     stopped_cleanly(out, proc)
 
 
+@pytest.mark.parametrize("command", ["up", "sim"])
+def test_a_console_that_goes_away_fails_no_run(tmp_path: Path, command: str) -> None:
+    # `zuav sim ... 2>&1 | head -3`, or a `| tee` that ended: the reader of the run's
+    # output is gone, and every write there fails (EPIPE). The run goes on to its end
+    # (before: `zuav sim` failed on its next line, run.json `failed`).
+    out = tmp_path / command
+    argv = [sys.executable, "-m", "zuav", command, "--out", str(out), "--uavs", "2",
+            "--episodes", "8", "--steps", "50", "--greedy", "--scenario", "clusters"]
+    if command == "up":
+        argv += ["--port", str(free_port())]
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        assert proc.stdout is not None
+        for _ in range(3):
+            proc.stdout.readline()  # `head -3`
+        proc.stdout.close()
+        assert proc.wait(timeout=300) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert status(out) == "complete"
+    assert (out / "episodes.jsonl").read_text().count("\n") == 8
+
+
 class Terminal:
     """A pty's master side: shows (keeps) what the run writes, until it hangs up."""
 

@@ -20,6 +20,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from zuav.console import silence
+
 __all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "requested", "stop_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -41,20 +43,17 @@ _requested = threading.Event()
 
 def hung_up(signum: int) -> None:
     """After SIGHUP, what this process writes to a terminal (now hung up: every write
-    fails with EIO) goes to /dev/null instead, so that a line on the way out cannot turn a
-    clean stop into an error. Standard output and error that are files or pipes are kept."""
+    fails with EIO) goes to /dev/null instead, Zenoh's own writes included, so that a line
+    on the way out cannot turn a clean stop into an error (`zuav.console`). Standard
+    output and error that are files or pipes are kept."""
     if signum != signal.SIGHUP:
         return
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for fd in (1, 2):
-            try:
-                if stat.S_ISCHR(os.fstat(fd).st_mode):
-                    os.dup2(null, fd)
-            except OSError:
-                pass  # closed: nothing writes there
-    finally:
-        os.close(null)
+    for fd in (1, 2):
+        try:
+            if stat.S_ISCHR(os.fstat(fd).st_mode):
+                silence(fd)
+        except OSError:
+            pass  # closed: nothing writes there
 
 
 def _handler(signum: int, frame: Any) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import faulthandler
 import signal
 
+from zuav import console
 from zuav.cli import nodes, runs  # noqa: F401  (each registers its commands on `cli`)
 from zuav.cli.base import UserError, cli, resolve_settings, served
 
@@ -26,6 +27,7 @@ def main() -> None:
     # for a run that seems stuck (it goes on afterwards).
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, all_threads=True)
+    console.guard()  # a console that goes away (`| tee` ended) fails no run
     cli(prog_name="zuav")
 
 
