@@ -82,6 +82,12 @@ def test_counts_read_as_english() -> None:
         "1st", "2nd", "3rd", "4th", "5th", "11th", "12th", "13th", "21st", "22nd", "23rd",
         "101st", "111th", "112th"]
     assert (plural(1, "agent"), plural(2, "agent")) == ("1 agent", "2 agents")
+    from conftest import make_settings
+
+    from zuav.progress import what_runs
+
+    one = what_runs(make_settings(world__uavs=1, run__episodes=1, run__steps=1))
+    assert one.startswith("1 UAV, ") and "1 episode x 1 step, " in one, one
 
 
 def test_the_estimate_waits_for_learning_only_of_an_approach_that_learns() -> None:

@@ -116,7 +116,7 @@ def what_runs(settings: Settings, first_episode: int = 0) -> str:
     what = "training" if s.run.learn else "greedy (no learning)"
     rest = f" (episodes {first_episode + 1}-{s.run.episodes})" if first_episode else ""
     return (f"{plural(s.world.uavs, 'UAV')}, {s.run.approach}, {s.scenario.name}, "
-            f"{plural(eps, 'episode')} x {s.run.steps} steps{rest}, {what}")
+            f"{plural(eps, 'episode')} x {plural(s.run.steps, 'step')}{rest}, {what}")
 
 
 def learning_note(settings: Settings) -> str | None:
@@ -132,8 +132,8 @@ def learning_note(settings: Settings) -> str | None:
     if most >= s.agent.batch_size:
         return None
     return (f"learning never starts: each UAV stores at most {most} transitions "
-            f"({plural(s.run.episodes, 'episode')} x {s.run.steps} steps) and learns once it "
-            f"holds agent.batch_size = {s.agent.batch_size}; give --set agent.batch_size="
+            f"({plural(s.run.episodes, 'episode')} x {plural(s.run.steps, 'step')}) and learns "
+            f"once it holds agent.batch_size = {s.agent.batch_size}; give --set agent.batch_size="
             f"{max(most // 2, 1)} or more episodes or steps")
 
 
