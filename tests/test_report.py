@@ -295,6 +295,35 @@ def test_report_md_matches_the_episodes(made: Path, runs: dict[str, Path]) -> No
         assert r["episodes"] == str(EPISODES)
 
 
+def test_a_sound_set_of_runs_has_no_caveats(made: Path) -> None:
+    # RUNS: one world, one run per approach and seed.
+    assert "Caveats" not in (made / "report.md").read_text()
+
+
+def test_runs_of_other_worlds_or_a_seed_twice_are_said(runs: dict[str, Path],
+                                                       tmp_path: Path) -> None:
+    # A 2-UAV run beside the 3-UAV ones, and a copy of a run (its seed twice): the report
+    # is still made, and says both, on stderr and at the top of report.md.
+    import shutil
+
+    other = tmp_path / "two"
+    r = invoke("sim", "--out", str(other), *SMALL, "--uavs", "2", "--seed", "5")
+    assert r.exit_code == 0, r.output
+    copy = tmp_path / "copy"
+    shutil.copytree(runs["mad-s0"], copy)
+    shutil.rmtree(copy / "eval")
+    r = invoke("report", *(str(p) for p in runs.values()), str(other), str(copy),
+               "--out", str(tmp_path / "rep"))
+    assert r.exit_code == 0, r.output
+    notes = [x for x in r.stderr.splitlines() if x.startswith("note: ")]
+    assert len(notes) == 2, r.stderr
+    assert notes[0].startswith("note: clusters: the runs differ in world.uavs (")
+    assert notes[0].endswith("their numbers are not of one world")
+    assert notes[1].startswith("note: MAD-DDQN / clusters: seed 0 run more than once"), notes
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert all(f"- {n[len('note: '):]}" in md for n in notes)
+
+
 def test_report_episodes_shown(runs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "rep"
     r = invoke("report", str(runs["mad-s0"]), "--out", str(out), "--episodes-shown", "1,5,12")

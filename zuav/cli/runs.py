@@ -349,6 +349,8 @@ def report(run_dirs: tuple[str, ...], out: str, episodes_shown: str | None,
     from zuav.report import make_report, parse_after, parse_shown
 
     rep = make_report(run_dirs, out, parse_shown(episodes_shown), after=parse_after(after))
+    for note in rep.notes:
+        click.echo(f"note: {note}", err=True)
     click.echo(f"{out}: {len(rep.figures)} figures and {rep.markdown.name} for "
                f"{len(rep.runs)} run(s) in {len(rep.groups)} approach/scenario group(s)")
 

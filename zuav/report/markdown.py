@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from zuav.errors import InputError
@@ -17,6 +17,7 @@ from zuav.report.runs import (
     Group,
     Run,
     approach_name,
+    caveats,
     groups_of,
     load_runs,
     percent_vs,
@@ -35,11 +36,14 @@ def _pct(v: float | None) -> str:
     return "n/a" if v is None or not math.isfinite(v) else f"{v:+.1f} %"
 
 
-def markdown(runs: list[Run], groups: list[Group], figures: list[Path]) -> str:
+def markdown(runs: list[Run], groups: list[Group], figures: list[Path],
+             notes: list[str] | None = None) -> str:
     lines = ["# zuav report", ""]
     sources = sorted({r.source_text() for r in runs})
     lines += [f"{len(runs)} run{'s' if len(runs) != 1 else ''}. After training means: "
               + "; ".join(sources) + ".", ""]
+    if notes:
+        lines += ["**Caveats.**", "", *(f"- {n}" for n in notes), ""]
     lines += ["## After training, per approach", "",
               "Mean ± std over the runs (seeds) of each approach and scenario; each run's value "
               "is its mean over the after-training episodes. \"vs DACEMAD-DDQN\" is "
@@ -129,6 +133,8 @@ class Report:
     """File name -> figure size in inches (pixels: size x DPI)."""
     runs: list[Run]
     groups: list[Group]
+    notes: list[str] = field(default_factory=list)
+    """The caveats (`caveats`), also at the top of report.md."""
 
 
 def make_report(run_dirs: Iterable[str | Path], out: str | Path,
@@ -160,5 +166,6 @@ def make_report(run_dirs: Iterable[str | Path], out: str | Path,
         p = trajectory_figure(r, shown, out / name)
         figures[p.name] = trajectory_size(len(shown))
     md = out / "report.md"
-    md.write_text(markdown(runs, groups, [out / n for n in figures]), encoding="utf-8")
-    return Report(md, figures, runs, groups)
+    notes = caveats(runs, groups)
+    md.write_text(markdown(runs, groups, [out / n for n in figures], notes), encoding="utf-8")
+    return Report(md, figures, runs, groups, notes)

@@ -211,6 +211,51 @@ def groups_of(runs: list[Run]) -> list[Group]:
                                                _order_key(g.approach)))
 
 
+WORLD_SECTIONS = ("world", "radio", "energy", "scenario")
+"""The settings of the world a run flies in. The runs of one scenario that a report puts
+side by side should agree on these and on `RUN_KEYS`; an approach's own sections (agent,
+reward, goal, maddpg, neighbours) differ between approaches by design, and mesh and chaos
+are how a run was carried out."""
+RUN_KEYS = ("preset", "episodes", "steps", "learn")
+
+
+def caveats(runs: list[Run], groups: list[Group]) -> list[str]:
+    """What makes the report's comparisons weaker than they look: the runs of a scenario
+    in different worlds (`WORLD_SECTIONS`, `RUN_KEYS`), a seed run more than once in a
+    group (its spread is then not over seeds). A line each; none for a sound set."""
+    out: list[str] = []
+    for scenario in dict.fromkeys(r.scenario for r in runs):
+        flat = [_world_of(r) for r in runs if r.scenario == scenario]
+        differ = [k for k in flat[0] if len({repr(f.get(k)) for f in flat}) > 1]
+        if differ:
+            shown = "; ".join(f"{k} ({', '.join(dict.fromkeys(_short(f.get(k)) for f in flat))})"
+                              for k in differ[:4])
+            more = f" and {len(differ) - 4} more" if len(differ) > 4 else ""
+            out.append(f"{scenario}: the runs differ in {shown}{more}: their numbers are not "
+                       "of one world")
+    for g in groups:
+        seeds = [r.seed for r in g.runs]
+        twice = sorted({x for x in seeds if seeds.count(x) > 1})
+        if twice:
+            out.append(f"{approach_name(g.approach)} / {g.scenario}: seed "
+                       f"{', '.join(map(str, twice))} run more than once "
+                       f"({len(g.runs)} runs, seeds {', '.join(map(str, seeds))}): its ± is "
+                       "not a spread over seeds")
+    return out
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 30 else text[:27] + "..."
+
+
+def _world_of(run: Run) -> dict[str, Any]:
+    d = run.settings.to_dict()
+    flat = {f"{sec}.{k}": v for sec in WORLD_SECTIONS for k, v in d[sec].items()}
+    flat.update({f"run.{k}": d["run"][k] for k in RUN_KEYS})
+    return flat
+
+
 def reference(groups: list[Group], scenario: str) -> Group | None:
     """The DACEMAD-DDQN group of a scenario, if there is one."""
     return next((g for g in groups if g.scenario == scenario and g.approach == REFERENCE),
