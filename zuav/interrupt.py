@@ -16,13 +16,14 @@ import os
 import signal
 import stat
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 from zuav.console import silence
 
-__all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "requested", "stop_signals"]
+__all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "on_stop_signals", "requested",
+           "stop_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """What stops a run as Ctrl-C does: Ctrl-C (SIGINT), SIGTERM (a timeout, a job scheduler,
@@ -56,8 +57,18 @@ def hung_up(signum: int) -> None:
             pass  # closed: nothing writes there
 
 
+def on_stop_signals(handler: Callable[[int, Any], None]) -> dict[int, Any]:
+    """Install `handler` for every stop signal (`stop_signals`), called after `hung_up`;
+    returns the handlers it replaced, to put back. The one way a zuav process takes them
+    (`kept`, every node, the launcher)."""
+    def on_signal(signum: int, frame: Any) -> None:
+        hung_up(signum)
+        handler(signum, frame)
+
+    return {s: signal.signal(s, on_signal) for s in stop_signals()}
+
+
 def _handler(signum: int, frame: Any) -> None:
-    hung_up(signum)
     _requested.set()
     raise KeyboardInterrupt
 
@@ -78,7 +89,7 @@ def kept() -> Iterator[None]:
     """The stop signals (`stop_signals`) raise KeyboardInterrupt and are kept on record
     while inside; the previous handlers come back after."""
     _requested.clear()
-    old = {s: signal.signal(s, _handler) for s in stop_signals()}
+    old = on_stop_signals(_handler)
     try:
         yield
     finally:

@@ -39,7 +39,7 @@ import zenoh
 
 from zuav.config import Settings
 from zuav.errors import ZuavError
-from zuav.interrupt import hung_up, stop_signals
+from zuav.interrupt import on_stop_signals
 from zuav.mesh import codec, keys
 from zuav.mesh.identity import (
     DUPLICATE,
@@ -145,7 +145,7 @@ class Node(SupervisorAsks):
         """Run the node to completion; returns the process exit code."""
         if self.needs_identity:
             self._check_identity()
-        previous = {s: signal.signal(s, self._on_signal) for s in stop_signals()}
+        previous = on_stop_signals(self._on_signal)
         try:
             try:
                 self.session = zenoh.open(self.conf)
@@ -183,7 +183,6 @@ class Node(SupervisorAsks):
         self.inbox.put((STOP, reason))
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        hung_up(signum)
         self.request_stop(signal.Signals(signum).name)
 
     def close(self) -> None:

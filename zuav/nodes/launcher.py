@@ -34,7 +34,7 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
-from zuav.interrupt import hung_up, stop_signals
+from zuav.interrupt import on_stop_signals
 from zuav.mesh.session import local_endpoint, parse_endpoint
 from zuav.nodes.procgroup import (
     LIFELINE_ENV,
@@ -295,10 +295,9 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     stop: list[int] = []
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        hung_up(signum)
         stop.append(signum)
 
-    previous = {s: signal.signal(s, on_signal) for s in stop_signals()}
+    previous = on_stop_signals(on_signal)
     router = supervisor = None
     from zuav.progress import Stopping, phase, say
 

@@ -226,7 +226,7 @@ def _reap(sock: socket.socket, children: set[int]) -> None:
 
 
 def _fork(data: bytes, fds: list[int], sock: socket.socket, close: tuple[int, ...],
-          hang_up: Any = signal.SIG_DFL) -> int:
+          hang_up: Any) -> int:
     """Fork a child running the request, with SIGHUP as `hang_up` (as the zygote found
     it: ignored under nohup); its pid (-1 if the fork or the request failed)."""
     try:
