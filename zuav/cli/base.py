@@ -212,8 +212,9 @@ def exit_unless_complete(path: Path, rc: int, what: str) -> None:
 
     try:
         _, meta = read_run(path)
-    except ZuavError:  # removed while it ran (the supervisor said so)
-        meta = {"status": "gone: no run directory left there"}
+    except ZuavError as e:  # removed while it ran (the supervisor said so), or unreadable
+        meta = {"status": "gone: no run directory left there" if not path.exists()
+                else f"unreadable ({e})"}
     if rc != 0 or meta.get("status") != "complete":
         click.echo(f"{path}: {what} {meta.get('status')} (exit code {rc})", err=True)
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
