@@ -7,14 +7,19 @@ import io
 import json
 import os
 import struct
+import subprocess
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 from conftest import make_settings
 
+from zuav import limits
 from zuav.cli import cli
 from zuav.config import Settings
+from zuav.nodes.launcher import free_port
 from zuav.progress import Bar, Progress
 from zuav.run.learning import Collector, learning_line
 
@@ -527,3 +532,52 @@ def test_a_script_beside_a_clone_named_zuav_works(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split()[:2] == ["ok", "0.1.0"]
+
+
+# -- the open-file limit (`ulimit -n`) -------------------------------------------------
+
+def _limited(soft: int, hard: int | None = None) -> Callable[[], None]:
+    import resource
+
+    def apply() -> None:
+        _, h = resource.getrlimit(resource.RLIMIT_NOFILE)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, h if hard is None else hard))
+    return apply
+
+
+def test_a_fleet_the_open_file_limit_cannot_hold_is_one_line(tmp_path: Path) -> None:
+    # The env holds a link per agent: 60 agents need some 85 open files there. Before,
+    # under `ulimit -n 64` the env failed with a traceback in an import, and the run
+    # directory was left behind, failed.
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--out", str(tmp_path / "r"),
+                        "--uavs", "60", "--greedy", "--episodes", "1", "--steps", "2"],
+                       capture_output=True, text=True, preexec_fn=_limited(64, 64),
+                       timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip() == (
+        "zuav: error: 60 agents need about 124 open files in the env (a link to each), "
+        "and this shell allows 64 (`ulimit -n`; hard limit 64): raise the limit, or run "
+        "some of the agents on another host (deploy/README.md)")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -> None:
+    # A shell's soft limit below what ten agents' env needs (about 35 files), the hard
+    # one above it: each zuav process raises its own soft limit, as far as the hard one.
+    import resource
+
+    _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard != resource.RLIM_INFINITY and hard < 256:
+        pytest.skip(f"the hard open-file limit here is {hard}")
+    raised = subprocess.run([sys.executable, "-c", "import resource, zuav.limits as l; "
+                             "l.raise_open_files(); "
+                             "print(resource.getrlimit(resource.RLIMIT_NOFILE)[0])"],
+                            capture_output=True, text=True, preexec_fn=_limited(24),
+                            timeout=60, check=True)
+    assert int(raised.stdout) == min(hard, limits.OPEN_FILES_CAP)
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--out", str(tmp_path / "r"),
+                        "--port", str(free_port()), "--quiet", "--uavs", "10", "--greedy",
+                        "--episodes", "1", "--steps", "3", "--scenario", "clusters"],
+                       capture_output=True, text=True, preexec_fn=_limited(24), timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"

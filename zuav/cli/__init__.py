@@ -15,7 +15,7 @@ from __future__ import annotations
 import faulthandler
 import signal
 
-from zuav import console
+from zuav import console, limits
 from zuav.cli import nodes, runs  # noqa: F401  (each registers its commands on `cli`)
 from zuav.cli.base import UserError, cli, resolve_settings, served
 
@@ -28,6 +28,7 @@ def main() -> None:
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     console.guard()  # a console that goes away (`| tee` ended) fails no run
+    limits.raise_open_files()  # a hub's link per agent, whatever the shell's ulimit -n
     cli(prog_name="zuav")
 
 

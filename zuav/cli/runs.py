@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from zuav import interrupt
+from zuav import interrupt, limits
 from zuav.cli.base import (
     HELP_OPTIONS,
     UserError,
@@ -201,6 +201,9 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
 
     if local_agents is not None and any(u >= n for u in local_agents):
         raise UserError(f"--local-agents names a UAV outside the fleet of {n} (0-{n - 1})")
+    too_few = limits.check_open_files(n)
+    if too_few is not None:
+        raise UserError(too_few)
     if protocol == "tls" and zenoh_config is None:
         raise UserError("--protocol tls needs --zenoh-config FILE with this host's "
                         "certificates (deploy/make-certs.sh makes one per host)")
