@@ -534,7 +534,7 @@ def test_a_script_beside_a_clone_named_zuav_works(tmp_path: Path) -> None:
     assert r.stdout.split()[:2] == ["ok", "0.1.0"]
 
 
-# -- the open-file limit (`ulimit -n`) -------------------------------------------------
+# -- the limits on open files (`ulimit -n`) and threads (`ulimit -u`) -----------------
 
 def _limited(soft: int, hard: int | None = None) -> Callable[[], None]:
     import resource
@@ -570,7 +570,7 @@ def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -
     if hard != resource.RLIM_INFINITY and hard < 256:
         pytest.skip(f"the hard open-file limit here is {hard}")
     raised = subprocess.run([sys.executable, "-c", "import resource, zuav.limits as l; "
-                             "l.raise_open_files(); "
+                             "l.raise_limits(); "
                              "print(resource.getrlimit(resource.RLIMIT_NOFILE)[0])"],
                             capture_output=True, text=True, preexec_fn=_limited(24),
                             timeout=60, check=True)
@@ -581,3 +581,47 @@ def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -
                        capture_output=True, text=True, preexec_fn=_limited(24), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
+
+
+def test_a_fleet_past_the_users_thread_limit_is_one_line(monkeypatch, tmp_path: Path) -> None:
+    # As a user other than root under `ulimit -u 150`, ten agents (about 200 threads in
+    # all) made Zenoh's runtime panic ("OS can't spawn worker thread") in every process,
+    # a page of tracebacks. Root is not held to the limit, so it is faked here.
+    import resource
+
+    real = resource.getrlimit
+
+    def getrlimit(which: int) -> tuple[int, int]:
+        return (250, 250) if which == resource.RLIMIT_NPROC else real(which)
+
+    monkeypatch.setattr(limits.resource, "getrlimit", getrlimit)
+    monkeypatch.setattr(limits.resource, "setrlimit", lambda *a: None)
+    monkeypatch.setattr(limits, "_exempt", lambda: False)
+    monkeypatch.setattr(limits, "_tasks_of_this_user", lambda: 4)
+    r = invoke("up", "--out", str(tmp_path / "r"), *SMALL, "--uavs", "10")
+    assert r.exit_code == 2
+    assert r.stderr.strip() == (
+        "zuav: error: 10 agents and the run's other processes need about 260 threads, and "
+        "this user may start 246 more (`ulimit -u` 250, hard limit 250, counts threads; 4 "
+        "held now): raise the limit, or run some of the agents on another host "
+        "(deploy/README.md)")
+    assert not (tmp_path / "r").exists()
+    # The agents that run here are what counts: with 8 of the 10 on another host, the
+    # same limit holds this host's 2.
+    assert limits.check_fleet(10, local=2) is None
+
+
+def test_the_threads_this_user_holds_are_counted() -> None:
+    import threading
+
+    before = limits._tasks_of_this_user()
+    gate = threading.Event()
+    extra = [threading.Thread(target=gate.wait) for _ in range(20)]
+    for t in extra:
+        t.start()
+    try:
+        assert limits._tasks_of_this_user() >= before + 20
+    finally:
+        gate.set()
+        for t in extra:
+            t.join()

@@ -24,6 +24,7 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any
 
+from zuav import limits
 from zuav.config import Settings
 from zuav.errors import InputError
 from zuav.progress import Bar
@@ -86,6 +87,9 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     settings, _ = read_run(run_dir)
     s = eval_settings(settings, episodes, sumo_cfg)
     manifest = check_policies(run_dir, s)
+    too_few = limits.check_fleet(s.world.uavs)
+    if too_few is not None:
+        raise InputError(too_few)
     target = eval_dir(run_dir, out_dir)
     run_id = new_run_id()
     prepare_mesh_run(target, s, run_id, evaluates=manifest["run"],

@@ -28,7 +28,7 @@ def main() -> None:
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     console.guard()  # a console that goes away (`| tee` ended) fails no run
-    limits.raise_open_files()  # a hub's link per agent, whatever the shell's ulimit -n
+    limits.raise_limits()  # open files and threads: as many as the system allows
     cli(prog_name="zuav")
 
 

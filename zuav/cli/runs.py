@@ -201,7 +201,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
 
     if local_agents is not None and any(u >= n for u in local_agents):
         raise UserError(f"--local-agents names a UAV outside the fleet of {n} (0-{n - 1})")
-    too_few = limits.check_open_files(n)
+    too_few = limits.check_fleet(n, None if local_agents is None else len(local_agents))
     if too_few is not None:
         raise UserError(too_few)
     if protocol == "tls" and zenoh_config is None:
