@@ -324,6 +324,27 @@ def test_runs_of_other_worlds_or_a_seed_twice_are_said(runs: dict[str, Path],
     assert all(f"- {n[len('note: '):]}" in md for n in notes)
 
 
+def test_a_learning_run_cut_short_is_said(runs: dict[str, Path], tmp_path: Path) -> None:
+    # A run stopped after 4 of its episodes (Ctrl-C, a failure, or still going): its
+    # "after training" is then the last of those 4, which the table does not show.
+    import shutil
+
+    cut = tmp_path / "cut"
+    shutil.copytree(runs["mad-s0"], cut)
+    shutil.rmtree(cut / "eval")
+    lines = (cut / "episodes.jsonl").read_text().splitlines(keepends=True)
+    (cut / "episodes.jsonl").write_text("".join(lines[:4]))
+    meta = json.loads((cut / "run.json").read_text())
+    (cut / "run.json").write_text(json.dumps({**meta, "status": "interrupted"}))
+    r = invoke("report", str(runs["dacemad-s0"]), str(cut), "--out", str(tmp_path / "rep"))
+    assert r.exit_code == 0, r.output
+    notes = [x for x in r.stderr.splitlines() if x.startswith("note: ")]
+    assert notes == [f"note: MAD-DDQN / clusters / seed 0 (interrupted): 4 of its {len(lines)} "
+                     "episodes finished: its after-training numbers are of episode 4, not of "
+                     "the end of its training"], r.stderr
+    assert f"- {notes[0][len('note: '):]}" in (tmp_path / "rep" / "report.md").read_text()
+
+
 def test_report_episodes_shown(runs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "rep"
     r = invoke("report", str(runs["mad-s0"]), "--out", str(out), "--episodes-shown", "1,5,12")

@@ -221,8 +221,10 @@ RUN_KEYS = ("preset", "episodes", "steps", "learn")
 
 def caveats(runs: list[Run], groups: list[Group]) -> list[str]:
     """What makes the report's comparisons weaker than they look: the runs of a scenario
-    in different worlds (`WORLD_SECTIONS`, `RUN_KEYS`), a seed run more than once in a
-    group (its spread is then not over seeds). A line each; none for a sound set."""
+    in different worlds (`WORLD_SECTIONS`, `RUN_KEYS`), a learning run that has not
+    finished its episodes (running, interrupted, failed: its last episodes are not the
+    end of its training), a seed run more than once in a group (its spread is then not
+    over seeds). A line each; none for a sound set."""
     out: list[str] = []
     for scenario in dict.fromkeys(r.scenario for r in runs):
         flat = [_world_of(r) for r in runs if r.scenario == scenario]
@@ -233,6 +235,13 @@ def caveats(runs: list[Run], groups: list[Group]) -> list[str]:
             more = f" and {len(differ) - 4} more" if len(differ) > 4 else ""
             out.append(f"{scenario}: the runs differ in {shown}{more}: their numbers are not "
                        "of one world")
+    for r in runs:
+        planned = r.settings.run.episodes
+        if r.source == "last" and len(r.episodes) < planned:
+            first, last = r.after[0]["episode"] + 1, r.after[-1]["episode"] + 1
+            which = f"episode {first}" if first == last else f"episodes {first}-{last}"
+            out.append(f"{r.label}: {len(r.episodes)} of its {planned} episodes finished: its "
+                       f"after-training numbers are of {which}, not of the end of its training")
     for g in groups:
         seeds = [r.seed for r in g.runs]
         twice = sorted({x for x in seeds if seeds.count(x) > 1})
