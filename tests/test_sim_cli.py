@@ -266,6 +266,45 @@ def test_out_exists_and_is_not_empty(tmp_path: Path) -> None:
     assert f.read_text() == "x"
 
 
+def test_two_runs_started_at_once_on_one_folder(monkeypatch, tmp_path: Path) -> None:
+    # Both found the folder empty; before, both wrote config.toml and run.json into it
+    # and ran, each over the other's files. The other run's claim is made here just
+    # after this one's look, as it is when two start at once.
+    from zuav.run import runlog
+
+    out = tmp_path / "both"
+    other = json.dumps({"run": "the-other-one", "status": "starting"}) + "\n"
+    mkdir = Path.mkdir
+
+    def mkdir_then_the_other_claims(self: Path, *a, **kw) -> None:
+        mkdir(self, *a, **kw)
+        if self == out:
+            (out / "run.json").write_text(other)
+    monkeypatch.setattr(Path, "mkdir", mkdir_then_the_other_claims)
+    r = invoke("sim", "--out", str(out), *SMALL)
+    assert_one_line_error(r.exit_code, r.stderr)
+    assert r.stderr.strip() == (f"zuav: error: run directory {out} was taken by another run "
+                                "as this one started")
+    assert sorted(p.name for p in out.iterdir()) == ["run.json"]
+    assert (out / "run.json").read_text() == other
+    monkeypatch.undo()
+    # Alone, the claim is the run's own run.json, whole, and no temporary file is left.
+    p = runlog.prepare(tmp_path / "alone", Settings().resolved(), "r1")
+    assert sorted(x.name for x in p.iterdir()) == ["config.toml", "run.json"]
+    assert json.loads((p / "run.json").read_text())["run"] == "r1"
+
+
+def test_a_new_file_never_replaces_one(tmp_path: Path) -> None:
+    from zuav.run.files import write_new
+
+    f = tmp_path / "x.json"
+    write_new(f, "first")
+    with pytest.raises(FileExistsError):
+        write_new(f, "second")
+    assert f.read_text() == "first"
+    assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
 def test_config_command_prints_the_defaults() -> None:
     r = invoke("config")
     assert r.exit_code == 0, r.output

@@ -46,6 +46,44 @@ def write_atomic(path: Path, data: bytes | str, make_folder: bool = True) -> Non
         os.close(fd)
 
 
+def write_new(path: Path, data: bytes | str) -> None:
+    """Write a new file at `path` as `write_atomic` does, but only if none is there:
+    FileExistsError if one is (another writer got there first), and that one is left as
+    it was. The whole file appears at once (a hard link of a temporary file, which never
+    replaces); on a file system without hard links, an exclusive create instead."""
+    path = Path(path)
+    body = data.encode("utf-8") if isinstance(data, str) else data
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # two writers: two names
+    try:
+        with open(tmp, "wb") as f:
+            f.write(body)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            raise
+        except OSError:  # no hard links here (FAT, some network file systems)
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            with os.fdopen(fd, "wb") as f:
+                f.write(body)
+                f.flush()
+                os.fsync(f.fileno())
+    except FileExistsError:
+        raise
+    except OSError as e:
+        if e.filename is None:
+            raise OSError(e.errno, e.strerror, str(path)) from e
+        raise
+    finally:
+        tmp.unlink(missing_ok=True)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def remove_torn_temps(folder: Path) -> list[Path]:
     """Remove the temporary files of writes a crash cut short (they were never a whole
     file); returns what was removed."""

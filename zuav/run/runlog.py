@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 from zuav.config import Settings
 from zuav.errors import InputError
-from zuav.run.files import RunDirGone, write_atomic
+from zuav.run.files import RunDirGone, write_atomic, write_new
 
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
 TRAJECTORY_HEADER = "episode,tick,uav,x,y,connected,energy_j,bits,battery_j\n"
@@ -299,9 +299,15 @@ def prepare(path: str | Path, settings: Settings, run_id: str, **meta: Any) -> P
         p.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError(f"cannot create run directory {p}: {e}") from None
+    # run.json claims the directory: of two runs started at once on one (empty) folder,
+    # only one writes it, and the other stops here, having written nothing.
+    try:
+        write_new(p / "run.json", json.dumps({"run": run_id, "status": "starting", **meta})
+                  + "\n")
+    except FileExistsError:
+        raise InputError(f"run directory {p} was taken by another run as this one "
+                         "started") from None
     write_atomic(p / "config.toml", settings.resolved().to_toml())
-    write_atomic(p / "run.json",
-                 json.dumps({"run": run_id, "status": "starting", **meta}) + "\n")
     return p
 
 
