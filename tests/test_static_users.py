@@ -110,6 +110,23 @@ def test_csv_as_a_spreadsheet_saves_it(tmp_path: Path) -> None:
     assert static.read_csv(p, W, H).tolist() == [[10.0, 20.0], [30.0, 40.0]]
 
 
+@pytest.mark.parametrize("text", [
+    "x;y\n12,5;30\n100;200,25\n",           # a spreadsheet where the decimal mark is a comma
+    "x\ty\n12.5\t30\n100\t200.25\n",       # tabs
+    "# exported\nid,X,Y,name\n7,12.5,30,a\n8,100,200.25,b\n",  # more columns, by name
+    "y,x\n30,12.5\n200.25,100\n",          # the columns the other way round
+    "x,y,,\n12.5,30,,\n100,200.25\n",       # a spreadsheet's empty columns after the last
+])
+def test_csv_as_other_programs_write_it(tmp_path: Path, text: str) -> None:
+    assert static.read_csv(write(tmp_path, text), W, H).tolist() == [[12.5, 30.0],
+                                                                      [100.0, 200.25]]
+
+
+def test_csv_header_without_x_and_y(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="line 1: a header with no x and y columns"):
+        static.read_csv(write(tmp_path, "lon,lat\n-6.2,53.3\n"), W, H)
+
+
 @pytest.mark.parametrize("text, line", [
     ("1,2\nabc,3\n", 2),
     ("1,2\n3,4,5\n", 2),
@@ -141,7 +158,7 @@ def test_csv_header_is_documented_in_help() -> None:
     from zuav.cli import cli
 
     out = " ".join(CliRunner().invoke(cli, ["sim", "--help"]).output.split())
-    assert "a first line 'x,y' is a header" in out
+    assert "a first line 'x,y' is a header (or any columns among them x and y" in out
 
 
 @pytest.mark.parametrize("text", ["", "x,y\n", "\n\n# nothing\n"])

@@ -161,8 +161,9 @@ def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
                           f"static layout of uneven density. [default: {_D.scenario.name}]"),
         click.option("--users", "users_file", type=click.Path(dir_okay=False),
                      help="CSV file of static users, 'x,y' in metres per line; a first "
-                          "line 'x,y' is a header, '#' lines are skipped (overrides "
-                          "--scenario)."),
+                          "line 'x,y' is a header (or any columns among them x and y, "
+                          "taken by name), '#' lines are skipped; commas, semicolons "
+                          "(decimal commas then) or tabs (overrides --scenario)."),
         click.option("--sumo-net", type=click.Path(dir_okay=False),
                      help="Your own SUMO network (.net.xml[.gz]): its vehicles are the users "
                           "and its bounding box the area (overrides --scenario)."),

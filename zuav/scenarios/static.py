@@ -92,27 +92,67 @@ def layout(name: str, n: int, width: float, height: float, seed: int) -> np.ndar
     return np.clip(xy, (0.0, 0.0), (width, height))
 
 
+def _number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _delimiter(line: str) -> str:
+    """The separator of a users file, from its first line: a semicolon (a spreadsheet
+    saved where the decimal mark is a comma: ``12,5;30``), a tab, else a comma."""
+    return ";" if ";" in line else "\t" if "\t" in line else ","
+
+
 def read_csv(path: str | Path, width: float, height: float) -> np.ndarray:
-    """Users from a CSV of ``x,y`` per line, in metres; a first line ``x,y`` is taken as a
-    header, and empty lines and lines starting with ``#`` are skipped.
+    """Users from a CSV of ``x,y`` per line, in metres; empty lines and lines starting
+    with ``#`` are skipped.
+
+    The first other line may be a header: ``x,y``, or any columns among which are ``x``
+    and ``y`` (``id,x,y``, ``y,x``: the columns are then taken by name). The separator
+    may be a comma, a semicolon (and then the decimal mark a comma, as a spreadsheet
+    saves it in much of Europe: ``12,5;30``) or a tab, as the first line has it.
 
     Raises InputError naming the file and line for anything it cannot use.
     """
     p = Path(path)
     text = read_user_text(p, "users file", InputError)
+    lines = text.splitlines()
+    first = next((x for x in lines if x.strip() and not x.lstrip().startswith("#")), "")
+    sep = _delimiter(first)
+    shown = {",": "x,y", ";": "x;y", "\t": "x<tab>y"}[sep]
+    columns, width_of_row, header_seen = (0, 1), 2, False
     rows = []
-    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
+    for lineno, row in enumerate(csv.reader(lines, delimiter=sep), start=1):
         if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
             continue
-        if lineno == 1 and [c.strip().lower() for c in row] == ["x", "y"]:
-            continue
-        if len(row) != 2:
-            raise InputError(f"users file {p} line {lineno}: expected 'x,y', got {row!r}")
+        cells = [c.strip() for c in row]
+        if sep == ";":
+            cells = [c.replace(",", ".") for c in cells]
+        if not header_seen and not rows:
+            header_seen = True
+            while cells and not cells[-1]:
+                cells.pop()
+            names = [c.lower() for c in cells]
+            if not all(_number(c) for c in cells):
+                if "x" not in names or "y" not in names:
+                    raise InputError(f"users file {p} line {lineno}: a header with no x and "
+                                     f"y columns: {row!r}")
+                columns, width_of_row = (names.index("x"), names.index("y")), len(cells)
+                continue
+        while len(cells) > width_of_row and not cells[-1]:
+            cells.pop()  # a spreadsheet's empty columns after the last: "10,20,,"
+        if len(cells) != width_of_row:
+            raise InputError(f"users file {p} line {lineno}: expected "
+                             f"{shown if width_of_row == 2 else f'{width_of_row} columns'}"
+                             f", got {row!r}")
         try:
-            x, y = float(row[0]), float(row[1])
+            x, y = float(cells[columns[0]]), float(cells[columns[1]])
         except ValueError:
-            raise InputError(
-                f"users file {p} line {lineno}: not two numbers: {','.join(row)!r}") from None
+            raise InputError(f"users file {p} line {lineno}: not two numbers: "
+                             f"{sep.join(row)!r}") from None
         if not (np.isfinite(x) and np.isfinite(y)):
             raise InputError(f"users file {p} line {lineno}: ({x:g}, {y:g}) is not a "
                              "finite position")
