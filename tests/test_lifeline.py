@@ -178,6 +178,33 @@ def test_a_console_that_goes_away_fails_no_run(tmp_path: Path, command: str) -> 
     assert (out / "episodes.jsonl").read_text().count("\n") == 8
 
 
+def _close_std_fds() -> None:
+    for fd in (0, 1, 2):
+        os.close(fd)
+
+
+@pytest.mark.parametrize("command", ["up", "sim"])
+def test_a_run_started_with_its_console_closed(tmp_path: Path, command: str) -> None:
+    # `zuav up ... <&- >&- 2>&-`, as a daemon's launcher may start it: descriptors 0-2
+    # closed. Before, the next files opened took their numbers: `zuav up` passed one of
+    # its own pipes to its children as their output, and failed ("the router exited with
+    # code 0 before listening"); `zuav sim` failed on a stderr Python had set to None.
+    out = tmp_path / command
+    argv = [sys.executable, "-m", "zuav", command, "--out", str(out), "--uavs", "2",
+            "--episodes", "2", "--steps", "5", "--greedy", "--scenario", "clusters"]
+    if command == "up":
+        argv += ["--port", str(free_port())]
+    proc = subprocess.Popen(argv, preexec_fn=_close_std_fds, start_new_session=True)
+    try:
+        assert proc.wait(timeout=300) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert status(out) == "complete"
+    assert (out / "episodes.jsonl").read_text().count("\n") == 2
+
+
 class Terminal:
     """A pty's master side: shows (keeps) what the run writes, until it hangs up."""
 

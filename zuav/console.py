@@ -14,7 +14,27 @@ import os
 import sys
 from typing import Any, TextIO
 
-__all__ = ["guard", "silence"]
+__all__ = ["guard", "open_std_fds", "silence"]
+
+
+def open_std_fds() -> None:
+    """Descriptors 0, 1 and 2 open, on /dev/null where they were closed (a caller that
+    closed them: `zuav up >&-`, a daemon's launcher), and `sys.stdin`, `stdout` and
+    `stderr` on them where Python found none. Else the next files the process opens get
+    those numbers: its output goes into a socket or a pipe of its own, and so does the
+    output of every child it starts (a router that printed into the launcher's
+    lifeline). First thing in a process, before it opens anything."""
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(fd, mode, encoding="utf-8", closefd=False,
+                                    errors="backslashreplace" if fd == 2 else "strict"))
 
 
 def silence(fd: int) -> None:

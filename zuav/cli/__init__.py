@@ -23,6 +23,7 @@ __all__ = ["UserError", "cli", "main", "resolve_settings", "served"]
 
 
 def main() -> None:
+    console.open_std_fds()  # closed by the caller (`>&-`): on /dev/null, before any file
     # `kill -USR1 <pid>` prints where every thread of a zuav process is, on its stderr:
     # for a run that seems stuck (it goes on afterwards).
     if hasattr(signal, "SIGUSR1"):
