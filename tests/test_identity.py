@@ -899,3 +899,36 @@ def test_an_agent_stopped_before_the_runs_end_says_why_and_fails(tmp_path: Path,
         said = [x for x in err.splitlines() if x.startswith(f"zuav agent {j}:")]
         assert said == [f"zuav agent {j}: the env stopped the run (agents missing); "
                         "leaving"], err[-3000:]
+
+
+@pytest.mark.slow
+def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_runs) -> None:
+    # A host upgraded and the others not: UAV 1's agent speaks message schema 9 (as a
+    # later zuav would). Before, it joined, dropped every Obs as `wrong_version` (a
+    # warning each, then every 1000th) and never acted, for as long as the run went on.
+    import signal
+
+    import zuav
+    from zuav.mesh import codec
+
+    run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0,2,3", "--greedy")
+    run_id = run.run_id()
+    later = ("import zuav.mesh.codec as c; c.SCHEMA_VERSION += 1; "
+             "from zuav.cli import main; main()")
+    hand = subprocess.Popen(
+        [sys.executable, "-c", later, "agent", "--run", run_id, "--uav", "1",
+         "--key", str(tmp_path / "up" / "keys" / "uav-1.key"), *run.connect_args()],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True, start_new_session=True)
+    try:
+        _, err = hand.communicate(timeout=240)
+    finally:
+        if hand.poll() is None:
+            os.killpg(hand.pid, signal.SIGKILL)
+            hand.wait()
+    assert hand.returncode == 2, err[-3000:]
+    said = [x for x in err.splitlines() if x.startswith("zuav agent 1:")]
+    assert said == [f"zuav agent 1: the env's obs messages on zuav/{run_id}/uav/1/obs are of "
+                    f"message schema {codec.SCHEMA_VERSION}, and this zuav "
+                    f"({zuav.__version__}) speaks {codec.SCHEMA_VERSION + 1}: run one zuav "
+                    "version on every host of a run; leaving"], err[-3000:]

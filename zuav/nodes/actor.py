@@ -62,6 +62,16 @@ from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re
 
 log = logging.getLogger("zuav.node")
 
+
+def other_version_line(expect: type, version: str, key: str) -> str:
+    """What a message of another schema version means, and what to do, in one line."""
+    from zuav.version import __version__
+
+    sender = "/".join(expect.SENDER) if isinstance(expect.SENDER, tuple) else expect.SENDER
+    return (f"the {sender}'s {expect.KIND} messages on {key} are of message schema "
+            f"{version}, and this zuav ({__version__}) speaks {codec.SCHEMA_VERSION}: "
+            "run one zuav version on every host of a run")
+
 CLOSE_S = 3.0
 """The longest a node waits for its session to close (a frozen peer can hold it ~10 s)."""
 
@@ -119,6 +129,7 @@ class Node(SupervisorAsks):
         self.drops = codec.DropCounter()
         self.inbox = Inbox(on_drop=self._inbox_dropped)
         self.stop_requested = threading.Event()
+        self._other_versions: set[str] = set()
         self.stalls = StallWatch()
         self._handles: list[Any] = []
 
@@ -446,12 +457,24 @@ class Node(SupervisorAsks):
             return None
         except codec.BadMessage as e:
             self.drops.drop(expect.KIND, e.reason, key)
+            if e.reason == "wrong_version":
+                self.other_version(expect, e.detail, key)
             return None
         why = self.absurd(msg)
         if why is not None:
             self.drops.drop(expect.KIND, why, key)
             return None
         return msg
+
+    def other_version(self, expect: type, version: str, key: str) -> None:
+        """A message whose sender passed every check of its identity (the seal comes
+        before the codec) but speaks another message schema: another zuav on its host.
+        Said once per kind, in words, beside the drop's count; a node that cannot go on
+        without that sender stops here (`AgentNode`)."""
+        if expect.KIND in self._other_versions:
+            return
+        self._other_versions.add(expect.KIND)
+        log.error("%s: %s", self.role, other_version_line(expect, version, key))
 
     def on_unaddressed(self, kind: str, size: int) -> None:
         """A `kind` message of `size` bytes with a MAC for other receivers only (a

@@ -52,7 +52,7 @@ from zuav.model.neighbours import Beacon as ModelBeacon
 from zuav.model.neighbours import beacon_reach, link_drops
 from zuav.model.world import Border
 from zuav.nodes import wire
-from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
+from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node, other_version_line
 from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
 from zuav.nodes.peer_mail import PeerMail
 from zuav.nodes.procgroup import lifeline_fd
@@ -137,6 +137,7 @@ class AgentNode(Node):
         self.learner_thread = learner_pool(lambda: self.settings.run.threads)
         self.learning: Future[float | None] | None = None
         self.stale = 0
+        self.incompatible: str | None = None  # another zuav's run: `other_version`
         self.drops_before = 0
 
     def on_start(self) -> None:
@@ -369,6 +370,9 @@ class AgentNode(Node):
         while not self.finished():
             self.pump(lambda: bool(self.pending) or self.finished(),
                       timeout=DONE_POLL_S if self.end.done else ENV_POLL_S)
+            if self.incompatible is not None:
+                say(f"zuav agent {self.uav}: {self.incompatible}; leaving")
+                return 2
             if self.stop_requested.is_set():
                 return 130
             lost = None if self.pending else self.end.env_lost()
@@ -518,6 +522,17 @@ class AgentNode(Node):
 
     def on_stop(self) -> None:
         self.learner_thread.shutdown(wait=True)
+
+    def other_version(self, expect: type, version: str, key: str) -> None:
+        """The env's or the supervisor's messages of another schema: this agent cannot
+        take part in the run, so it leaves (exit code 2) with that line, rather than
+        join and never act. Another agent's are only said (`Node.other_version`)."""
+        senders = expect.SENDER if isinstance(expect.SENDER, tuple) else (expect.SENDER,)
+        if self.incompatible is None and ("env" in senders or "supervisor" in senders):
+            self.incompatible = other_version_line(expect, version, key)
+            self.request_stop("another zuav version")
+        elif self.incompatible is None:
+            super().other_version(expect, version, key)
 
     def on_unaddressed(self, kind: str, size: int) -> None:
         """A beacon for others only (a UAV in our cells but out of reach): counted in
