@@ -153,6 +153,25 @@ def test_a_config_saved_with_a_byte_order_mark_loads(tmp_path: Path) -> None:
     assert Settings.load(p).run.episodes == 3
 
 
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-be"])
+def test_a_config_saved_as_utf_16_loads(tmp_path: Path, encoding: str) -> None:
+    # Windows PowerShell's `>` and Notepad's "Unicode": UTF-16 with a byte order mark.
+    p = tmp_path / "u16.toml"
+    text = "[run]\r\nepisodes = 3\r\n"
+    p.write_bytes(text.encode(encoding) if encoding == "utf-16"
+                  else b"\xfe\xff" + text.encode(encoding))
+    assert Settings.load(p).run.episodes == 3
+
+
+def test_a_config_that_is_not_text_is_one_line(tmp_path: Path) -> None:
+    p = tmp_path / "image.toml"
+    p.write_bytes(b"\x89PNG\r\n\x1a\n")
+    with pytest.raises(ConfigError) as e:
+        Settings.load(p)
+    assert str(e.value) == (f"config file {p} is not text in UTF-8 (nor UTF-16 with its "
+                            "byte order mark): byte 0 is 0x89")
+
+
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="nope.toml"):
         Settings.load(tmp_path / "nope.toml")

@@ -110,6 +110,13 @@ def test_csv_as_a_spreadsheet_saves_it(tmp_path: Path) -> None:
     assert static.read_csv(p, W, H).tolist() == [[10.0, 20.0], [30.0, 40.0]]
 
 
+def test_csv_as_utf_16(tmp_path: Path) -> None:
+    # Excel's "Unicode Text", Windows PowerShell's `>`: UTF-16 with a byte order mark.
+    p = tmp_path / "users.csv"
+    p.write_bytes("x,y\r\n10,20\r\n30,40\r\n".encode("utf-16"))
+    assert static.read_csv(p, W, H).tolist() == [[10.0, 20.0], [30.0, 40.0]]
+
+
 @pytest.mark.parametrize("text", [
     "x;y\n12,5;30\n100;200,25\n",           # a spreadsheet where the decimal mark is a comma
     "x\ty\n12.5\t30\n100\t200.25\n",       # tabs

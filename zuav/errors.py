@@ -19,10 +19,21 @@ class InputError(ZuavError, ValueError):
 
 def read_user_text(path: str | Path, what: str, error: type[ZuavError]) -> str:
     """A user's text file, or `error` saying in one line why it cannot be read."""
+    import codecs
+
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8-sig")  # a leading BOM (Excel, Notepad) dropped
+        data = p.read_bytes()
+        if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+            # Excel's "Unicode text", Windows PowerShell's `>`: UTF-16 with its BOM
+            return data.decode("utf-16")
+        return data.decode("utf-8-sig")  # a leading BOM (Excel, Notepad) dropped
     except FileNotFoundError:
         raise error(f"{what} {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise error(f"{what} {p} cannot be read: {e}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {p} is a directory") from None
+    except OSError as e:
+        raise error(f"{what} {p} cannot be read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{what} {p} is not text in UTF-8 (nor UTF-16 with its byte order "
+                    f"mark): byte {e.start} is 0x{e.object[e.start]:02x}") from None
