@@ -207,3 +207,53 @@ def test_remote_command_names_every_endpoint_and_the_config() -> None:
     assert cmd[cmd.index("--zenoh-config") + 1] == CONFIG_PLACEHOLDER
     assert layout.router_local == "tls/127.0.0.1:7447"  # this host's own processes
     assert layout.child_env()["ZUAV_LISTEN"] == "tls/0.0.0.0:0"
+
+
+SHORT_WAIT = ("import zuav.nodes.supervisor_asks as a; "
+              "a.SupervisorAsks.fetch_settings.__defaults__ = (6.0, 600.0); "
+              "a.WAITING_NOTICE_S = 1.0; from zuav.cli import main; main()")
+"""`zuav ...` with the wait for the run's settings cut from 60 s to 6 (notices every 1 s)."""
+
+
+@pytest.mark.parametrize("reach", ["nothing listens", "a router, but no such run"])
+def test_an_agent_started_by_hand_says_what_it_waits_for(tmp_path: Path, reach: str) -> None:
+    # An agent on another host whose router is out of reach (a firewall, a wrong
+    # address), or reached but with a mistyped run id. Before, it waited a silent
+    # minute, then printed a traceback and "no supervisor ... answered".
+    from zuav.mesh.credentials import make_run_credentials
+
+    run = "20261224-000000-abcdef"
+    make_run_credentials(tmp_path, run, 1)
+    port = free_port()
+    router = None
+    if reach != "nothing listens":
+        router = subprocess.Popen([sys.executable, "-m", "zuav", "router", "--listen",
+                                   f"tcp/127.0.0.1:{port}"], stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)
+    try:
+        if router is not None:
+            import socket
+
+            def listening() -> bool:
+                with socket.socket() as s:
+                    return s.connect_ex(("127.0.0.1", port)) == 0
+            wait_for(listening, 60, "the router to listen")
+        r = subprocess.run([sys.executable, "-c", SHORT_WAIT, "agent", "--run", run, "--uav",
+                            "0", "--connect", f"tcp/127.0.0.1:{port}", "--key",
+                            str(tmp_path / "keys" / "uav-0.key")],
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        if router is not None:
+            router.kill()
+            router.wait()
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr
+    why = (f"no link to tcp/127.0.0.1:{port} (is that host reachable, and its firewall "
+           "open on those ports? deploy/README.md, Network)" if router is None else
+           f"linked, but no supervisor of run {run} answers (is the run id the one "
+           "`zuav up` printed, and the run still going?)")
+    lines = r.stderr.strip().splitlines()
+    assert any(x.startswith(f"zuav agent 0: {why}; still asking, ") for x in lines), r.stderr
+    assert lines[-1] == (f"zuav: error: no supervisor of run '{run}' answered on "
+                         f"zuav/{run}/config within 6 s: {why}")

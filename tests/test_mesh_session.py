@@ -133,6 +133,15 @@ def test_invalid_endpoints(text: object) -> None:
         check_endpoint(text)  # type: ignore[arg-type]
 
 
+def test_the_printed_commands_placeholder_is_named_as_one() -> None:
+    # deploy/README.md's and `zuav up`'s command for another host, pasted as it is.
+    from zuav.nodes.launcher import HOST_PLACEHOLDER
+
+    with pytest.raises(ValueError, match=f"{HOST_PLACEHOLDER} is a placeholder: put the "
+                       "address of the run's host there"):
+        check_endpoint(f"tcp/{HOST_PLACEHOLDER}:7447")
+
+
 def test_port_zero_only_for_listening() -> None:
     assert parse_endpoint("tcp/127.0.0.1:0", listen=True).port == 0
     with pytest.raises(ValueError, match="port 0"):

@@ -144,6 +144,9 @@ def parse_endpoint(text: str, *, listen: bool = False) -> Endpoint:
             host = str(ipaddress.IPv4Address(host))
         except ValueError:
             raise bad(f"bad IPv4 address {host!r}") from None
+    elif host.startswith("<") and host.endswith(">"):
+        raise bad(f"{host} is a placeholder: put the address of the run's host there "
+                  "(the host that ran `zuav up`)")
     elif _HOST_RE.fullmatch(host) is None:
         raise bad(f"bad host name {host!r}")
     return Endpoint(proto, host, port, suffix)

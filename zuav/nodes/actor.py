@@ -186,7 +186,8 @@ class Node(SupervisorAsks):
         """Flush what the node owns (files, statistics); called on every exit path."""
 
     def on_failure(self, exc: BaseException) -> None:
-        if not isinstance(exc, KeyboardInterrupt | SystemExit):
+        # A ZuavError is a user's one line, which the command prints (`user_errors`).
+        if not isinstance(exc, KeyboardInterrupt | SystemExit | ZuavError):
             log.exception("%s failed: %s", self.role, exc)
 
     def request_stop(self, reason: str = "") -> None:

@@ -5,6 +5,7 @@ of `zuav.nodes.actor.Node`, whose session, identity, inbox and drops it uses."""
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -19,6 +20,7 @@ from zuav.errors import ZuavError
 from zuav.mesh import keys
 from zuav.mesh.identity import Refused
 from zuav.mesh.session import on_zenoh_thread
+from zuav.progress import say
 
 log = logging.getLogger("zuav.node")
 
@@ -31,6 +33,17 @@ SETTINGS_GET_S = 1.0
 """How long each ask may take."""
 SETTINGS_RETRY_S = 0.2
 """The pause between two asks."""
+WAITING_NOTICE_S = 10.0
+"""How often a node started by hand (no `zuav up` over it) says why it still waits for
+the run's settings."""
+
+
+def by_hand() -> bool:
+    """Whether this node was started by hand (on another host, say), not by `zuav up`:
+    then it says what it waits for; under `zuav up`, the launcher does."""
+    from zuav.nodes.procgroup import lifeline_fd
+
+    return lifeline_fd() is None
 
 
 class SupervisorAsks:
@@ -38,6 +51,8 @@ class SupervisorAsks:
     `session`, `identity`, `drops`, `run` and `stop_requested` are used)."""
 
     run: str
+    role: str
+    conf: Any
     session: Any
     identity: Any
     drops: Any
@@ -81,9 +96,18 @@ class SupervisorAsks:
         seen, watch = self.watch_supervisor()
         try:
             start = time.monotonic()
+            told = start
             while not self.stop_requested.is_set():
-                if time.monotonic() - start >= (supervised_s if seen.is_set() else timeout_s):
+                now = time.monotonic()
+                if now - start >= (supervised_s if seen.is_set() else timeout_s):
                     break
+                if kind == "config" and now - told >= WAITING_NOTICE_S and by_hand():
+                    told = now
+                    left = (supervised_s if seen.is_set() else timeout_s) - (now - start)
+                    uav = getattr(self, "uav", None)
+                    who = self.role if uav is None else f"{self.role} {uav}"
+                    say(f"zuav {who}: {self.waiting_for_run(seen.is_set())}; still asking, "
+                        f"{left:.0f} s left")
                 for reply in self.get(key, timeout=get_s):
                     body = self.reply_body(reply, key, kind)
                     if body is None:
@@ -100,7 +124,24 @@ class SupervisorAsks:
             raise ZuavError(f"the supervisor of run {self.run!r} is up but did not answer "
                             f"on {key} within {supervised_s:.0f} s")
         raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
-                        f"within {timeout_s:.0f} s")
+                        f"within {timeout_s:.0f} s: {self.waiting_for_run(False)}")
+
+    def waiting_for_run(self, supervisor_seen: bool) -> str:
+        """Why the run's settings have not come yet, as far as this node can tell: no
+        link to any endpoint it was given, or links and no supervisor of the run."""
+        info = self.session.info
+        linked = bool(list(info.routers_zid()) or list(info.peers_zid()))
+        if not linked:
+            try:
+                where = ", ".join(json.loads(self.conf.get_json("connect/endpoints")))
+            except (ValueError, TypeError, zenoh.ZError):
+                where = ""
+            return (f"no link to {where or 'any node of the run'} (is that host reachable, "
+                    "and its firewall open on those ports? deploy/README.md, Network)")
+        if supervisor_seen:
+            return f"the supervisor of run {self.run} is up, and slow to answer"
+        return (f"linked, but no supervisor of run {self.run} answers (is the run id the "
+                "one `zuav up` printed, and the run still going?)")
 
     def watch_supervisor(self) -> tuple[threading.Event, Any]:
         """An Event set once the supervisor's (proven) liveliness token has been seen,
