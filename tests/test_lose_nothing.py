@@ -434,3 +434,46 @@ def test_resume_never_starts_past_the_last_episode_line(tmp_path: Path) -> None:
         for e in (0, 1):
             write_atomic(checkpoint_file(path, j, e), b"")
     assert Resume.plan(path).first_episode == 1
+
+
+def test_an_episode_line_torn_by_a_crash_is_left_out_everywhere(tmp_path: Path) -> None:
+    # Power lost (or the process killed, the disk full) while episode 2's line was being
+    # written: episodes.jsonl ends in half a line. Before, `zuav inspect` and `zuav up
+    # --resume` failed with a traceback and `zuav report` refused the run.
+    from conftest import make_settings
+
+    from zuav.errors import InputError
+    from zuav.run.files import write_atomic
+    from zuav.run.resume import Resume
+    from zuav.run.runlog import RunDir, checkpoint_file, read_jsonl
+
+    path = tmp_path / "run"
+    run = RunDir.create(path, make_settings(world__uavs=2, run__episodes=5), "r1")
+    metrics = {"cdr": 0.5, "cdr_last": 0.5, "ee_bits_per_joule": 1e5, "energy_j": 1e3}
+    for e in (0, 1):
+        run.write_episode({"episode": e, **metrics})
+    run.close("running")
+    for j in (0, 1):
+        for e in (0, 1):
+            write_atomic(checkpoint_file(path, j, e), b"")
+    episodes = path / "episodes.jsonl"
+    whole = episodes.read_text()
+    with open(episodes, "a") as f:
+        f.write(json.dumps({"episode": 2, **metrics})[:25])
+    records, torn = read_jsonl(episodes)
+    assert torn and [x["episode"] for x in records] == [0, 1]
+    r = CliRunner().invoke(cli, ["inspect", str(path)])
+    assert r.exit_code == 0, r.output
+    assert ("episodes: 2 of 5 done; episodes.jsonl ends in a torn line (a write cut short: "
+            "the process killed, power lost, the disk full), left out") in r.output
+    r = CliRunner().invoke(cli, ["report", str(path), "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    plan = Resume.plan(path)
+    assert plan.first_episode == 2
+    plan.apply()
+    assert episodes.read_text() == whole  # the torn line cut off: the run appends after it
+    # A line that is not JSON before the last is damage, not a crash: said, not skipped.
+    episodes.write_text('{"episode": 0}\n{"epis\n{"episode": 1}\n')
+    with pytest.raises(InputError, match=r"episodes.jsonl line 2 is not JSON \(.*\): the "
+                       "file is damaged"):
+        read_jsonl(episodes)

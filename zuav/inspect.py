@@ -24,7 +24,7 @@ from zuav.nodes.procgroup import command_line
 from zuav.progress import ordinal, plural
 from zuav.run.recording import read_messages, segments, tick_report
 from zuav.run.resume import resume_point
-from zuav.run.runlog import latest_checkpoint, read_episodes, read_run
+from zuav.run.runlog import latest_checkpoint, read_episodes, read_jsonl, read_run
 
 
 def _ticks_from_recordings(files: list[Path]) -> tuple[dict[str, Any],
@@ -132,6 +132,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir)
     settings, meta = read_run(path)
     lines = read_episodes(path)
+    torn = read_jsonl(path / "episodes.jsonl")[1]
     recordings = segments(path)
     missing: dict[int, list[int]] = {}
     replaced: dict[str, dict[int, list[int]]] = {}
@@ -167,7 +168,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
                                               default=-1)) + 1,
         "approach": settings.run.approach, "scenario": settings.scenario.name,
         "uavs": settings.world.uavs, "episodes_asked": settings.run.episodes,
-        "steps": settings.run.steps, "episodes_done": len(lines),
+        "steps": settings.run.steps, "episodes_done": len(lines), "torn_line": torn,
         "steps_of": {int(x["episode"]): int(x.get("steps", settings.run.steps))
                      for x in lines},
         "ticks_per_episode": dict(sorted(ticks.items())),
@@ -229,7 +230,9 @@ def format_summary(s: dict[str, Any]) -> str:
         f"run {s['run']}: {s['status']}{state}"
         + f", {s['approach']} on {s['scenario']}, {plural(s['uavs'], 'UAV')}"
         + (f"\nerror: {s['error']}" if s.get("error") else ""),
-        f"episodes: {s['episodes_done']} of {s['episodes_asked']} done",
+        f"episodes: {s['episodes_done']} of {s['episodes_asked']} done"
+        + ("; episodes.jsonl ends in a torn line (a write cut short: the process killed, "
+           "power lost, the disk full), left out" if s.get("torn_line") else ""),
         f"ticks recorded: {sum(per_ep.values())} in {plural(len(per_ep), 'episode')}"
         + (f", every episode all {steps}" if per_ep and not short and every == 1 else "")
         + (f", every {ordinal(every)} tick of each (mesh.record_every)" if per_ep and not short

@@ -33,6 +33,7 @@ from zuav.run.runlog import (
     CSV_FILES,
     checkpoint_episodes,
     read_episodes,
+    read_learning,
     read_run,
 )
 
@@ -63,10 +64,7 @@ def truncate_to(path: str | Path, last_episode: int) -> None:
     lines = [x for x in read_episodes(p) if x["episode"] <= last_episode]
     write_atomic(p / "episodes.jsonl", "".join(json.dumps(x) + "\n" for x in lines))
     if (p / "learning.jsonl").exists():  # read, never cut in place (the backup's link)
-        text = (p / "learning.jsonl").read_text(encoding="utf-8")
-        whole = text[:text.rfind("\n") + 1]  # a line torn by a crash is dropped
-        kept = [x for x in map(json.loads, filter(None, whole.splitlines()))
-                if x["episode"] <= last_episode]
+        kept = [x for x in read_learning(p) if x["episode"] <= last_episode]
         write_atomic(p / "learning.jsonl", "".join(json.dumps(x) + "\n" for x in kept))
     for name in CSV_FILES:
         f = p / name

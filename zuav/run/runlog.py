@@ -429,12 +429,35 @@ def set_status(path: str | Path, status: str, error: str) -> None:
     write_atomic(p, json.dumps(meta, indent=2) + "\n")
 
 
+def read_jsonl(p: Path) -> tuple[list[Any], bool]:
+    """The records of a run's JSON-lines file, and whether its last line was torn.
+
+    Every line is written whole, newline included, so a last line without its newline
+    is a write cut short (power lost, the process killed, the disk full mid-line): it
+    is left out, as never written. Any other line that is not JSON is damage, an
+    InputError naming the file and the line."""
+    text = p.read_text(encoding="utf-8")
+    whole, torn = text, False
+    if text and not text.endswith("\n"):
+        whole, torn = text[:text.rfind("\n") + 1], True
+    out = []
+    for n, line in enumerate(whole.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except ValueError as e:
+            raise InputError(f"{p} line {n} is not JSON ({e}): the file is damaged") from None
+    return out, torn
+
+
 def read_episodes(path: str | Path) -> list[dict[str, Any]]:
-    """The episodes.jsonl lines of a run directory."""
+    """The episodes.jsonl lines of a run directory (without a torn last line:
+    `read_jsonl`)."""
     p = Path(path) / "episodes.jsonl"
     if not p.exists():
         raise InputError(f"{path} is not a run directory (no episodes.jsonl)")
-    return [json.loads(line) for line in p.read_text(encoding="utf-8").splitlines() if line]
+    return read_jsonl(p)[0]
 
 
 def read_learning(path: str | Path) -> list[dict[str, Any]]:
@@ -442,4 +465,4 @@ def read_learning(path: str | Path) -> list[dict[str, Any]]:
     p = Path(path) / "learning.jsonl"
     if not p.exists():
         return []
-    return [json.loads(line) for line in p.read_text(encoding="utf-8").splitlines() if line]
+    return read_jsonl(p)[0]
