@@ -932,3 +932,52 @@ def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_ru
                     f"message schema {codec.SCHEMA_VERSION}, and this zuav "
                     f"({zuav.__version__}) speaks {codec.SCHEMA_VERSION + 1}: run one zuav "
                     "version on every host of a run; leaving"], err[-3000:]
+
+
+@pytest.mark.slow
+def test_an_agent_whose_clock_is_off_is_told_and_leaves(tmp_path: Path, up_runs) -> None:
+    # A host whose clock is 400 s ahead (no NTP): the supervisor refuses its queries as
+    # stale (a replay looks the same). Before, the agent heard nothing back and waited
+    # ten minutes, saying the supervisor was "up, and slow to answer".
+    import signal
+
+    from meshrun import wait_for
+
+    run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0,2,3", "--greedy")
+    run_id = run.run_id()
+    ahead = ("import time; real = time.time_ns; time.time_ns = lambda: real() + 400 * 10**9; "
+             "from zuav.cli import main; main()")
+    hand = subprocess.Popen(
+        [sys.executable, "-c", ahead, "agent", "--run", run_id, "--uav", "1",
+         "--key", str(tmp_path / "up" / "keys" / "uav-1.key"), *run.connect_args()],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True, start_new_session=True)
+    try:
+        _, err = hand.communicate(timeout=240)
+    finally:
+        if hand.poll() is None:
+            os.killpg(hand.pid, signal.SIGKILL)
+            hand.wait()
+    assert hand.returncode == 2, err[-3000:]
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("zuav: error: this host's clock is +40"), err[-3000:]
+    assert last.endswith(f" s off the clock of the supervisor of run '{run_id}', and a query "
+                         "may be at most 300 s off: set the hosts' clocks (NTP: `timedatectl "
+                         "set-ntp true`, or chrony)"), last
+    wait_for(lambda: "s off this host's clock (more than 300 s): refused" in run.output()[1],
+             60, "the supervisor to say it")
+
+
+def test_a_stale_query_is_refused_with_how_far_off_it_is() -> None:
+    from zuav.mesh.handles import Stale
+
+    now = 10**18
+    sup = identity.generate(RUN, 4)
+    check = identity.QueryCheck(sup["supervisor"], window_s=60.0, clock=lambda: now)
+    key = keys.checkpoint(RUN, 2)
+    for off_s in (-400, 61):
+        q = sup["uav/2"].seal(key, (now + off_s * 10**9).to_bytes(8, "big") + os.urandom(16))
+        with pytest.raises(Stale) as e:
+            check(key, q)
+        assert (e.value.reason, e.value.asker, e.value.skew_ns) == ("stale", 2,
+                                                                    off_s * 10**9)

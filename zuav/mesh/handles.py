@@ -14,12 +14,27 @@ from zuav.mesh.envelope import Refused
 if TYPE_CHECKING:
     from zuav.mesh.identity import Identity
 
-__all__ = ["QUERY_WINDOW_S", "QueryCheck", "SignedPublisher", "SignedQuery"]
+__all__ = ["CLOCK_REPLY", "QUERY_WINDOW_S", "QueryCheck", "SignedPublisher", "SignedQuery",
+           "Stale"]
 
 QUERY_WINDOW_S = 300.0
 """How far a query's time may be from the queryable's clock, either way: the hosts'
 clocks must agree to within this (NTP does far better); a replay is refused by its
 nonce within it, and by its time after it."""
+
+
+CLOCK_REPLY = b"zuav clock\0"
+"""The body of an error reply to a query refused as stale, before the queryable's time
+(ns, 8 bytes big-endian): sealed for the asker, so that it learns its clock is off."""
+
+
+class Stale(Refused):
+    """A query whose time is outside the window: `skew_ns` is the asker's time less
+    ours (a replay, or an asker whose clock is off)."""
+
+    def __init__(self, asker: int, skew_ns: int) -> None:
+        super().__init__("stale", principal_name(asker))
+        self.asker, self.skew_ns = asker, skew_ns
 
 
 class QueryCheck:
@@ -44,7 +59,7 @@ class QueryCheck:
         now = self.clock()
         floor = max(self.floor, now - self.window)
         if t < floor or t > now + self.window:
-            raise Refused("stale", principal_name(asker))
+            raise Stale(asker, t - now)
         if nonce in self.seen:
             raise Refused("replayed", principal_name(asker))
         while self.seen:  # forget what the window has left behind, and past the cap

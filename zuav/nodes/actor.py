@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import queue
 import signal
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -41,6 +42,7 @@ from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.interrupt import on_stop_signals
 from zuav.mesh import codec, keys
+from zuav.mesh.handles import CLOCK_REPLY, QUERY_WINDOW_S, Stale
 from zuav.mesh.identity import (
     DUPLICATE,
     NOT_ADDRESSED,
@@ -61,6 +63,9 @@ from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re
 )
 
 log = logging.getLogger("zuav.node")
+
+CLOCK_REPLY_EVERY_S = 5.0
+"""How often at most a queryable tells one asker that its clock is off."""
 
 
 def other_version_line(expect: type, version: str, key: str) -> str:
@@ -130,6 +135,9 @@ class Node(SupervisorAsks):
         self.inbox = Inbox(on_drop=self._inbox_dropped)
         self.stop_requested = threading.Event()
         self._other_versions: set[str] = set()
+        self._told_the_time: dict[int, float] = {}  # asker: when it was last told
+        self.clock_off: float | None = None
+        """How far (s) this host's clock was found ahead of a queryable's (`reply_body`)."""
         self.stalls = StallWatch()
         self._handles: list[Any] = []
 
@@ -294,6 +302,13 @@ class Node(SupervisorAsks):
         one on another key, unsigned, or not its sender's to give is dropped and
         counted as `kind`)."""
         if reply.ok is None:
+            skew = self.clock_skew_of(reply, key)
+            if skew is not None and self.clock_off is None:
+                self.clock_off = skew
+                log.error("%s: this host's clock is %+.0f s off the clock of the node that "
+                          "answers on %s (more than %.0f s): its answers are refused; the "
+                          "hosts' clocks must agree (NTP)", self.role, skew, key,
+                          QUERY_WINDOW_S)
             return None
         got = str(reply.ok.key_expr)
         if got != key:
@@ -372,6 +387,8 @@ class Node(SupervisorAsks):
             except Refused as e:
                 if e.reason != DUPLICATE:  # (two copies admitted at once: one answered)
                     drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
+                if isinstance(e, Stale):
+                    self._tell_the_time(q, k, e)
                 return
             handler(SignedQuery(q, lambda rk, body: ident.seal_reply(rk, body, asker),
                                 asker))
@@ -389,6 +406,39 @@ class Node(SupervisorAsks):
                 return
             put((checked, q))
         return self._keep(self.session.declare_queryable(key, on_zenoh_thread(arrived)))
+
+    def _tell_the_time(self, q: Any, key: str, e: Stale) -> None:
+        """Answer a query refused as stale with an error reply that holds our time,
+        sealed for its asker (who passed the signature check): an asker whose clock is
+        off then learns it, instead of waiting for an answer that never comes. At most
+        one per asker every `CLOCK_REPLY_EVERY_S` (a replay of old queries costs that)."""
+        now = time.monotonic()
+        if now - self._told_the_time.get(e.asker, -CLOCK_REPLY_EVERY_S) < CLOCK_REPLY_EVERY_S:
+            return
+        self._told_the_time[e.asker] = now
+        assert self.identity is not None
+        log.warning("%s: a query on %s from %s is %+.0f s off this host's clock (more than "
+                    "%.0f s): refused; the hosts' clocks must agree (NTP)", self.role, key,
+                    e.signer, e.skew_ns / 1e9, QUERY_WINDOW_S)
+        try:
+            q.reply_err(self.identity.seal_reply(
+                key, CLOCK_REPLY + struct.pack(">Q", time.time_ns()), e.asker))
+        except (Refused, zenoh.ZError):
+            pass  # no pair key with it, or the query timed out meanwhile
+
+    def clock_skew_of(self, reply: Any, key: str) -> float | None:
+        """From an error reply to our query on `key`, sealed by the queryable's node:
+        how far (s) our clock is ahead of its (`_tell_the_time`), or None."""
+        err = getattr(reply, "err", None)
+        if err is None or self.identity is None:
+            return None
+        try:
+            body = self.identity.open_reply(key, err.payload.to_bytes())
+        except Refused:
+            return None
+        if len(body) != len(CLOCK_REPLY) + 8 or not body.startswith(CLOCK_REPLY):
+            return None
+        return (time.time_ns() - struct.unpack(">Q", body[len(CLOCK_REPLY):])[0]) / 1e9
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""

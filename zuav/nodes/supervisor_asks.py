@@ -18,6 +18,7 @@ import zenoh
 from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.mesh import keys
+from zuav.mesh.handles import QUERY_WINDOW_S
 from zuav.mesh.identity import Refused
 from zuav.mesh.session import on_zenoh_thread
 from zuav.progress import say
@@ -52,6 +53,7 @@ class SupervisorAsks:
 
     run: str
     role: str
+    clock_off: float | None
     conf: Any
     session: Any
     identity: Any
@@ -115,6 +117,12 @@ class SupervisorAsks:
                     got = take(body)
                     if got is not None:
                         return got
+                if self.clock_off is not None:  # no answer will come: say why, and go
+                    raise ZuavError(
+                        f"this host's clock is {self.clock_off:+.0f} s off the clock of the "
+                        f"supervisor of run {self.run!r}, and a query may be at most "
+                        f"{QUERY_WINDOW_S:.0f} s off: set the hosts' clocks (NTP: "
+                        "`timedatectl set-ntp true`, or chrony)")
                 self.pump(timeout=SETTINGS_RETRY_S)  # what comes meanwhile is handled
         finally:
             watch.undeclare()
