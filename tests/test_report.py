@@ -345,6 +345,23 @@ def test_a_learning_run_cut_short_is_said(runs: dict[str, Path], tmp_path: Path)
     assert f"- {notes[0][len('note: '):]}" in (tmp_path / "rep" / "report.md").read_text()
 
 
+def test_a_report_made_again_in_its_folder_leaves_no_figure_of_the_old(
+        runs: dict[str, Path], tmp_path: Path) -> None:
+    # The report of four runs, then of one, into the same folder: before, the other
+    # three runs' trajectory figures stayed beside the new report.md.
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    r = invoke("report", *(str(p) for p in runs.values()), "--out", str(out))
+    assert r.exit_code == 0, r.output
+    assert len(list(out.glob("trajectories-*.png"))) == len(runs)
+    r = invoke("report", str(runs["mad-s0"]), "--out", str(out))
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.glob("trajectories-*.png")) == [
+        "trajectories-00-mad-clusters-s0.png"]
+    assert (out / "notes.txt").read_text() == "mine"  # not the report's: left
+
+
 def test_report_episodes_shown(runs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "rep"
     r = invoke("report", str(runs["mad-s0"]), "--out", str(out), "--episodes-shown", "1,5,12")

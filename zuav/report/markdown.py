@@ -137,11 +137,16 @@ class Report:
     """The caveats (`caveats`), also at the top of report.md."""
 
 
+TRAJECTORIES_GLOB = "trajectories-[0-9][0-9]-*.png"
+"""The names of the trajectory figures a report writes, one per run."""
+
+
 def make_report(run_dirs: Iterable[str | Path], out: str | Path,
                 episodes_shown: list[int] | None = None,
                 after: str | tuple[int, int] = "auto") -> Report:
-    """Write the figures and report.md of the runs into `out` (created if needed);
-    `after` as `parse_after` returns it."""
+    """Write the figures and report.md of the runs into `out` (created if needed; an
+    earlier report's files there are replaced, its trajectory figures of other runs
+    removed, any other file left); `after` as `parse_after` returns it."""
     runs = load_runs(run_dirs, after)
     for r in runs:
         n = len(r.episodes)
@@ -165,6 +170,11 @@ def make_report(run_dirs: Iterable[str | Path], out: str | Path,
         name = f"trajectories-{i:02d}-{r.approach}-{r.scenario}-s{r.seed}.png"
         p = trajectory_figure(r, shown, out / name)
         figures[p.name] = trajectory_size(len(shown))
+    # A report made here before, of other runs, left trajectory figures of runs this one
+    # has not: they would sit beside it as if they were of it.
+    for old in out.glob(TRAJECTORIES_GLOB):
+        if old.name not in figures:
+            old.unlink(missing_ok=True)
     md = out / "report.md"
     notes = caveats(runs, groups)
     md.write_text(markdown(runs, groups, [out / n for n in figures], notes), encoding="utf-8")
