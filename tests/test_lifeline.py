@@ -240,3 +240,41 @@ def test_a_killed_launcher_leaves_nothing_behind(tmp_path: Path, up_runs) -> Non
     run.proc.wait(timeout=10)
     wait_for(lambda: group_members(run.pgid) == [], 60, "every process of the run to end")
     assert status(out) == "interrupted"
+
+
+def test_a_ctrl_c_while_python_starts_ends_the_process_quietly() -> None:
+    # A process of a run gets the terminal's Ctrl-C while Python is still starting
+    # (site, imports). Its zuav parent starts it with the stop signals blocked, so the
+    # Ctrl-C waits; `zuav.__main__.entry` unblocks them and ends with 130, no traceback.
+    # Here the signal is made pending before exec, as the parent's block keeps it.
+    pending = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_BLOCK, "
+               "{signal.SIGINT}); os.kill(os.getpid(), signal.SIGINT); "
+               "os.execv(sys.executable, [sys.executable, '-m', 'zuav', '--version'])")
+    r = subprocess.run([sys.executable, "-c", pending], capture_output=True, text=True,
+                       timeout=120)
+    assert (r.returncode, r.stdout, r.stderr) == (130, "", "")
+
+
+def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path) -> None:
+    # The terminal's Ctrl-C to every process as soon as the run directory is there: the
+    # router and the supervisor are starting. Before, some of these ended with "the
+    # router exited with code 0 before listening" (exit code 2), tracebacks of
+    # interrupted imports, or run.json left `starting` or `running`.
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "zuav", "up", "--out", str(out),
+                             "--port", str(free_port()), "--uavs", "4", "--episodes", "1",
+                             "--steps", "50", "--greedy", "--scenario", "clusters"],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for(lambda: (out / "run.json").exists() or proc.poll() is not None, 120,
+                 "the run directory")
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "Fatal Python error" not in err, err[-3000:]
+    assert status(out) == "interrupted", err[-3000:]

@@ -23,7 +23,7 @@ from typing import Any
 from zuav.console import silence
 
 __all__ = ["STOP_SIGNALS", "check", "hung_up", "kept", "on_stop_signals", "requested",
-           "stop_signals"]
+           "starting_children", "stop_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """What stops a run as Ctrl-C does: Ctrl-C (SIGINT), SIGTERM (a timeout, a job scheduler,
@@ -38,6 +38,25 @@ def stop_signals() -> tuple[signal.Signals, ...]:
     if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
         return tuple(s for s in STOP_SIGNALS if s != signal.SIGHUP)
     return STOP_SIGNALS
+
+@contextmanager
+def starting_children() -> Iterator[None]:
+    """Start zuav processes inside this: the stop signals are blocked in this thread
+    meanwhile, so that each child begins with them blocked (a signal mask outlives
+    exec) and a Ctrl-C that reaches it while Python is still starting (the terminal
+    sends it to the whole process group) waits, instead of breaking an import with a
+    traceback or "Fatal Python error: init_import_site". The child unblocks them first
+    thing (`zuav.__main__.entry`), and one that came meanwhile ends it there, quietly;
+    here, one that came is taken once the block ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
 
 _requested = threading.Event()
 

@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from zuav.config import Settings
+from zuav.interrupt import starting_children
 from zuav.mesh.session import local_endpoint
 from zuav.nodes.faults import FaultLog
 from zuav.nodes.procgroup import (
@@ -185,8 +186,9 @@ class Children:
 
     def _popen(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
         # The launcher's lifeline, passed on: this child stops when the launcher is gone.
-        p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
-                                                pass_fds=lifeline_fds())
+        with starting_children():
+            p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
+                                                    pass_fds=lifeline_fds())
         return p
 
     def warm(self) -> Zygote | None:

@@ -34,7 +34,7 @@ from pathlib import Path
 from types import FrameType
 
 from zuav.errors import ZuavError
-from zuav.interrupt import on_stop_signals
+from zuav.interrupt import on_stop_signals, starting_children
 from zuav.mesh.session import local_endpoint, parse_endpoint
 from zuav.nodes.procgroup import (
     LIFELINE_ENV,
@@ -80,11 +80,17 @@ def port_free(host: str, port: int) -> bool:
     return True
 
 
-def wait_for_port(host: str, port: int, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
-    """Until something accepts on host:port; ZuavError if `proc` dies or time runs out."""
+def wait_for_port(host: str, port: int, proc: subprocess.Popen[bytes], timeout_s: float,
+                  stopped: Callable[[], bool] = lambda: False) -> None:
+    """Until something accepts on host:port, or `stopped()` (a Ctrl-C, which the router
+    gets too); ZuavError if `proc` dies otherwise, or time runs out."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
+        if stopped():
+            return
         if proc.poll() is not None:
+            if stopped():
+                return
             raise ZuavError(f"the router exited with code {proc.returncode} before listening "
                             f"on {host}:{port}")
         try:
@@ -283,12 +289,13 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         kw: dict[str, object] = {}
         if not own_group:
             kw["process_group"] = pgid
-        try:
-            return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
-                                    pass_fds=(read_end, *fds), **kw)  # type: ignore[call-overload]
-        except PermissionError:  # the run's group is empty (all of it died): a new one
-            return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
-                                    pass_fds=(read_end, *fds), process_group=0)
+        with starting_children():
+            try:
+                return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
+                                        pass_fds=(read_end, *fds), **kw)  # type: ignore[call-overload]
+            except PermissionError:  # the run's group is empty (all of it died): a new one
+                return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
+                                        pass_fds=(read_end, *fds), process_group=0)
     py = [sys.executable, "-m", "zuav"]
     child_env = {**layout.child_env(), LIFELINE_ENV: str(read_end)}
     agents = [] if local_agents is None else ["--agents", ",".join(map(str, local_agents))]
@@ -312,7 +319,10 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         if not own_group:
             pgid = router.pid
         assert port is not None
-        wait_for_port(host, port, router, timeout_s=ROUTER_START_S)
+        wait_for_port(host, port, router, timeout_s=ROUTER_START_S, stopped=lambda: bool(stop))
+        if stop:  # stopped before the run started: nothing of it ran
+            _mark(run_dir, "interrupted", "stopped before it started")
+            return 128 + stop[0]
         phase("starting the supervisor, the env and the agents (each loads torch)", not progress)
         # The env listens on a port of its own that every process also connects to, so
         # that a process restarted after the router died still finds the run.
@@ -332,7 +342,9 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
                     _mark(run_dir, "failed", "the supervisor failed writing the run "
                                              "directory (see its message)")
                 return 1
-            if stop or not died(rc, run_dir):
+            if stop:  # a supervisor stopped before its handlers were in: by the signal
+                return rc if rc >= 0 else 128 + stop[0]
+            if not died(rc, run_dir):
                 return rc
             if restarts >= max_supervisor_restarts:
                 say(f"zuav up: the supervisor died ({how(rc)}) after {restarts} restarts; "
@@ -363,6 +375,10 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             stopping()
         if pgid != os.getpgrp() or own_group:
             end_group(pgid=pgid)
+        if stop and run_status(run_dir) in ("starting", "running"):
+            # Stopped so early that the supervisor could not say so (its Ctrl-C came
+            # before its handlers, while it was still starting).
+            _mark(run_dir, "interrupted", "stopped while it was starting")
         reap_orphans(keep=set())
         os.close(write_end)  # what is left (nothing, normally) stops on its own
         os.close(read_end)

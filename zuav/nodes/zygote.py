@@ -42,6 +42,7 @@ import sys
 import threading
 from typing import Any
 
+from zuav.interrupt import starting_children
 from zuav.nodes.procgroup import NotOurChild, in_group
 
 log = logging.getLogger("zuav.zygote")
@@ -60,10 +61,11 @@ class Zygote:
     def __init__(self, torch: bool = True) -> None:
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "zuav", "zygote", "--fd", str(theirs.fileno()),
-                 *([] if torch else ["--no-torch"])],
-                stdin=subprocess.DEVNULL, pass_fds=(theirs.fileno(),))
+            with starting_children():
+                self.proc = subprocess.Popen(
+                    [sys.executable, "-m", "zuav", "zygote", "--fd", str(theirs.fileno()),
+                     *([] if torch else ["--no-torch"])],
+                    stdin=subprocess.DEVNULL, pass_fds=(theirs.fileno(),))
         except BaseException:
             mine.close()
             raise
