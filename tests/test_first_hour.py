@@ -562,8 +562,9 @@ def test_a_fleet_the_open_file_limit_cannot_hold_is_one_line(tmp_path: Path) -> 
 
 
 def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -> None:
-    # A shell's soft limit below what ten agents' env needs (about 35 files), the hard
-    # one above it: each zuav process raises its own soft limit, as far as the hard one.
+    # A shell's soft limit of 24 files, the hard one above it: before, even a run of two
+    # agents failed (the supervisor, on its next file). Each zuav process raises its own
+    # soft limit, as far as the hard one.
     import resource
 
     _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
@@ -576,7 +577,7 @@ def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -
                             timeout=60, check=True)
     assert int(raised.stdout) == min(hard, limits.OPEN_FILES_CAP)
     r = subprocess.run([sys.executable, "-m", "zuav", "up", "--out", str(tmp_path / "r"),
-                        "--port", str(free_port()), "--quiet", "--uavs", "10", "--greedy",
+                        "--port", str(free_port()), "--quiet", "--uavs", "2", "--greedy",
                         "--episodes", "1", "--steps", "3", "--scenario", "clusters"],
                        capture_output=True, text=True, preexec_fn=_limited(24), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
