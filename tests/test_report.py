@@ -183,6 +183,22 @@ def test_unsafe_or_broken_policy_files_are_refused(runs: dict[str, Path], tmp_pa
     assert not (run / "eval").exists()
 
 
+def test_eval_of_a_run_stopped_early_says_how_to_finish_it(runs: dict[str, Path],
+                                                          tmp_path: Path) -> None:
+    # Ctrl-C after 4 episodes: no policies yet (they are saved at a run's end).
+    import shutil
+
+    run = tmp_path / "stopped"
+    shutil.copytree(runs["mad-s0"], run, ignore=shutil.ignore_patterns("eval", "policies"))
+    meta = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**meta, "status": "interrupted",
+                                              "episodes_done": 4}))
+    r = invoke("eval", str(run), "--episodes", "1", "--quiet")
+    assert_one_line_error(r)
+    assert r.stderr.strip().endswith(f"run: it is interrupted after 4 episodes, and `zuav up "
+                                     f"--resume {run}` finishes it")
+
+
 def test_eval_bad_input(tmp_path: Path, runs: dict[str, Path]) -> None:
     assert_one_line_error(invoke("eval", str(tmp_path), "--episodes", "1"))
     # --out naming a finished evaluation: refused, nothing written over (without --out a

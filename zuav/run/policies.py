@@ -80,8 +80,18 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any]:
     """RUN_DIR/policies/manifest.json, checked; InputError if missing or malformed."""
     p = Path(run_dir) / DIRNAME / MANIFEST
     if not p.is_file():
+        why = ""
+        try:
+            meta = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+            status, done = meta.get("status"), meta.get("episodes_done")
+            if status in ("interrupted", "failed", "running"):
+                after = f" after {done} episode{'s' if done != 1 else ''}" if done else ""
+                why = f": it is {status}{after}, and `zuav up --resume {run_dir}` finishes it"
+        except (OSError, ValueError, AttributeError):
+            pass
         raise InputError(f"{run_dir} has no trained policies ({DIRNAME}/{MANIFEST}); "
-                         "they are saved at the end of a completed `zuav sim` or `zuav up` run")
+                         "they are saved at the end of a completed `zuav sim` or `zuav up` "
+                         f"run{why}")
     try:
         m = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
