@@ -246,8 +246,11 @@ def test_a_ctrl_c_while_python_starts_ends_the_process_quietly() -> None:
     # A process of a run gets the terminal's Ctrl-C while Python is still starting
     # (site, imports). Its zuav parent starts it with the stop signals blocked, so the
     # Ctrl-C waits; `zuav.__main__.entry` unblocks them and ends with 130, no traceback.
-    # Here the signal is made pending before exec, as the parent's block keeps it.
-    pending = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_BLOCK, "
+    # Here the signal is made pending before exec, as the parent's block keeps it (with
+    # its default action, as a parent's handler becomes in its child: pytest's workers
+    # ignore SIGINT, and an ignored signal is discarded).
+    pending = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+               "signal.pthread_sigmask(signal.SIG_BLOCK, "
                "{signal.SIGINT}); os.kill(os.getpid(), signal.SIGINT); "
                "os.execv(sys.executable, [sys.executable, '-m', 'zuav', '--version'])")
     r = subprocess.run([sys.executable, "-c", pending], capture_output=True, text=True,
@@ -255,11 +258,13 @@ def test_a_ctrl_c_while_python_starts_ends_the_process_quietly() -> None:
     assert (r.returncode, r.stdout, r.stderr) == (130, "", "")
 
 
-def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path) -> None:
-    # The terminal's Ctrl-C to every process as soon as the run directory is there: the
-    # router and the supervisor are starting. Before, some of these ended with "the
-    # router exited with code 0 before listening" (exit code 2), tracebacks of
-    # interrupted imports, or run.json left `starting` or `running`.
+@pytest.mark.parametrize("when", ["made", "running"])
+def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path, when: str) -> None:
+    # The terminal's Ctrl-C to every process as soon as the run directory is made (the
+    # launcher and the router are starting), or as soon as the supervisor says the run
+    # is running (the env, the zygote and the agents are starting). Before, some of
+    # these ended with "the router exited with code 0 before listening" (exit code 2),
+    # tracebacks of interrupted imports, or run.json left `starting` or `running`.
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, "-m", "zuav", "up", "--out", str(out),
                              "--port", str(free_port()), "--uavs", "4", "--episodes", "1",
@@ -267,8 +272,8 @@ def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path) -> None:
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        wait_for(lambda: (out / "run.json").exists() or proc.poll() is not None, 120,
-                 "the run directory")
+        wait_for(lambda: proc.poll() is not None or (out / "run.json").exists() and (
+            when == "made" or status(out) == "running"), 120, f"the run {when}")
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     finally:

@@ -5,6 +5,8 @@ library (`sim.train`, `launcher.up`, `evaluate`, `report`, `inspect`)."""
 from __future__ import annotations
 
 import shlex
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,22 @@ from zuav.cli.base import (
     zenoh_config_option,
 )
 from zuav.progress import learning_note, ordinal, phase, plural, what_runs
+
+
+@contextmanager
+def interrupted_before_start(path: Path) -> Iterator[None]:
+    """A Ctrl-C between the making of the run directory and the launcher's taking the
+    stop signals (Python's own KeyboardInterrupt then) leaves run.json `interrupted`,
+    not `starting`: nothing of the run started, and `--resume` begins it."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        from zuav.nodes.launcher import run_status
+        from zuav.run.runlog import set_status
+
+        if run_status(path) == "starting":
+            set_status(path, "interrupted", "stopped before it started")
+        raise
 
 
 @cli.command()
@@ -219,52 +237,53 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         live_sock = listen_socket(live_host, live_port)
         live_port = live_sock.getsockname()[1]  # port 0: the one chosen
         live = f"[{live_host}]:{live_port}" if ":" in live_host else f"{live_host}:{live_port}"
-    with storage_errors("zuav up", path):
-        if resume_dir is None:
-            prepare_mesh_run(path, settings, run_id)
-            click.echo(f"run {run_id}: {plural(n, 'agent')}, writing {path}", err=True)
-        else:  # written only now that the input is checked
-            resume.apply()
-            make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
-            rerun = (f"; {plural(resume.rerun, 'finished episode')} after the last "
-                     "checkpoint of every UAV run again" if resume.rerun else "")
-            click.echo(f"run {run_id}: resuming at episode {first_episode + 1} (counted "
-                       f"from 1), keeping {plural(first_episode, 'finished episode')}"
-                       f"{rerun}", err=True)
-    if live_sock is not None:
-        click.echo(live_line(live_host, live_port), err=True)
-    every = settings.mesh.checkpoint_every
-    phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
-          "continues it from its last checkpoint (after "
-          + ("every episode)" if every == 1 else f"the first, every {ordinal(every)} and the last "
-             "episode)"), quiet)
-    if first_episode == 0:
-        note = learning_note(settings)
-        phase(note or "", quiet or not note)
-    remote = sorted(set(range(n)) - set(range(n) if local_agents is None else local_agents))
-    if remote:
-        host = layout.listen_host if layout.listen_host not in ("0.0.0.0", "::") \
-            else launcher.HOST_PLACEHOLDER
-        key = credential_path(path, f"uav/{remote[0]}")
-        click.echo(f"waiting for UAVs {', '.join(map(str, remote))} to join: on the other "
-                   f"host, one command per UAV (deploy/README.md), with a copy of {key} "
-                   f"there (or `zuav keys --run-dir {path} --uav {remote[0]} --out FILE`), "
-                   "e.g.\n  " + launcher.remote_command(run_id, remote[0], layout, host)
-                   + f" --key {key.name}", err=True)
-    undone = False
-    try:  # every supervisor of the run serves on the socket opened here
-        rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
-                         local_agents=local_agents, first_episode=first_episode, live=live,
-                         layout=layout,
-                         live_fd=None if live_sock is None else live_sock.fileno())
-    finally:
+    with interrupted_before_start(path):  # a Ctrl-C before the launcher takes them
+        with storage_errors("zuav up", path):
+            if resume_dir is None:
+                prepare_mesh_run(path, settings, run_id)
+                click.echo(f"run {run_id}: {plural(n, 'agent')}, writing {path}", err=True)
+            else:  # written only now that the input is checked
+                resume.apply()
+                make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
+                rerun = (f"; {plural(resume.rerun, 'finished episode')} after the last "
+                         "checkpoint of every UAV run again" if resume.rerun else "")
+                click.echo(f"run {run_id}: resuming at episode {first_episode + 1} (counted "
+                           f"from 1), keeping {plural(first_episode, 'finished episode')}"
+                           f"{rerun}", err=True)
         if live_sock is not None:
-            live_sock.close()
-        if resume_dir is not None and resume.finish():  # it failed: put back as found
-            undone = True
-            click.echo(f"{path}: the resume ended with fewer finished episodes than the "
-                       f"{resume.found} it found, or none of its own: the run directory "
-                       "is back as it found it", err=True)
+            click.echo(live_line(live_host, live_port), err=True)
+        every = settings.mesh.checkpoint_every
+        phase(f"{what_runs(settings, first_episode)}; Ctrl-C stops it, `zuav up --resume {path}` "
+              "continues it from its last checkpoint (after "
+              + ("every episode)" if every == 1 else
+                 f"the first, every {ordinal(every)} and the last episode)"), quiet)
+        if first_episode == 0:
+            note = learning_note(settings)
+            phase(note or "", quiet or not note)
+        remote = sorted(set(range(n)) - set(range(n) if local_agents is None else local_agents))
+        if remote:
+            host = layout.listen_host if layout.listen_host not in ("0.0.0.0", "::") \
+                else launcher.HOST_PLACEHOLDER
+            key = credential_path(path, f"uav/{remote[0]}")
+            click.echo(f"waiting for UAVs {', '.join(map(str, remote))} to join: on the other "
+                       f"host, one command per UAV (deploy/README.md), with a copy of {key} "
+                       f"there (or `zuav keys --run-dir {path} --uav {remote[0]} --out FILE`), "
+                       "e.g.\n  " + launcher.remote_command(run_id, remote[0], layout, host)
+                       + f" --key {key.name}", err=True)
+        undone = False
+        try:  # every supervisor of the run serves on the socket opened here
+            rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
+                             local_agents=local_agents, first_episode=first_episode, live=live,
+                             layout=layout,
+                             live_fd=None if live_sock is None else live_sock.fileno())
+        finally:
+            if live_sock is not None:
+                live_sock.close()
+            if resume_dir is not None and resume.finish():  # it failed: put back as found
+                undone = True
+                click.echo(f"{path}: the resume ended with fewer finished episodes than the "
+                           f"{resume.found} it found, or none of its own: the run directory "
+                           "is back as it found it", err=True)
     if undone:
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
     from zuav.run.runlog import read_episodes
