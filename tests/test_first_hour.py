@@ -534,6 +534,39 @@ def test_a_script_beside_a_clone_named_zuav_works(tmp_path: Path) -> None:
     assert r.stdout.split()[:2] == ["ok", "0.1.0"]
 
 
+def test_a_zuav_folder_in_the_working_directory_does_not_run_as_the_children(
+        tmp_path: Path) -> None:
+    # `python -m zuav` puts the working directory first on the path: started in a
+    # folder that holds a `zuav` package (an older checkout, say), every process of the
+    # run was that folder's code ("the router exited with code 3 before listening").
+    other = tmp_path / "zuav"
+    other.mkdir()
+    (other / "__init__.py").write_text("")
+    (other / "__main__.py").write_text("print('the other zuav')\nraise SystemExit(3)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSAFEPATH")}
+    r = subprocess.run([sys.executable, "-P", "-m", "zuav", "up", "--out", "r",
+                        "--port", str(free_port()), "--quiet", "--uavs", "2", "--greedy",
+                        "--episodes", "1", "--steps", "3", "--scenario", "clusters"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "the other zuav" not in r.stdout + r.stderr
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
+
+
+def test_a_child_runs_the_checkout_its_parent_runs(monkeypatch, tmp_path: Path) -> None:
+    # A checkout run as `python -m zuav` (not the installed zuav): its children import
+    # that checkout, put first on their path, and never the working directory's.
+    from zuav import spawn
+
+    monkeypatch.setattr(spawn, "_home", lambda: tmp_path)
+    env = spawn.environment({"PYTHONPATH": f"/elsewhere{os.pathsep}{tmp_path}", "X": "1"})
+    assert env["PYTHONSAFEPATH"] == "1" and env["X"] == "1"
+    assert env["PYTHONPATH"].split(os.pathsep) == [str(tmp_path), "/elsewhere"]
+    import site
+    monkeypatch.setattr(spawn, "_home", lambda: Path(site.getsitepackages()[0]).resolve())
+    assert "PYTHONPATH" not in spawn.environment({})
+
+
 # -- the limits on open files (`ulimit -n`) and threads (`ulimit -u`) -----------------
 
 def _limited(soft: int, hard: int | None = None) -> Callable[[], None]:

@@ -46,7 +46,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import tarfile
 import tempfile
 import threading
@@ -59,6 +58,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from zuav import spawn
 from zuav.progress import duration
 from zuav.run.files import write_atomic
 
@@ -116,14 +116,14 @@ def execute(spec: RunSpec, out: Path, log: Path,
     cpu = 0.0
     # One thread for every numeric library, as `zuav sim` sets torch's: runs side by side
     # on a core each, and the same numbers whichever executor ran them.
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               OPENBLAS_NUM_THREADS="1")
+    env = spawn.environment(dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                                 OPENBLAS_NUM_THREADS="1"))
     for args in spec.commands:
         argv = [a.replace("{out}", str(out)) for a in args]
         with log.open("a") as f:
             f.write(f"$ zuav {' '.join(argv)}\n")
             f.flush()
-            p = subprocess.Popen([sys.executable, "-m", "zuav", *argv], stdout=f,
+            p = subprocess.Popen(spawn.command(*argv), stdout=f,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  env=env, preexec_fn=_die_with_parent)
             if started is not None:

@@ -23,12 +23,12 @@ import logging
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 
 import numpy as np
 
+from zuav import spawn
 from zuav.config import Settings
 from zuav.interrupt import starting_children
 from zuav.mesh.session import local_endpoint
@@ -69,9 +69,9 @@ STOP_GRACE_S = 5.0
 def node_command(role: str, run: str, connect: list[str], lease_ms: int,
                  *extra: str) -> list[str]:
     """The command line that starts a node of this run on this machine."""
-    return [sys.executable, "-m", "zuav", role, "--run", run,
-            *[a for e in connect for a in ("--connect", e)], "--lease-ms", str(lease_ms),
-            *extra]
+    return spawn.command(role, "--run", run,
+                         *[a for e in connect for a in ("--connect", e)],
+                         "--lease-ms", str(lease_ms), *extra)
 
 
 def agent_torch(settings: Settings) -> list[str]:
@@ -188,6 +188,7 @@ class Children:
         # The launcher's lifeline, passed on: this child stops when the launcher is gone.
         with starting_children():
             p = self.procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
+                                                    env=spawn.environment(),
                                                     pass_fds=lifeline_fds())
         return p
 

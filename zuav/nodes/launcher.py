@@ -26,13 +26,13 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
+from zuav import spawn
 from zuav.errors import ZuavError
 from zuav.interrupt import on_stop_signals, starting_children
 from zuav.mesh.session import local_endpoint, parse_endpoint
@@ -196,7 +196,7 @@ class Layout:
         """The environment of every process started here: each node command reads its
         default --listen from it (ZUAV_LISTEN); a ZUAV_ZENOH_CONFIG of ours is left out
         (the config goes on the command lines, `config_option`)."""
-        env = {k: v for k, v in os.environ.items() if k not in NODE_ENV}
+        env = spawn.environment({k: v for k, v in os.environ.items() if k not in NODE_ENV})
         env["ZUAV_LISTEN"] = self._ep(self.listen_host, 0)
         return env
 
@@ -296,7 +296,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
             except PermissionError:  # the run's group is empty (all of it died): a new one
                 return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=child_env,
                                         pass_fds=(read_end, *fds), process_group=0)
-    py = [sys.executable, "-m", "zuav"]
+    py = spawn.command()
     child_env = {**layout.child_env(), LIFELINE_ENV: str(read_end)}
     agents = [] if local_agents is None else ["--agents", ",".join(map(str, local_agents))]
     stop: list[int] = []

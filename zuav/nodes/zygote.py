@@ -42,6 +42,7 @@ import sys
 import threading
 from typing import Any
 
+from zuav import spawn
 from zuav.interrupt import starting_children
 from zuav.nodes.procgroup import NotOurChild, in_group
 
@@ -63,9 +64,10 @@ class Zygote:
         try:
             with starting_children():
                 self.proc = subprocess.Popen(
-                    [sys.executable, "-m", "zuav", "zygote", "--fd", str(theirs.fileno()),
-                     *([] if torch else ["--no-torch"])],
-                    stdin=subprocess.DEVNULL, pass_fds=(theirs.fileno(),))
+                    spawn.command("zygote", "--fd", str(theirs.fileno()),
+                                  *([] if torch else ["--no-torch"])),
+                    stdin=subprocess.DEVNULL, env=spawn.environment(),
+                    pass_fds=(theirs.fileno(),))
         except BaseException:
             mine.close()
             raise
