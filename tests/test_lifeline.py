@@ -258,6 +258,12 @@ def test_a_ctrl_c_while_python_starts_ends_the_process_quietly() -> None:
     assert (r.returncode, r.stdout, r.stderr) == (130, "", "")
 
 
+def _sigint_default() -> None:
+    # A terminal's job has SIGINT at its default; pytest's workers ignore it, and their
+    # children inherit that: a Ctrl-C before zuav has taken the signal would be lost.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("when", ["made", "running"])
 def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path, when: str) -> None:
     # The terminal's Ctrl-C to every process as soon as the run directory is made (the
@@ -270,7 +276,8 @@ def test_a_ctrl_c_as_the_run_starts_ends_it_interrupted(tmp_path: Path, when: st
                              "--port", str(free_port()), "--uavs", "4", "--episodes", "1",
                              "--steps", "50", "--greedy", "--scenario", "clusters"],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_sigint_default)
     try:
         wait_for(lambda: proc.poll() is not None or (out / "run.json").exists() and (
             when == "made" or status(out) == "running"), 120, f"the run {when}")
