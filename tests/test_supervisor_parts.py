@@ -620,6 +620,7 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     from zuav.nodes.checkpoint_store import CheckpointStore
     from zuav.nodes.routing import route
     from zuav.nodes.run_end import RunEnd
+    from zuav.nodes.stats_ledger import StatsLedger
     from zuav.nodes.tape import Tape
     from zuav.nodes.world_ledger import WorldLedger
 
@@ -633,14 +634,16 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     recorder = SimpleNamespace(write_message=recorded.append)  # what the tape records with
     tape = Tape(recorder, None, rd, 1)  # type: ignore[arg-type]
     worlds = WorldLedger(lambda e: [], (0, -1))
-    table = route([tape.handles(), worlds.handles(), ledger.handles(), end.handles(),
-                   store.handles()])
+    stats = StatsLedger(lambda j: None)
+    table = route([tape.handles(), worlds.handles(), ledger.handles(), stats.handles(),
+                   end.handles(), store.handles()])
     assert table[WorldState] == [worlds.on_world] and table[Episode] == [ledger.on_episode]
-    assert len(table[AgentStats]) == 3 and len(table[Control]) == 2  # recorded, then handled
+    assert table[AgentStats] == [stats.on_stats]  # handed on once, asked for if lost
+    assert len(table[Control]) == 2  # recorded, then handled
     assert Action not in table  # the tape writes the actions from the world states
-    st = AgentStats(run="r1", episode=0, uav=1, stats={})
-    table[AgentStats][0](st)
-    assert recorded == [st]  # recorded as it comes, on its kind's channel
+    ctl = Control(run="r1", command="stop", episode=-1, reason="x")
+    table[Control][0](ctl)
+    assert recorded == [ctl]  # recorded as it comes, on its kind's channel
 
     assert not end.finished and not end.over()
     end.on_control(Control(run="r1", command="stop", episode=0, reason="a bad file"))
@@ -648,4 +651,80 @@ def test_the_parts_declare_the_kinds_they_handle_and_the_env_s_word_ends_the_run
     assert end.over()  # its agents leave on their own, saying why: not ended, not restarted
     end.on_control(Control(run="r1", command="done", episode=0, reason=""))
     assert end.finished and end.over() and end.status(None) == "interrupted"  # no lines
+    rd.close("interrupted")
+
+
+# -- the agents' statistics: handed on once, asked for when lost ----------------------
+
+def test_lost_statistics_are_asked_for_then_given_up_and_a_late_copy_is_not_taken_twice(
+        ) -> None:
+    from zuav.mesh.messages import AgentStats
+    from zuav.nodes import stats_ledger as sl
+
+    now = [0.0]
+    asked: list[int] = []
+    ledger = sl.StatsLedger(asked.append, clock=lambda: now[0])
+
+    def st(e: int, j: int) -> AgentStats:
+        return AgentStats(run="r1", episode=e, uav=j, stats={"reward_sum": float(j)})
+
+    assert ledger.on_stats(st(0, 0)) == [st(0, 0)]
+    ledger.expect(0, {0, 1, 2})  # the line of episode 0: UAVs 1 and 2 lack theirs
+    assert ledger.waiting(0) and ledger.first_awaited(1) == 0
+    assert ledger.first_awaited(0) is None
+    ledger.due()
+    assert asked == []  # they may still come on their own
+    now[0] = sl.ASK_AFTER_S
+    ledger.due()
+    assert asked == [1, 2]
+    assert ledger.on_fetched(st(0, 0)) is None  # came already: not handed on again
+    assert ledger.on_fetched(st(0, 1)) == [st(0, 1)]
+    assert ledger.on_stats(st(0, 1)) is None  # its late copy on the stream
+    now[0] += sl.ASK_AGAIN_S
+    ledger.due()
+    assert asked == [1, 2, 2]  # again, only the one still missing
+    now[0] = sl.GIVE_UP_S
+    ledger.due()
+    assert not ledger.waiting(0) and ledger.given_up[0] == {2}
+    assert ledger.report() == {"stats_fetched": 1, "stats_missing": [[0, 2]]}
+
+
+def test_a_learning_record_waits_while_a_uavs_statistics_are_asked_for() -> None:
+    from zuav.run.learning import Collector
+
+    got: list[dict] = []
+    asking = {0}
+    c = Collector(2, got.append, waiting=lambda e: e in asking)
+    c.add(0, 0, {"epsilon": 1.0})
+    c.add(1, 0, {"epsilon": 0.5})
+    c.add(1, 1, {"epsilon": 0.5})  # episode 1 complete, 0 short of UAV 1 and asked for
+    assert got == []
+    c.add(0, 1, {"epsilon": 1.0})  # it came: both, whole and in order
+    assert [(x["episode"], len(x["uavs"])) for x in got] == [(0, 2), (1, 2)]
+    asking.add(2)
+    c.add(2, 0, {})
+    c.add(3, 0, {})
+    c.add(3, 1, {})
+    assert len(got) == 2
+    asking.clear()  # given up: written without it at the next look
+    c.write_ready()
+    assert [(x["episode"], len(x["uavs"])) for x in got][2:] == [(2, 1), (3, 2)]
+
+
+def test_an_agent_whose_statistics_are_asked_for_is_told_to_stay(tmp_path: Path) -> None:
+    from zuav.nodes.checkpoint_store import CheckpointStore
+
+    s = Settings()
+    s.world.uavs = 2
+    rd = RunDir.create(tmp_path / "run", s.validate(), "r1")
+    awaited = {1: 4}
+    store = CheckpointStore(rd, FaultLog(lambda *a: None), None, lambda j: None,  # type: ignore[arg-type]
+                            awaited=awaited.get)
+    store.latest = {0: 4, 1: 4}
+    replies: dict[str, bytes] = {}
+    for j in (0, 1):
+        key = f"zuav/r1/uav/{j}/stored"
+        store.on_stored_query(SimpleNamespace(
+            key_expr=key, reply=lambda k, body: replies.__setitem__(k, body)))
+    assert replies == {"zuav/r1/uav/0/stored": b"4", "zuav/r1/uav/1/stored": b"3"}
     rd.close("interrupted")

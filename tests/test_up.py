@@ -268,6 +268,26 @@ def test_bad_local_agents_is_a_one_line_error(tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
 
 
+def test_statistics_lost_on_the_way_are_asked_for_and_the_records_stay_whole(
+        tmp_path: Path, up_runs) -> None:
+    # An agent publishes its statistics once per episode. One lost on the way (a link
+    # made again on a busy machine) left its UAV out of the episode's learning record,
+    # and the run's end waited 30 s for it. --chaos drop:stats loses half of them.
+    lossy = [*SMALL, "--episodes", "3", "--chaos", "drop:stats:0.5,seed:3"]
+    run = up_runs(tmp_path / "up", *lossy)
+    rc, _, err = run.wait(timeout=240)
+    assert rc == 0, err[-3000:]
+    sim(tmp_path / "sim", *lossy)
+    assert (tmp_path / "up" / "learning.jsonl").read_bytes() == \
+        (tmp_path / "sim" / "learning.jsonl").read_bytes()
+    meta = json.loads((tmp_path / "up" / "run.json").read_text())
+    assert meta["status"] == "complete" and "stats_missing" not in meta
+    assert meta["stats_fetched"] == 6  # the 6 of the 12 this seed loses
+    stats = records(tmp_path / "up" / "recording.mcap", "/stats")
+    assert sorted((s["episode"], s["uav"]) for s in stats) == \
+        [(e, j) for e in range(3) for j in range(4)]  # each recorded once
+
+
 def test_lossy_links_give_the_same_run_in_both_runners(tmp_path: Path, up_runs) -> None:
     # --chaos drop:beacon is a seeded draw per (receiver, sender, tick): zuav up and
     # zuav sim lose the same beacons, so the runs stay identical (that sim drops them is

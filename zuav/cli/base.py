@@ -188,7 +188,8 @@ def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--chaos", metavar="SPEC",
                      help="Fault injection, e.g. kill:agent:0.001,stop:agent:0.002:0.5,"
                           "drop:beacon:0.1,seed:7 (per agent per tick; zuav up kills and "
-                          "freezes, both runners drop beacons alike)."),
+                          "freezes, both runners drop beacons alike); drop:stats:P loses "
+                          "agents' statistics on the way to zuav up's supervisor."),
         click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
                      help="Override any setting, e.g. --set agent.lr=3e-4 (repeatable)."),
         click.option("--out", type=click.Path(file_okay=False),

@@ -323,4 +323,7 @@ class ChaosSettings:
     stop_seconds: float = _f(0.5, "how long a frozen agent stays frozen, seconds", gt=0)
     drop_beacon: float = _f(0.0, "share of beacons lost on the link, drawn per (receiver, "
                             "sender, tick); applied alike by zuav sim and zuav up", ge=0, le=1)
+    drop_stats: float = _f(0.0, "share of the agents' per-episode statistics lost on the "
+                           "way to the supervisor, drawn per (UAV, episode); zuav up only "
+                           "(the supervisor asks for them again)", ge=0, le=1)
     seed: int = _f(0, "seed of every chaos draw")

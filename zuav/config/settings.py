@@ -240,7 +240,7 @@ class Settings:
 
     def with_chaos(self, spec: str) -> Settings:
         """Apply a --chaos spec: comma-separated kill:agent:P, stop:agent:P[:SECONDS],
-        drop:beacon:P, seed:N."""
+        drop:beacon:P, drop:stats:P, seed:N."""
         out = copy.deepcopy(self)
         for part in filter(None, (p.strip() for p in spec.split(","))):
             bits = part.split(":")
@@ -253,6 +253,8 @@ class Settings:
                         out.chaos.stop_seconds = float(bits[3])
                 elif bits[:2] == ["drop", "beacon"] and len(bits) == 3:
                     out.chaos.drop_beacon = float(bits[2])
+                elif bits[:2] == ["drop", "stats"] and len(bits) == 3:
+                    out.chaos.drop_stats = float(bits[2])
                 elif bits[0] == "seed" and len(bits) == 2:
                     out.chaos.seed = int(bits[1])
                 else:
@@ -260,7 +262,7 @@ class Settings:
             except ValueError:
                 raise ConfigError(
                     f"--chaos {part!r}: expected kill:agent:P, stop:agent:P[:SECONDS], "
-                    "drop:beacon:P or seed:N") from None
+                    "drop:beacon:P, drop:stats:P or seed:N") from None
         return out
 
     def with_override(self, assignment: str) -> Settings:

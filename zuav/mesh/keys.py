@@ -201,6 +201,9 @@ QUERYABLES: dict[str, Queryable] = {q.kind: q for q in (
     Queryable("state", "uav", "uav", "supervisor",
               "the agent's last snapshot (a checkpoint, `zuav.run.checkpoint`), which the "
               "supervisor collects"),
+    Queryable("stats_sent", "uav", "uav", "supervisor",
+              "the agent's statistics (`AgentStats`) of its last episodes, one reply each: "
+              "the supervisor asks for those its stream lost (`zuav.nodes.stats_ledger`)"),
     Queryable("stored", "uav", "supervisor", "uav",
               "the episode of the UAV's latest stored checkpoint, in decimal (-1 for none): "
               "its agent leaves a run it ended once that is its last snapshot's"),
@@ -258,6 +261,10 @@ def agent_state(run: str, uav: int) -> str:
 
 def stored(run: str, uav: int) -> str:
     return query_key("stored", run, uav)
+
+
+def stats_sent(run: str, uav: int) -> str:
+    return query_key("stats_sent", run, uav)
 
 
 def checkpoint(run: str, uav: int) -> str:

@@ -72,6 +72,9 @@ LATEST_GET_S = 1.0
 """How long a `latest` query for a missing beacon or share may take."""
 ENV_POLL_S = 0.5
 """How often an agent waiting for its next Obs looks whether its env is still there."""
+STATS_KEPT = 16
+"""How many of its last episodes' statistics an agent keeps for the supervisor to ask
+for (``stats_sent``: a message lost on the way is asked for within seconds)."""
 
 
 def set_torch_threads(n: int) -> None:
@@ -139,6 +142,8 @@ class AgentNode(Node):
         self.stale = 0
         self.incompatible: str | None = None  # another zuav's run: `other_version`
         self.drops_before = 0
+        self.stats_sent: dict[int, bytes] = {}
+        """The encoded statistics of the last `STATS_KEPT` episodes, by episode."""
 
     def on_start(self) -> None:
         run = self.run
@@ -166,6 +171,7 @@ class AgentNode(Node):
         self.watch_liveliness(keys.alive_signed(run, "env"), self.on_env_alive)
         self.watch_liveliness(keys.alive_signed(run, "supervisor"), self.on_supervisor_alive)
         self.queryable(keys.agent_state(run, self.uav), self.on_state_query)
+        self.queryable(keys.stats_sent(run, self.uav), self.on_stats_query)
         if self.agent.communicates or self.agent.shares:
             self.watch_liveliness(keys.alive_all(run), self.on_alive)
             self.queryable(keys.latest_beacon(run, self.uav), self.on_latest_query)
@@ -227,6 +233,11 @@ class AgentNode(Node):
             # go first; BLOCK (the default), since a lost checkpoint is worse than a wait.
             query.reply(query.key_expr, self.snapshot, priority=zenoh.Priority.DATA_LOW)
             self.served_episode = self.snapshot_episode
+
+    def on_stats_query(self, query: Any) -> None:
+        """The statistics of the last `STATS_KEPT` episodes, one reply each, oldest first."""
+        for body in self.stats_sent.values():
+            query.reply(query.key_expr, body)
 
     def restore_checkpoint(self) -> None:
         """Continue from the supervisor's latest checkpoint of this UAV, if it has one."""
@@ -467,8 +478,13 @@ class AgentNode(Node):
                                               uav=self.uav, episode=episode,
                                               approach=s.run.approach)
             self.snapshot_episode = episode
-        self.stats_pub.put(encode(AgentStats(run=self.run, uav=self.uav, episode=episode,
-                                             stats=stats)))
+        body = encode(AgentStats(run=self.run, uav=self.uav, episode=episode, stats=stats))
+        self.stats_sent[episode] = body
+        while len(self.stats_sent) > STATS_KEPT:
+            del self.stats_sent[next(iter(self.stats_sent))]
+        c = self.settings.chaos  # drop:stats: lost on the way, receiver -1 the supervisor
+        if not link_drops(c.seed, -1, self.uav, episode, -1, c.drop_stats):
+            self.stats_pub.put(body)
 
     def wait_peers(self, store: str, tick: tuple[int, int],
                    expect: set[int]) -> dict[int, Any]:

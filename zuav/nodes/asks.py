@@ -1,6 +1,7 @@
 """What the supervisor asks of the mesh for its parts: an agent's snapshot (for the
-`CheckpointStore`), the env's episode lines (the `EpisodeLedger`) and the world states
-of an episode it still holds (the `WorldLedger`). Each is a query with a timeout; the
+`CheckpointStore`), the statistics of its last episodes (the `StatsLedger`), the env's
+episode lines (the `EpisodeLedger`) and the world states of an episode it still holds
+(the `WorldLedger`). Each is a query with a timeout; the
 replies come to the node's thread like any message."""
 
 from __future__ import annotations
@@ -9,12 +10,14 @@ from collections.abc import Callable
 from typing import Any
 
 from zuav.mesh import codec, keys
-from zuav.mesh.messages import Episode, WorldState
+from zuav.mesh.messages import AgentStats, Episode, WorldState
 
 STATE_QUERY_S = 5.0
 """Timeout of one query for an agent's snapshot."""
 EPISODES_QUERY_S = 2.0
 """Timeout of the query for the env's episode lines."""
+STATS_QUERY_S = 2.0
+"""Timeout of a query for an agent's statistics of its last episodes."""
 WORLDS_QUERY_S = 2.0
 """Timeout of a query for the world states of an episode the env still holds."""
 
@@ -38,6 +41,26 @@ class Asks:
             if data is not None:
                 on_state(key, data)
         self.get(key, on_reply, timeout=STATE_QUERY_S)
+
+    def stats(self, j: int, on_stats: Callable[[AgentStats], None]) -> None:
+        """Ask agent j for its statistics of its last episodes: `on_stats` with each
+        (UAV j's own, signed; one of another UAV or run is dropped and counted)."""
+        key = keys.stats_sent(self.run, j)
+
+        def on_reply(reply: Any) -> None:
+            body = self.reply_body(reply, key, AgentStats.KIND)
+            if body is None:
+                return
+            try:
+                st = codec.decode(body, AgentStats, run=self.run)
+            except codec.BadMessage as err:
+                self.drops.drop(AgentStats.KIND, err.reason, key)
+                return
+            if st.uav != j:
+                self.drops.drop(AgentStats.KIND, "id_mismatch", key)
+                return
+            on_stats(st)
+        self.get(key, on_reply, timeout=STATS_QUERY_S)
 
     def episodes(self) -> list[Episode]:
         """Every episode line the env published (one reply per line, all on one key)."""

@@ -44,10 +44,14 @@ class CheckpointStore(Part):
 
     def __init__(self, rundir: RunDir, faults: FaultLog, drops: codec.DropCounter,
                  ask: Callable[[int], None], first_episode: int = 0,
-                 from_disk: bool = False) -> None:
+                 from_disk: bool = False,
+                 awaited: Callable[[int], int | None] = lambda j: None) -> None:
         self.run, self.run_dir, self.settings = rundir.run_id, rundir.path, rundir.settings
         self.faults, self.drops, self._ask = faults, drops, ask
         """Send UAV j's agent a state query (its reply goes to `on_state_reply`)."""
+        self.awaited = awaited
+        """The first episode whose statistics of UAV j are still asked for, or None
+        (`StatsLedger.first_awaited`)."""
         self.rundir = rundir
         self.collecting: dict[int, tuple[int, float, float, int]] = {}
         """Per UAV: the episode being collected, when to ask again, when to give up, and
@@ -183,7 +187,9 @@ class CheckpointStore(Part):
 
     def on_stored_query(self, query: Any) -> None:
         """The episode of the asking UAV's latest stored checkpoint, in decimal (-1 for
-        none): its agent leaves a run it ended once that is its last snapshot's."""
+        none): its agent leaves a run it ended once that is its last snapshot's. While
+        its statistics of an episode are still asked for, at most the episode before
+        that one: the agent stays to answer."""
         key = str(query.key_expr)
         try:
             j = keys.parse_key(key).uav
@@ -193,7 +199,11 @@ class CheckpointStore(Part):
         if j is None or j >= self.settings.world.uavs:
             self.drops.drop("stored", "unknown_uav", key)
             return
-        query.reply(query.key_expr, str(self.latest.get(j, -1)).encode())
+        held = self.latest.get(j, -1)
+        waiting = self.awaited(j)
+        if waiting is not None:
+            held = min(held, waiting - 1)
+        query.reply(query.key_expr, str(held).encode())
 
     def asks_report(self, meta: dict[str, Any]) -> dict[str, Any]:
         """run.json `checkpoint_asks`: per UAV, the checkpoint asks answered over the
@@ -204,9 +214,6 @@ class CheckpointStore(Part):
             total[j] = total.get(j, 0) + n
         return {"checkpoint_asks": {str(j): n for j, n in sorted(total.items())}} \
             if total else {}
-
-    def handles(self) -> dict[type, Any]:
-        return {AgentStats: self.on_stats}
 
     def answers(self, run: str) -> dict[str, Any]:
         """The queryables it answers: ``stored`` (every UAV's), each UAV's checkpoint."""

@@ -72,7 +72,7 @@ class RunEnd(Part):
         """Why the env stopped the run (its `stop`): the run failed."""
 
     def handles(self) -> dict[type, Any]:
-        return {AgentStats: self.on_stats, Control: self.on_control}
+        return {Control: self.on_control}  # its AgentStats from the stats ledger
 
     def answers(self, run: str) -> dict[str, Any]:
         """The queryables it answers: ``written``."""

@@ -35,6 +35,7 @@ from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.screen import Screen
 from zuav.nodes.segments import SegmentBook
 from zuav.nodes.start_watch import StartWatch
+from zuav.nodes.stats_ledger import StatsLedger
 from zuav.nodes.tape import Tape
 from zuav.nodes.world_ledger import WorldLedger
 from zuav.run.files import describe_os_error, is_storage_error
@@ -78,10 +79,11 @@ class SupervisorNode(Node):
         self.asks = Asks(self.run, self.get, self.fetch, self.reply_body, self.drops)
         self.worlds = WorldLedger(self.asks.worlds, None if adopt else (first_episode, -1))
         self.ledger = EpisodeLedger(first_episode, self.asks.episodes)
+        self.stats = StatsLedger(lambda j: self.asks.stats(j, self.on_fetched_stats))
         self.store = CheckpointStore(
             self.rundir, self.faults, self.drops,
             lambda j: self.asks.state(j, self.store.on_state_reply), first_episode,
-            from_disk=adopt)
+            from_disk=adopt, awaited=self.stats.first_awaited)
         self.end = RunEnd(s, self.rundir.path, self.ledger, self.store)
         self.lines = LineWriter(s, self.rundir, self.recorder, self.segments, self.faults,
                                 self.end)
@@ -90,11 +92,14 @@ class SupervisorNode(Node):
             connect, env_listen, lease_ms, checkpoint_of=lambda j: self.store.latest.get(j, -1),
             finished=self.end.over, stopping=self.stop_requested.is_set, adopting=adopt,
             zenoh_config=zenoh_config)
-        self.learning = Collector(s.world.uavs, self.write_learning, first_episode)
+        self.learning = Collector(s.world.uavs, self.write_learning, first_episode,
+                                  waiting=self.stats.waiting)
         self.screen = Screen(s, progress, first_episode, adopt)
-        self.parts: tuple[Part, ...] = (self.tape, self.worlds, self.ledger, self.end, self.store)
+        self.parts: tuple[Part, ...] = (self.tape, self.worlds, self.ledger, self.stats,
+                                        self.end, self.store)
         """The parts that declare what they handle, answer and do in time (`Part`)."""
-        self.events = {WorldState: self.on_state, Episode: self.on_line}  # what they return
+        self.events = {WorldState: self.on_state, Episode: self.on_line,  # what they return
+                       AgentStats: self.on_stats}
 
     def on_start(self) -> None:
         run, s = self.run, self.settings
@@ -109,10 +114,7 @@ class SupervisorNode(Node):
             for key, answer in part.answers(run).items():
                 self.queryable(key, answer)
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
-        subscribe_routes(self, route([  # each kind handed to the parts in their order
-            *(part.handles() for part in self.parts),
-            {AgentStats: lambda st: self.learning.add(st.episode, st.uav, st.stats)}]),
-            self.events)
+        subscribe_routes(self, route(part.handles() for part in self.parts), self.events)
         starting = self.publisher(keys.message_key(Starting.KIND, run))
         self.start_watch = StartWatch(
             self.children.agents, s.mesh.start_timeout_s,
@@ -146,11 +148,14 @@ class SupervisorNode(Node):
             # with the bar still up: the last episode's figures end it, on its line.
             agents = self.members.agents()  # as `done` came
             end = time.monotonic() + END_WAIT_S
-            while not self.pump(lambda: self.end.complete(agents), timeout=LOOP_S) \
+            last = self.settings.run.episodes - 1
+            while not self.pump(lambda: self.end.complete(agents - self.stats.given_up[last]),
+                                timeout=LOOP_S) \
                     and time.monotonic() < end:
                 if self.stop_requested.is_set():
                     return 130
                 self.store.due()
+                deliver(self.events, self.stats.due())
                 deliver(self.events, self.end.due())
         for out in (self.worlds.due(force=True), self.worlds.give_up()):
             deliver(self.events, out)  # the last world states behind a gap, if any
@@ -169,6 +174,7 @@ class SupervisorNode(Node):
         self.failed = self.failed or self.end.stopped
         self.failed = self.children.check(self.members.agents()) or self.failed
         self.learning.absent = set(self.children.given_up)  # not waited for
+        self.learning.write_ready()  # those whose missing statistics are no longer asked for
         if self.first_tick is None and not self.adopt:  # the run's start
             self.failed = self.start_watch.look(self.members.agents()) or self.failed
         ended = None if self.failed else self.children.env_ended()
@@ -211,7 +217,7 @@ class SupervisorNode(Node):
         self.screen.finish()
         self.rundir.note(bad_messages=self.drops.as_dict(),
                          **self.segments.report(self.recorder.closed), **self.worlds.report(),
-                         **self.children.counters(),
+                         **self.children.counters(), **self.stats.report(),
                          **self.store.asks_report(self.rundir.meta))
         if self.adoption is not None:
             self.adoption.close(self.first_tick, self.ledger.fetched)
@@ -244,9 +250,21 @@ class SupervisorNode(Node):
     def on_line(self, e: Episode) -> None:
         """The ledger's next episode line: written, checkpoints collected, shown."""
         w = self.lines.write(e)
+        self.stats.expect(w.episode, self.members.live(w.episode))
         if w.checkpoint:  # every agent live in it: its snapshot of it or of a later one
             self.store.collect(w.episode, self.members.live(w.episode))
         self.screen.on_line(w.episode, w.metrics, self.tape.ticks)
+
+    def on_stats(self, st: AgentStats) -> None:
+        """An agent's statistics of an episode, once (the stats ledger's): recorded,
+        counted, filed for its learning record."""
+        self.tape.recorder.write_message(st)
+        self.end.on_stats(st)
+        self.store.on_stats(st)
+        self.learning.add(st.episode, st.uav, st.stats)
+
+    def on_fetched_stats(self, st: AgentStats) -> None:
+        deliver(self.events, self.stats.on_fetched(st))
 
     def write_learning(self, line: dict[str, Any]) -> None:
         self.rundir.write_learning(line)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from zuav.mesh.messages import Action, Episode, WorldState, recorded_kinds
+from zuav.mesh.messages import Action, AgentStats, Episode, WorldState, recorded_kinds
 from zuav.nodes.routing import Part
 from zuav.nodes.segments import SegmentBook
 from zuav.run.recording import Recorder
@@ -37,9 +37,10 @@ class Tape(Part):
     def handles(self) -> dict[type, Any]:
         """The recorded kinds that come in no order of the run's: written as they come
         (the world states come here in order, from the world ledger; the episode lines
-        from the episode ledger; the actions inside the world states)."""
-        return {cls: self.recorder.write_message
-                for cls in recorded_kinds() if cls not in (WorldState, Action, Episode)}
+        from the episode ledger; the agents' statistics from the stats ledger; the
+        actions inside the world states)."""
+        return {cls: self.recorder.write_message for cls in recorded_kinds()
+                if cls not in (WorldState, Action, Episode, AgentStats)}
 
     def due(self) -> None:
         """The recording flushed if `FLUSH_S` has passed."""

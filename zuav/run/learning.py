@@ -13,7 +13,7 @@ go in, so that the two runners write the same ``learning.jsonl`` for the same se
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 LEARNING_KEYS = (
@@ -66,14 +66,17 @@ class Collector:
 
     The record of an episode is written once every expected UAV's statistics are in;
     records are written in episode order, each once, and one still short of a UAV (an
-    agent that died, or gave up) is written as it is when a later episode's is complete,
-    or at `flush` (the run's end).
+    agent that died, or gave up) is written as it is when a later episode's is complete
+    and the missing statistics are no longer asked for (`waiting`, the supervisor's
+    `StatsLedger`), or at `flush` (the run's end).
     """
 
-    def __init__(self, uavs: int, write: Any, first_episode: int = 0) -> None:
+    def __init__(self, uavs: int, write: Any, first_episode: int = 0,
+                 waiting: Callable[[int], bool] = lambda episode: False) -> None:
         self.uavs = uavs
         self.write = write
         self.next = first_episode
+        self.waiting = waiting
         self.pending: dict[int, dict[int, Mapping[str, Any]]] = {}
         self.absent: set[int] = set()
         """UAVs not expected any more (given up)."""
@@ -82,16 +85,24 @@ class Collector:
         if episode < self.next:
             return  # written already (or before a resume point)
         self.pending.setdefault(episode, {})[uav] = stats
+        self.write_ready()
+
+    def write_ready(self) -> None:
+        """Write the records up to the last complete one, in order, but none past an
+        incomplete one whose missing statistics are still asked for."""
         expected = set(range(self.uavs)) - self.absent
-        complete = [e for e, got in self.pending.items() if expected <= set(got)]
+        complete = {e for e, got in self.pending.items() if expected <= set(got)}
         if complete:
-            self._write_up_to(max(complete))
+            self._write_up_to(max(complete), complete)
 
     def flush(self) -> None:
         if self.pending:
             self._write_up_to(max(self.pending))
 
-    def _write_up_to(self, last: int) -> None:
+    def _write_up_to(self, last: int, complete: set[int] | None = None) -> None:
         for e in sorted(e for e in self.pending if e <= last):
+            if complete is not None and e not in complete and self.waiting(e):
+                return
             self.write(learning_line(e, self.pending.pop(e)))
+            self.next = e + 1
         self.next = last + 1
