@@ -645,6 +645,46 @@ def test_a_fleet_past_the_users_thread_limit_is_one_line(monkeypatch, tmp_path: 
     assert limits.check_fleet(10, local=2) is None
 
 
+def test_a_fleet_larger_than_this_hosts_memory_is_one_line(tmp_path: Path) -> None:
+    # Without a check, such a fleet brought the OOM killer, which ended processes of the
+    # run one after another while the supervisor restarted them. No host here has the
+    # 62 GiB that 1000 learning agents need (read from /proc/meminfo itself).
+    if (limits.available_memory() or 0) > limits.memory_needed(1000):
+        pytest.skip("this host has the memory of 1000 agents")
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--out", str(tmp_path / "r"),
+                        "--uavs", "1000", "--episodes", "1", "--steps", "2"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.count("\n") == 1
+    assert r.stderr.startswith("zuav: error: 1000 agents and the run's other processes need "
+                               "about 63.0 GiB of memory on this host (about 64 MiB an agent)")
+    assert "some of the agents on another host" in r.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_containers_memory_limit_counts_for_the_fleet(monkeypatch, tmp_path: Path) -> None:
+    # `docker run --memory 2g`: the host's MemAvailable is not what the run may take.
+    group = tmp_path / "cg" / "docker" / "abc"
+    group.mkdir(parents=True)
+    (group / "memory.max").write_text(f"{2 << 30}\n")
+    (group / "memory.current").write_text(f"{512 << 20}\n")
+    (tmp_path / "cg" / "docker" / "memory.max").write_text("max\n")  # no limit above
+    (tmp_path / "cg" / "docker" / "memory.current").write_text("1\n")
+    (tmp_path / "self").write_text("0::/docker/abc\n")
+    monkeypatch.setattr(limits, "CGROUPS", str(tmp_path / "cg"))
+    monkeypatch.setattr(limits, "OWN_CGROUP", str(tmp_path / "self"))
+    assert limits.available_memory() == (2 << 30) - (512 << 20)
+    assert limits.check_fleet(16, torch=False) is None  # 0.8 GiB
+    line = limits.check_fleet(20)
+    assert line is not None and "about 1.8 GiB" in line and "it has 1.5 GiB available" in line
+    v1 = tmp_path / "cg" / "memory" / "job"
+    v1.mkdir(parents=True)
+    (v1 / "memory.limit_in_bytes").write_text(f"{1 << 30}\n")
+    (v1 / "memory.usage_in_bytes").write_text("0\n")
+    (tmp_path / "self").write_text("4:memory:/job\n0::/\n")
+    assert limits.available_memory() == 1 << 30
+
+
 def test_the_threads_this_user_holds_are_counted() -> None:
     import threading
 

@@ -81,13 +81,14 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     start from RUN_DIR's policies; its exit code (0: complete). Raises InputError, before
     anything is written, as `evaluate` does."""
     from zuav.nodes import launcher
+    from zuav.nodes.children import agent_torch
     from zuav.run.runlog import prepare_mesh_run
 
     run_dir = Path(run_dir)
     settings, _ = read_run(run_dir)
     s = eval_settings(settings, episodes, sumo_cfg)
     manifest = check_policies(run_dir, s)
-    too_few = limits.check_fleet(s.world.uavs)
+    too_few = limits.check_fleet(s.world.uavs, torch=not agent_torch(s))
     if too_few is not None:
         raise InputError(too_few)
     target = eval_dir(run_dir, out_dir)

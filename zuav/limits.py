@@ -15,6 +15,11 @@ with it.
 So every zuav process raises its soft limits to the hard ones at start
 (`raise_limits`, as servers such as Ray's do), and `zuav up` refuses a fleet that the
 limits cannot hold (`check_fleet`), in one line that names the setting.
+
+Memory is the same: a fleet larger than the host's free memory (or its container's
+limit, a cgroup's ``memory.max``) brings the kernel's OOM killer, which ends processes
+of the run one after another, far from the cause; the supervisor restarts them into the
+same shortage. `check_fleet` refuses such a fleet too (`memory_needed`).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ except ImportError:  # not POSIX: nothing to raise or check
     resource = None  # type: ignore[assignment]
 
 __all__ = ["FILES_PER_HUB", "OPEN_FILES_CAP", "THREADS_PER_AGENT", "THREADS_PER_RUN",
-           "check_fleet", "files_needed", "raise_limits", "threads_needed"]
+           "check_fleet", "files_needed", "memory_needed", "raise_limits", "threads_needed"]
 
 OPEN_FILES_CAP = 1 << 16
 """The highest soft open-file limit set: code that walks every possible descriptor (a
@@ -43,6 +48,17 @@ THREADS_PER_RUN = 160
 """The threads of the rest of a run on one host: the env, the supervisor and the router
 about 40 each (Zenoh's 32 receiving threads among them) at 10 and at 100 UAVs, the
 launcher, the zygote, and a margin."""
+
+
+MIB = 1 << 20
+MEMORY_PER_AGENT = 64 * MIB
+"""An agent that loads torch and learns: 43-47 MiB of PSS measured (forked from the
+zygote, torch's pages shared), with a margin for its replay buffer and batches."""
+MEMORY_PER_GREEDY_AGENT = 20 * MIB
+"""An agent without torch (a greedy DQN fleet): 12-13 MiB of PSS measured."""
+MEMORY_PER_RUN = 512 * MIB
+"""The rest of a run on one host: the env (93 MiB at 100 UAVs and 10,000 users), the
+supervisor (86), the router (33), the launcher and the zygote, and a margin."""
 
 
 def _raise(which: int, cap: int | None = None) -> int:
@@ -77,6 +93,76 @@ def threads_needed(agents: int) -> int:
     return agents * THREADS_PER_AGENT + THREADS_PER_RUN
 
 
+def memory_needed(agents: int, torch: bool = True) -> int:
+    """The bytes of memory a run of `agents` agents needs on one host."""
+    return agents * (MEMORY_PER_AGENT if torch else MEMORY_PER_GREEDY_AGENT) + MEMORY_PER_RUN
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        with open(path) as f:
+            text = f.read().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None  # "max": no limit
+
+
+CGROUPS = "/sys/fs/cgroup"
+"""Where the cgroup file systems are mounted (v2 there, v1 under memory/)."""
+OWN_CGROUP = "/proc/self/cgroup"
+
+
+def _cgroup_room() -> int | None:
+    """The memory this process's cgroup (and those above it) may still take: the least
+    of limit minus usage (cgroup v2's memory.max, v1's limit_in_bytes), or None."""
+    rooms: list[int] = []
+    try:
+        with open(OWN_CGROUP) as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        _, controllers, path = (line.split(":", 2) + ["", ""])[:3]
+        if controllers == "":  # v2
+            root, limit_file, used_file = CGROUPS, "memory.max", "memory.current"
+        elif "memory" in controllers.split(","):  # v1
+            root, limit_file = f"{CGROUPS}/memory", "memory.limit_in_bytes"
+            used_file = "memory.usage_in_bytes"
+        else:
+            continue
+        d = root + path.rstrip("/")  # from this process's group up to the root
+        while d.startswith(root):
+            limit, used = _read_int(f"{d}/{limit_file}"), _read_int(f"{d}/{used_file}")
+            if limit is not None and used is not None and limit < 1 << 60:  # v1: no limit
+                rooms.append(max(0, limit - used))
+            if d == root:
+                break
+            d = d.rsplit("/", 1)[0]
+    return min(rooms) if rooms else None
+
+
+def available_memory() -> int | None:
+    """The memory a new run may take on this host: the kernel's MemAvailable, or less
+    if this process's cgroup has less room; None where neither can be read."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        avail = None
+    room = _cgroup_room()
+    if avail is None or (room is not None and room < avail):
+        return room
+    return avail
+
+
+def _gib(n: int) -> str:
+    return f"{n / (1 << 30):.1f} GiB"
+
+
 def _limit(which: int) -> int | None:
     soft = resource.getrlimit(which)[0]
     return None if soft == resource.RLIM_INFINITY else soft
@@ -104,10 +190,18 @@ def _exempt() -> bool:
     return os.geteuid() == 0
 
 
-def check_fleet(agents: int, local: int | None = None) -> str | None:
+def check_fleet(agents: int, local: int | None = None, torch: bool = True) -> str | None:
     """Why this host cannot run the env (a link to each of `agents` agents), the
-    supervisor and `local` of the agents (default: all) under its limits, raised first
-    (one line), or None."""
+    supervisor and `local` of the agents (default: all; `torch`: they load it) under its
+    limits, raised first, or in its free memory (one line), or None."""
+    here = agents if local is None else local
+    need, free = memory_needed(here, torch), available_memory()
+    if free is not None and free < need:
+        each = (MEMORY_PER_AGENT if torch else MEMORY_PER_GREEDY_AGENT) // MIB
+        return (f"{here} agents and the run's other processes need about {_gib(need)} of "
+                f"memory on this host (about {each} MiB an agent), and it has "
+                f"{_gib(free)} available: run fewer UAVs, or some of the agents on another "
+                "host (deploy/README.md)")
     if resource is None:
         return None
     raise_limits()
@@ -122,7 +216,6 @@ def check_fleet(agents: int, local: int | None = None) -> str | None:
     procs = _limit(resource.RLIMIT_NPROC)
     if procs is None:
         return None
-    here = agents if local is None else local
     need, held = threads_needed(here), _tasks_of_this_user()
     if procs - held < need:
         hard = resource.getrlimit(resource.RLIMIT_NPROC)[1]

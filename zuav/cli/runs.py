@@ -216,10 +216,12 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         path, settings, run_id = new_run(out, opts)
     n = settings.world.uavs
     from zuav.mesh.identity import credential_path, make_run_credentials
+    from zuav.nodes.children import agent_torch
 
     if local_agents is not None and any(u >= n for u in local_agents):
         raise UserError(f"--local-agents names a UAV outside the fleet of {n} (0-{n - 1})")
-    too_few = limits.check_fleet(n, None if local_agents is None else len(local_agents))
+    too_few = limits.check_fleet(n, None if local_agents is None else len(local_agents),
+                                 torch=not agent_torch(settings))
     if too_few is not None:
         raise UserError(too_few)
     if protocol == "tls" and zenoh_config is None:
