@@ -334,12 +334,14 @@ def peer_config(connect: tuple[str, ...], listen: tuple[str, ...], lease_ms: int
         raise UserError(str(e)) from None
 
 
-def check_zenoh_config(path: str) -> None:
-    """A --zenoh-config file Zenoh cannot load is bad input: one line, nothing starts."""
+def check_zenoh_config(path: str, protocol: str = "tcp") -> None:
+    """A --zenoh-config file Zenoh cannot load, or one without the certificates its
+    `protocol` (tls) needs, is bad input: one line, nothing starts."""
     from zuav.mesh.session import make_config
 
-    try:
-        make_config("router", base_file=path, listen=[])
+    try:  # every process of a run listens and connects on `protocol`
+        make_config("router", base_file=path, listen=[f"{protocol}/127.0.0.1:0"],
+                    connect=[f"{protocol}/127.0.0.1:7447"])
     except ValueError as e:
         raise UserError(str(e)) from None
 

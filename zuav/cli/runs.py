@@ -135,7 +135,7 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--router") from None
     if zenoh_config is not None:
-        check_zenoh_config(zenoh_config)
+        check_zenoh_config(zenoh_config, endpoint.proto)
         zenoh_config = str(Path(zenoh_config).resolve())
     path, settings, run_id = new_run(out, opts)
     with storage_errors("zuav prepare", path):
@@ -228,7 +228,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         raise UserError("--protocol tls needs --zenoh-config FILE with this host's "
                         "certificates (deploy/make-certs.sh makes one per host)")
     if zenoh_config is not None:
-        check_zenoh_config(zenoh_config)
+        check_zenoh_config(zenoh_config, protocol)
     layout = launcher.Layout.make(listen_host, port, env_port=env_port, protocol=protocol,
                                   zenoh_config=zenoh_config)
     live_sock = None

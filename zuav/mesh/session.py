@@ -338,7 +338,59 @@ def make_config(
             cfg.insert_json5(key, json.dumps(value))
         except Exception as e:  # zenoh raises its own error type for a bad key/value
             raise ValueError(f"zenoh config {key} = {value!r} rejected: {e}") from None
+    _check_tls(cfg, base_file)
     return cfg
+
+
+_TLS = "transport/link/tls"
+
+
+def _tls_endpoints(cfg: zenoh.Config, which: str) -> bool:
+    """Whether the config's `which` (listen, connect) endpoints include a tls/ one."""
+    try:
+        value = json.loads(cfg.get_json(f"{which}/endpoints"))
+    except Exception:  # not set
+        return False
+    found = value.values() if isinstance(value, dict) else [value]  # per mode, or a list
+    return any(isinstance(e, str) and e.startswith("tls/")
+               for v in found for e in (v if isinstance(v, list) else [v]))
+
+
+def _check_tls(cfg: zenoh.Config, base_file: str | os.PathLike[str] | None) -> None:
+    """tls/ endpoints need the host's certificates in the config (as files or inline,
+    ``_base64``), and the files it names must be there: else Zenoh fails only when the
+    router or a node listens or connects, in a child process, after the run has started.
+    ValueError naming what is missing."""
+    listening, connecting = _tls_endpoints(cfg, "listen"), _tls_endpoints(cfg, "connect")
+    if not (listening or connecting):
+        return
+    where = "the Zenoh config" if base_file is None else f"zenoh config file {base_file}"
+    fix = "(deploy/make-certs.sh writes one per host; deploy/README.md)"
+
+    def field(name: str) -> Any:
+        try:
+            return json.loads(cfg.get_json(f"{_TLS}/{name}"))
+        except Exception:
+            return None
+
+    mtls = bool(field("enable_mtls"))
+    need = ["root_ca_certificate"] if connecting or mtls else []
+    if listening:
+        need += ["listen_certificate", "listen_private_key"]
+    if connecting and mtls:
+        need += ["connect_certificate", "connect_private_key"]
+    for name in need:
+        if field(f"{name}_base64"):
+            continue
+        path = field(name)
+        if not path:
+            raise ValueError(f"tls/ endpoints need the host's certificates, and {where} has "
+                             f"no transport.link.tls.{name} (nor {name}_base64) {fix}")
+        path = str(path)
+        why = ("does not exist" if not os.path.exists(path) else "is a folder"
+               if os.path.isdir(path) else None if os.access(path, os.R_OK) else "cannot be read")
+        if why is not None:
+            raise ValueError(f"{where}: transport.link.tls.{name} {path} {why} {fix}")
 
 
 def _as_list(value: Sequence[str], name: str) -> list[str]:
