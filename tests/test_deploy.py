@@ -5,6 +5,7 @@ deploy/README.md's two-host layout itself."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -194,6 +195,60 @@ def test_up_with_tls_needs_a_zenoh_config(tmp_path: Path) -> None:
                        timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--zenoh-config" in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_tls_without_the_hosts_certificates_is_one_line_before_anything_starts(
+        tmp_path: Path, certs: Path) -> None:
+    # Before, a config whose certificate files were missing (a path mistyped, the files
+    # left on another host) started the run: the router failed in its own process
+    # ("Missing TLS private key"), two lines, and run.json stayed `starting`.
+    missing = tmp_path / "missing.json5"
+    tls = {"root_ca_certificate": str(certs / "ca.pem"),
+           "listen_certificate": str(certs / "hosta.pem"),
+           "listen_private_key": str(tmp_path / "hosta.key")}
+    missing.write_text(json.dumps({"transport": {"link": {"tls": tls}}}))
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--uavs", "2", "--protocol", "tls",
+                        "--zenoh-config", str(missing), "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"transport.link.tls.listen_private_key {tmp_path / 'hosta.key'} does not " \
+           "exist" in r.stderr
+    assert not (tmp_path / "x").exists()
+    (tmp_path / "nothing.json5").write_text("{}")
+    with pytest.raises(ValueError, match="no transport.link.tls.root_ca_certificate"):
+        make_config("peer", listen=["tls/127.0.0.1:0"], connect=["tls/127.0.0.1:7447"],
+                    base_file=str(tmp_path / "nothing.json5"))
+    make_config("peer", listen=["tls/127.0.0.1:0"], connect=["tls/127.0.0.1:7447"],
+                base_file=str(certs / "hosta.json5"))  # inline (_base64): make-certs.sh's
+    make_config("peer", listen=["tcp/127.0.0.1:0"], base_file=str(missing))  # no tls/
+
+
+def test_a_router_that_fails_at_start_leaves_the_run_failed_and_resumable(
+        tmp_path: Path) -> None:
+    # Certificates Zenoh cannot read (inline garbage): the router fails as it listens.
+    # Before, run.json stayed `starting`, and inspect and --resume called the folder
+    # "not a run directory".
+    garbage = tmp_path / "garbage.json5"
+    garbage.write_text('{transport: {link: {tls: {root_ca_certificate_base64: "Z2FyYmFnZQ==", '
+                       'listen_certificate_base64: "Z2FyYmFnZQ==", '
+                       'listen_private_key_base64: "Z2FyYmFnZQ=="}}}}')
+    out = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--uavs", "2", "--greedy",
+                        "--episodes", "1", "--steps", "3", "--scenario", "clusters",
+                        "--protocol", "tls", "--zenoh-config", str(garbage), "--out", str(out),
+                        "--port", str(free_port())], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "failed" and "the router exited" in meta["error"]
+    seen = subprocess.run([sys.executable, "-m", "zuav", "inspect", str(out)],
+                          capture_output=True, text=True, timeout=60)
+    assert seen.returncode == 0, seen.stderr
+    assert "failed" in seen.stdout and "episodes: 0 of 1 done" in seen.stdout
+    again = subprocess.run([sys.executable, "-m", "zuav", "up", "--resume", str(out), "--quiet",
+                            "--port", str(free_port())], capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert json.loads((out / "run.json").read_text())["status"] == "complete"
 
 
 def test_remote_command_names_every_endpoint_and_the_config() -> None:

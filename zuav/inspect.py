@@ -132,7 +132,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir)
     settings, meta = read_run(path)
     lines = read_episodes(path)
-    torn = read_jsonl(path / "episodes.jsonl")[1]
+    torn = (path / "episodes.jsonl").exists() and read_jsonl(path / "episodes.jsonl")[1]
     recordings = segments(path)
     missing: dict[int, list[int]] = {}
     replaced: dict[str, dict[int, list[int]]] = {}

@@ -356,6 +356,10 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
                 f"(restart {restarts} of at most {max_supervisor_restarts})")
             supervisor = start([*command, "--adopt"], fds)
             pgid = os.getpgid(supervisor.pid) if supervisor.poll() is None else pgid
+    except ZuavError as e:  # the router could not start: the run never did
+        if run_status(run_dir) == "starting":
+            _mark(run_dir, "failed", str(e))
+        raise
     finally:
         for s in previous:
             signal.signal(s, signal.SIG_IGN)

@@ -131,7 +131,8 @@ def load_run(path: str | Path, after: str | tuple[int, int] = "auto") -> Run:
     settings, meta = read_run(p)
     episodes = _episodes(p)
     if not episodes:
-        raise InputError(f"{p} has no finished episodes (episodes.jsonl is empty)")
+        raise InputError(f"{p} has no finished episodes (its episodes.jsonl is empty or "
+                         "was never made)")
     run = Run(p, settings, meta, episodes)
     ev = p / "eval"
     if isinstance(after, tuple):

@@ -453,9 +453,12 @@ def read_jsonl(p: Path) -> tuple[list[Any], bool]:
 
 def read_episodes(path: str | Path) -> list[dict[str, Any]]:
     """The episodes.jsonl lines of a run directory (without a torn last line:
-    `read_jsonl`)."""
+    `read_jsonl`); none for a `zuav up` run that stopped before its supervisor made the
+    file (its run.json is there)."""
     p = Path(path) / "episodes.jsonl"
     if not p.exists():
+        if (Path(path) / "run.json").is_file() and (Path(path) / "config.toml").is_file():
+            return []
         raise InputError(f"{path} is not a run directory (no episodes.jsonl)")
     return read_jsonl(p)[0]
 
