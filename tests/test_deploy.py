@@ -221,6 +221,8 @@ def test_tls_without_the_hosts_certificates_is_one_line_before_anything_starts(
     make_config("peer", listen=["tls/127.0.0.1:0"], connect=["tls/127.0.0.1:7447"],
                 base_file=str(certs / "hosta.json5"))  # inline (_base64): make-certs.sh's
     make_config("peer", listen=["tcp/127.0.0.1:0"], base_file=str(missing))  # no tls/
+    with pytest.raises(ValueError, match="give --zenoh-config FILE"):  # a node by hand
+        make_config("client", connect=["tls/127.0.0.1:7447"])
 
 
 def test_a_router_that_fails_at_start_leaves_the_run_failed_and_resumable(

@@ -364,8 +364,11 @@ def _check_tls(cfg: zenoh.Config, base_file: str | os.PathLike[str] | None) -> N
     listening, connecting = _tls_endpoints(cfg, "listen"), _tls_endpoints(cfg, "connect")
     if not (listening or connecting):
         return
-    where = "the Zenoh config" if base_file is None else f"zenoh config file {base_file}"
     fix = "(deploy/make-certs.sh writes one per host; deploy/README.md)"
+    if base_file is None:
+        raise ValueError(f"tls/ endpoints need the host's certificates: give --zenoh-config "
+                         f"FILE {fix}")
+    where = f"zenoh config file {base_file}"
 
     def field(name: str) -> Any:
         try:
