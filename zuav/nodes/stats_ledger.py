@@ -52,7 +52,8 @@ class StatsLedger(Part):
         self.awaited: dict[tuple[int, int], tuple[float, float]] = {}
         """(episode, UAV) expected and missing: when to ask next, when to give up."""
         self.given_up: defaultdict[int, set[int]] = defaultdict(set)
-        """Per episode, the UAVs whose statistics never came."""
+        """Per episode, the UAVs whose statistics did not come in time (one that comes
+        later still is handed on, but its learning record is written already)."""
         self.asked = 0
         """Queries sent."""
 
@@ -76,7 +77,6 @@ class StatsLedger(Part):
     def _take(self, st: AgentStats) -> Events:
         self.seen[st.episode].add(st.uav)
         self.awaited.pop((st.episode, st.uav), None)
-        self.given_up[st.episode].discard(st.uav)
         return [st]
 
     def expect(self, episode: int, agents: Iterable[int]) -> None:
@@ -119,7 +119,7 @@ class StatsLedger(Part):
             if now >= give_up:
                 del self.awaited[(e, j)]
                 self.given_up[e].add(j)
-                log.warning("the statistics of UAV %d for episode %d never came (asked "
+                log.warning("the statistics of UAV %d for episode %d did not come (asked "
                             "for over %.0f s): its learning record is written without them",
                             j, e + 1, GIVE_UP_S)
             elif now >= at:
