@@ -227,7 +227,7 @@ def test_a_token_lost_after_a_stall_is_waited_for_past_relink_s_until_it_is_back
     # On a loaded machine a link takes longer than `relink_s` to be made again: the
     # agent whose token went while the env relinked is waited for until its token is
     # back (an agent not waited for missed the ticks of that wait: `missed_actions`).
-    from zuav.nodes.env import RELINK_MAX_S
+    from zuav.nodes.stall import RELINK_MAX_S
 
     watch = StalledAgo()
     env = stalled_env(2, watch, [])

@@ -159,6 +159,48 @@ def test_an_env_frozen_for_1_to_4_s_costs_time_and_no_tick(tmp_path: Path, up_ru
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
 
 
+def test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon(
+        tmp_path: Path, up_runs) -> None:
+    # Every process of the run stopped at once, past the lease, twice: Ctrl-Z and `fg`
+    # a while later, a laptop's suspend, a batch scheduler suspending the job (SIGSTOP
+    # to its processes). Woken, every process finds its links closed (its peers seemed
+    # silent) and their tokens gone. An agent must take a peer's token lost so for a
+    # link being made again, not a peer gone, and still wait for its beacon: the run
+    # ends as `zuav sim`, what the agents learnt included (before: agents acted
+    # without the beacons of the tick, counted nowhere, and learnt from that).
+    import zenoh
+
+    from zuav.mesh import keys
+    from zuav.mesh.session import make_config
+
+    out = tmp_path / "up"
+    args = [*SMALL, "--episodes", "2", "--steps", "150"]
+    run = up_runs(out, *args)
+    run_id = run.run_id()
+    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
+                       scouting_delay_ms=0)
+    ticks: list[int] = []  # world states seen (sealed: only their arrival)
+    with zenoh.open(conf) as session:
+        sub = session.declare_subscriber(keys.world(run_id), lambda _: ticks.append(1))
+        try:
+            for k in range(2):
+                wait_for(lambda k=k: len(ticks) >= 20 + 60 * k, 240, f"tick {20 + 60 * k}")
+                os.killpg(run.pgid, signal.SIGSTOP)
+                try:
+                    time.sleep(3.0)
+                finally:
+                    os.killpg(run.pgid, signal.SIGCONT)
+        finally:
+            sub.undeclare()
+    rc, _, err = run.wait(timeout=300)
+    assert rc == 0, err[-3000:]
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "complete" and meta["ticks_recorded"] == 2 * 150, meta
+    sim(tmp_path / "sim", *args)
+    for name in ("episodes.jsonl", "learning.jsonl"):
+        assert (out / name).read_bytes() == (tmp_path / "sim" / name).read_bytes(), name
+
+
 def test_a_run_in_which_no_action_reached_the_env_is_not_complete(
         tmp_path: Path, up_runs, monkeypatch: pytest.MonkeyPatch) -> None:
     # A fleet that never acts (a toy approach): every UAV hovers throughout, from the

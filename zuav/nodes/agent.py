@@ -56,6 +56,7 @@ from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node, other
 from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
 from zuav.nodes.peer_mail import PeerMail
 from zuav.nodes.procgroup import lifeline_fd
+from zuav.nodes.stall import Relinks, relink_s
 from zuav.progress import say
 from zuav.registry import APPROACHES
 from zuav.run import checkpoint
@@ -116,6 +117,10 @@ class AgentNode(Node):
         self.snapshot_episode = -1
         self.served_episode = -1  # a reply sent: not yet one received
         self.held_again: float | None = None  # when the env last asked again (`wait_peers`)
+        # Peers' tokens lost while this agent's links are made again after a stall of
+        # its own: links, not peers gone (`wait_peers`).
+        self.relinks = Relinks(lambda: self.stalls,
+                               lambda: relink_s(self.settings.mesh.lease_ms))
         self.restored: tuple[int, int | None] | None = None
         set_torch_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
@@ -303,7 +308,9 @@ class AgentNode(Node):
         except ValueError:
             return
         if role == "agent" and uav is not None:
-            self.mail.peer(uav, sample.kind == zenoh.SampleKind.PUT)
+            put = sample.kind == zenoh.SampleKind.PUT
+            if not self.relinks.token(uav, put):  # (a loss after a stall: a link)
+                self.mail.peer(uav, put)
 
     def on_env_alive(self, sample: Any) -> None:
         self.end.on_env_token(sample.kind == zenoh.SampleKind.PUT)
@@ -498,6 +505,12 @@ class AgentNode(Node):
         asking it every tenth would only add to the load that makes it late (with ten
         agents, 810 queries a tick instead of 270).
 
+        Time this process did not run (a stall: `zuav.nodes.stall`) does not count, and
+        for a while after a stall of its own (`relink_s`: its links are being made
+        again) the wait does not run out: a peer's token lost then is its link, not the
+        peer gone (`Relinks`), and its beacon comes once the link is back; unless a
+        newer Obs came (the env went on without this agent: the tick is over).
+
         While the env is unreachable the wait does not run out (it ends `ENV_GONE_S`
         later at most): a sender whose Obs was lost with the env's links gets it again
         when the env is back (`Obs.again`), and its beacon then comes. Nor while the env
@@ -507,12 +520,26 @@ class AgentNode(Node):
         """
         wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
         end, pause = time.monotonic() + wait_s, wait_s / 10
+        stalled = self.stalls.stalled
         self.held_again = None
         mail = self.mail
         mail.expect(store, tick, expect)
         while not self.pump(mail.all_in, timeout=max(0.0, min(pause, end - time.monotonic()))):
             if self.stop_requested.is_set():
                 break
+            if self.stalls.stalled > stalled:  # this process did not run: nothing waited
+                end += self.stalls.stalled - stalled
+                stalled = self.stalls.stalled
+            if self.relinks.active():
+                # After a stall of this agent's own its links are being made again: a
+                # peer's beacon lost with one comes once it is back (asked for), and the
+                # env holds the tick meanwhile, unless it went on (a newer Obs came).
+                if any((o.episode, o.tick) > tick for o in self.pending):
+                    break
+                end, pause = max(end, time.monotonic() + wait_s), wait_s / 10
+            else:
+                for gone in self.relinks.settle():  # lost and never back: gone after all
+                    mail.peer(gone, False)
             missing = mail.still_missing()
             away = self.end.env_away()
             if away is not None and away < ENV_GONE_S:

@@ -57,6 +57,7 @@ from zuav.model.world import Tick, World
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_GET_S, Node
 from zuav.nodes.procgroup import lifeline_fd
+from zuav.nodes.stall import Relinks, relink_s
 from zuav.nodes.world_ledger import WorldHistory
 from zuav.progress import say
 from zuav.registry import APPROACHES
@@ -86,13 +87,8 @@ one of the last this many ticks (an old action replayed does not bring it back).
 ASK_AGAIN_S = 0.5
 """After a stall, how often the env sends the tick's Obs again to the agents still
 silent (an Obs sent before an agent's subscription is back over its new link is lost)."""
-RELINK_MAX_S = 60.0
-"""After a stall, how long the env waits at most for the links it lost meanwhile to be
-made again: past `EnvNode.relink_s`, only while a token lost since is not back (a link
-made again on a loaded machine: a peer's dial, Zenoh's handshake, the routes). Reached
-only if an agent also died while the env was stopped and no one restarts it."""
 SUPERVISOR = -1
-"""The supervisor, in `EnvNode.relink_lost`."""
+"""The supervisor, in `EnvNode.relinks`."""
 
 
 class EnvNode(Node):
@@ -116,7 +112,7 @@ class EnvNode(Node):
         self.drops_before = 0
         self.episode_lines: list[bytes] = []  # every Episode published, for `episodes`
         self.supervisor_gone_since: float | None = time.monotonic()  # None: its token is up
-        self.relink_lost: set[int] = set()  # tokens lost after a stall, not back yet
+        self.relinks = Relinks(lambda: self.stalls, lambda: self.relink_s)
         self.start_deadline = 0.0  # the run's start waits for its agents until this
 
     def on_start(self) -> None:
@@ -394,21 +390,17 @@ class EnvNode(Node):
 
     @property
     def relink_s(self) -> float:
-        """How long after a stall the env's links may still be being made again: every
-        peer closed its link a lease in, and dials again within a second or so
-        (`zuav.mesh.session.RECONNECT_MAX_MS`), a client of the env (its agents) within a
-        few seconds, a loaded machine later; a token lost meanwhile is a link being made
-        again, not an agent gone."""
-        return 4 * self.settings.mesh.lease_ms / 1000.0 + 4.0
+        """How long after a stall the env's links may still be being made again
+        (`zuav.nodes.stall.relink_s`)."""
+        return relink_s(self.settings.mesh.lease_ms)
 
     def relinking(self) -> bool:
         """A stall of the env's own ended lately (`relink_s`), or a token lost since is
-        not back yet (up to `RELINK_MAX_S`): its links may be being made again."""
-        if self.stalls.within(self.relink_s):
+        not back yet (up to `zuav.nodes.stall.RELINK_MAX_S`): its links may be being made
+        again."""
+        if self.relinks.active():
             return True
-        if self.relink_lost and self.stalls.within(RELINK_MAX_S):
-            return True
-        self.relink_lost.clear()
+        self.relinks.settle()
         return False
 
     def expected(self) -> set[int]:
@@ -418,15 +410,12 @@ class EnvNode(Node):
         without its beacon)."""
         if not self.relinking():
             return set(self.live)
-        return self.live | {j for j in self.relink_lost if j != SUPERVISOR}
+        return self.live | {j for j in self.relinks.lost if j != SUPERVISOR}
 
     def relinked(self, who: int, put: bool) -> None:
         """A token (`SUPERVISOR` or a UAV's) came or went: one that goes while the
         env's links are being made again extends that while it is not back."""
-        if put:
-            self.relink_lost.discard(who)
-        elif self.relinking():
-            self.relink_lost.add(who)
+        self.relinks.token(who, put)
 
     def world_again(self) -> None:
         """Publish the last world state again: one put as the env stalled may have been
