@@ -888,6 +888,62 @@ def test_a_replayed_token_of_a_dead_agent_holds_the_world_for_one_deadline_only(
 
 
 @pytest.mark.slow
+def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
+        tmp_path: Path, up_runs) -> None:
+    # UAV 3's agent runs by hand, as on another host. An operator starts it again (the
+    # command typed twice, or on two hosts), starts UAV 0's too (which `zuav up` runs),
+    # and an env by hand: each would fly that UAV, or step the world, beside the one
+    # there (before: they all ran on silently to the run's end). Each leaves at once
+    # with one line, exit code 2, and the run is `zuav sim`'s. (Greedy, and long enough
+    # to be flying still when they come.)
+    from meshrun import SMALL, sim, wait_for
+
+    args = [*SMALL, "--greedy", "--episodes", "1", "--steps", "4000"]
+    out = tmp_path / "up"
+    run = up_runs(out, *args, "--local-agents", "0,1,2")
+    run_id = run.run_id()
+
+    def node(*argv: str) -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-m", "zuav", *argv, "--run", run_id,
+                                 *run.connect_args()], stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    hand = node("agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key"))
+    ticks: list[int] = []
+    try:
+        with _bare(*run.endpoints()) as watcher:
+            world = watcher.declare_subscriber(keys.world(run_id), lambda s: ticks.append(1))
+            wait_for(lambda: len(ticks) > 3, 240, "the run to fly")
+            world.undeclare()
+        seconds = [node("agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key")),
+                   node("agent", "--uav", "0", "--key", str(out / "keys" / "uav-0.key")),
+                   node("env", "--key", str(out / "keys" / "env.key"))]
+        said = []
+        for p in seconds:
+            _, err = p.communicate(timeout=120)
+            said.append((p.returncode, err.strip().splitlines()[-1:]))
+        flying = run.proc.poll() is None
+        rc, _, err = run.wait(timeout=300)
+        assert hand.wait(timeout=60) == 0
+    finally:
+        if hand.poll() is None:
+            hand.kill()
+            hand.wait(timeout=10)
+    tail = ("its liveliness token is up (`{}` runs on this host or another, or the run's "
+            "`zuav up` runs it); only one may, so this one leaves")
+    assert said == [
+        (2, [f"zuav: error: UAV 3 of run {run_id} already has an agent: "
+             + tail.format("zuav agent --uav 3")]),
+        (2, [f"zuav: error: UAV 0 of run {run_id} already has an agent: "
+             + tail.format("zuav agent --uav 0")]),
+        (2, [f"zuav: error: run {run_id} already has an env: " + tail.format("zuav env")])]
+    assert rc == 0 and flying, err[-3000:]
+    sim(tmp_path / "sim", *args)
+    assert (out / "episodes.jsonl").read_bytes() == \
+        (tmp_path / "sim" / "episodes.jsonl").read_bytes()
+
+
+@pytest.mark.slow
 def test_an_agent_stopped_before_the_runs_end_says_why_and_fails(tmp_path: Path,
                                                                  up_runs) -> None:
     # UAV 2 never joins: the env gives up after the start timeout and says `stop`.

@@ -186,7 +186,7 @@ class AgentNode(Node):
             self.share_pub = self.publisher(keys.share(run, self.uav))
             self.subscribe_direct(keys.share_all(run), self.on_share)
         # The token says "ready": the env starts the run once every agent has one.
-        self.token(keys.alive(run, "agent", self.uav))
+        self.token(self.alive_key())
 
     # -- handlers ----------------------------------------------------------------------
     def on_obs(self, sample: Any) -> None:

@@ -137,7 +137,7 @@ class EnvNode(Node):
         self.subscribe(keys.action_all(run), self.on_action)
         self.subscribe(keys.message_key(Starting.KIND, run), self.on_starting)
         self.watch_liveliness(keys.alive_all(run), self.on_alive)
-        self.token(keys.alive(run, "env"))
+        self.token(self.alive_key())
 
     # -- handlers ----------------------------------------------------------------------
     def on_alive(self, sample: Any) -> None:

@@ -121,7 +121,7 @@ class SupervisorNode(Node):
             tell=lambda uavs, waited: starting.put(
                 codec.encode(Starting(run=run, uavs=uavs, waited_s=waited))),
             say=self.screen.say)
-        self.token(keys.alive(run, "supervisor"))
+        self.token(self.alive_key())
         if self.spawn:
             self.children.note_endpoints()
             if self.adopt:
