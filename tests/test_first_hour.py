@@ -617,6 +617,51 @@ def test_a_low_soft_open_file_limit_is_raised_and_the_run_goes(tmp_path: Path) -
     assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
 
 
+def _address_space(soft: int, hard: int | None = None) -> Callable[[], None]:
+    import resource
+
+    def apply() -> None:
+        _, h = resource.getrlimit(resource.RLIMIT_AS)
+        resource.setrlimit(resource.RLIMIT_AS, (soft, h if hard is None else hard))
+    return apply
+
+
+@pytest.mark.parametrize("command", ["up", "sim"])
+def test_an_address_space_limit_below_a_runs_process_is_one_line(tmp_path: Path,
+                                                                  command: str) -> None:
+    # `ulimit -v 800000` (a shared login node's habit): before, the env aborted in Zenoh
+    # ("memory allocation of 1 bytes failed") and the run failed on "exit code -6", or
+    # `zuav sim`'s recorder failed with pages of allocation errors.
+    limit = 800_000 * 1024
+    r = subprocess.run([sys.executable, "-m", "zuav", command, "--out", str(tmp_path / "r"),
+                        "--uavs", "2", "--greedy", "--episodes", "1", "--steps", "3",
+                        "--scenario", "clusters"],
+                       capture_output=True, text=True, timeout=120,
+                       preexec_fn=_address_space(limit, limit))
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip() == (
+        "zuav: error: a run's process reserves up to about 1.4 GiB of virtual memory "
+        "(torch, Zenoh's and the recorder's threads), and this shell allows 781 MiB a "
+        "process (`ulimit -v`; hard limit 800000 KiB): raise it to 2.0 GiB or more "
+        "(`ulimit -v unlimited`)")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_low_soft_address_space_limit_is_raised_and_the_run_goes(tmp_path: Path) -> None:
+    # The same soft limit under a higher hard one: before, the env aborted all the same.
+    import resource
+
+    if resource.getrlimit(resource.RLIMIT_AS)[1] != resource.RLIM_INFINITY:
+        pytest.skip("the hard address-space limit here is not unlimited")
+    r = subprocess.run([sys.executable, "-m", "zuav", "up", "--out", str(tmp_path / "r"),
+                        "--port", str(free_port()), "--quiet", "--uavs", "2", "--greedy",
+                        "--episodes", "1", "--steps", "3", "--scenario", "clusters"],
+                       capture_output=True, text=True, timeout=300,
+                       preexec_fn=_address_space(800_000 * 1024))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["status"] == "complete"
+
+
 def test_a_fleet_past_the_users_thread_limit_is_one_line(monkeypatch, tmp_path: Path) -> None:
     # As a user other than root under `ulimit -u 150`, ten agents (about 200 threads in
     # all) made Zenoh's runtime panic ("OS can't spawn worker thread") in every process,

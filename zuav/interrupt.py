@@ -61,6 +61,11 @@ def starting_children() -> Iterator[None]:
 _requested = threading.Event()
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run, after the runner said where it stopped (the run directory
+    is marked interrupted and keeps the episodes done; `zuav.sim.train`)."""
+
+
 def hung_up(signum: int) -> None:
     """After SIGHUP, what this process writes to a terminal (now hung up: every write
     fails with EIO) goes to /dev/null instead, Zenoh's own writes included, so that a line

@@ -19,7 +19,12 @@ limits cannot hold (`check_fleet`), in one line that names the setting.
 Memory is the same: a fleet larger than the host's free memory (or its container's
 limit, a cgroup's ``memory.max``) brings the kernel's OOM killer, which ends processes
 of the run one after another, far from the cause; the supervisor restarts them into the
-same shortage. `check_fleet` refuses such a fleet too (`memory_needed`).
+same shortage. `check_fleet` refuses such a fleet too (`memory_needed`). And a limit on
+each process's address space (`ulimit -v`, common on shared login nodes) below what one
+of the run's processes reserves (`VIRTUAL_PER_PROCESS`: Zenoh's threads and their
+allocator arenas, torch) made the env abort in Zenoh ("memory allocation of 1 bytes
+failed") and the run fail on "exit code -6": it is raised to the hard limit as the
+others are, and a hard limit below it refused.
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ except ImportError:  # not POSIX: nothing to raise or check
     resource = None  # type: ignore[assignment]
 
 __all__ = ["FILES_PER_HUB", "OPEN_FILES_CAP", "THREADS_PER_AGENT", "THREADS_PER_RUN",
-           "check_fleet", "files_needed", "memory_needed", "raise_limits", "threads_needed"]
+           "VIRTUAL_PER_PROCESS", "check_address_space", "check_fleet", "files_needed",
+           "memory_needed", "raise_limits", "threads_needed"]
 
 OPEN_FILES_CAP = 1 << 16
 """The highest soft open-file limit set: code that walks every possible descriptor (a
@@ -59,6 +65,11 @@ MEMORY_PER_GREEDY_AGENT = 20 * MIB
 MEMORY_PER_RUN = 512 * MIB
 """The rest of a run on one host: the env (93 MiB at 100 UAVs and 10,000 users), the
 supervisor (86), the router (33), the launcher and the zygote, and a margin."""
+VIRTUAL_PER_PROCESS = 2 << 30
+"""The address space one process of a run may reserve: 1.27-1.35 GiB of peak virtual
+size measured (VmPeak) for the env, the supervisor, the router and a learning agent of
+a 3-UAV run on this 2-core machine (each thread's stack and malloc arena count, so a
+machine with more cores reserves more), with a margin."""
 
 
 def _raise(which: int, cap: int | None = None) -> int:
@@ -74,13 +85,15 @@ def _raise(which: int, cap: int | None = None) -> int:
 
 
 def raise_limits() -> None:
-    """Raise this process's soft limits on open files (at most `OPEN_FILES_CAP`) and on
-    processes to its hard ones; its children inherit them."""
+    """Raise this process's soft limits on open files (at most `OPEN_FILES_CAP`), on
+    processes and on its address space to its hard ones; its children inherit them."""
     if resource is None:
         return
     _raise(resource.RLIMIT_NOFILE, OPEN_FILES_CAP)
     if hasattr(resource, "RLIMIT_NPROC"):
         _raise(resource.RLIMIT_NPROC)
+    if hasattr(resource, "RLIMIT_AS"):
+        _raise(resource.RLIMIT_AS)
 
 
 def files_needed(agents: int) -> int:
@@ -190,6 +203,24 @@ def _exempt() -> bool:
     return os.geteuid() == 0
 
 
+def check_address_space() -> str | None:
+    """Why this process (and its children) may not reserve the address space a run's
+    process does (`ulimit -v` below `VIRTUAL_PER_PROCESS` once raised to the hard
+    limit), in one line, or None."""
+    if resource is None or not hasattr(resource, "RLIMIT_AS"):
+        return None
+    raise_limits()
+    space = _limit(resource.RLIMIT_AS)
+    if space is None or space >= VIRTUAL_PER_PROCESS:
+        return None
+    hard = resource.getrlimit(resource.RLIMIT_AS)[1]
+    top = "unlimited" if hard == resource.RLIM_INFINITY else f"{hard // 1024} KiB"
+    return (f"a run's process reserves up to about 1.4 GiB of virtual memory (torch, "
+            f"Zenoh's and the recorder's threads), and this shell allows {space // MIB} MiB "
+            f"a process (`ulimit -v`; hard limit {top}): raise it to "
+            f"{_gib(VIRTUAL_PER_PROCESS)} or more (`ulimit -v unlimited`)")
+
+
 def check_fleet(agents: int, local: int | None = None, torch: bool = True) -> str | None:
     """Why this host cannot run the env (a link to each of `agents` agents), the
     supervisor and `local` of the agents (default: all; `torch`: they load it) under its
@@ -205,6 +236,9 @@ def check_fleet(agents: int, local: int | None = None, torch: bool = True) -> st
     if resource is None:
         return None
     raise_limits()
+    too_little = check_address_space()
+    if too_little is not None:
+        return too_little
     files, need = _limit(resource.RLIMIT_NOFILE), files_needed(agents)
     if files is not None and files < need:
         hard = resource.getrlimit(resource.RLIMIT_NOFILE)[1]

@@ -20,6 +20,7 @@ from zuav import interrupt, scenarios
 from zuav.agents import Agent, make_agent
 from zuav.agents.base import lockstep_tick
 from zuav.config import Settings
+from zuav.interrupt import RunInterrupted
 from zuav.model.episode import EpisodeEnd, EpisodeRun
 from zuav.model.users import UserSource
 from zuav.model.world import Tick, World
@@ -90,11 +91,6 @@ def run(settings: Settings, out: RunDir | None = None,
     finally:
         users.close()
     return lines
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run, after `train` said where it stopped (the run directory is
-    marked interrupted and keeps the episodes done)."""
 
 
 def train(settings: Settings, out: str | Path | None = None, show_progress: bool = False,

@@ -65,6 +65,9 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     read by `zuav eval`).
     """
     settings = resolve_settings(**opts)
+    too_little = limits.check_address_space()
+    if too_little is not None:
+        raise UserError(too_little)
     sink, watch = start_live(live, settings)  # a busy port is bad input too: one line
     # SIGTERM (a timeout, a job scheduler, `docker stop`) stops the run as Ctrl-C does:
     # run.json says interrupted, and the last line says where it stopped. Either is kept
@@ -72,10 +75,10 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
     try:
         with interrupt.kept():
             phase("loading torch and the scenario", quiet)
-            from zuav.sim import RunInterrupted, train
+            from zuav.sim import train
 
             path, lines = train(settings, out, show_progress=not quiet, watch=watch)
-    except RunInterrupted:  # it said where it stopped; before the run: one line (cli)
+    except interrupt.RunInterrupted:  # it said where it stopped; before the run: one line (cli)
         raise SystemExit(130) from None
     finally:
         if sink:
