@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -175,7 +176,7 @@ def test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon(
 
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "2", "--steps", "150"]
-    run = up_runs(out, *args)
+    run = up_runs(out, *args, quiet=False)
     run_id = run.run_id()
     conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
                        scouting_delay_ms=0)
@@ -196,6 +197,12 @@ def test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon(
     assert rc == 0, err[-3000:]
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "complete" and meta["ticks_recorded"] == 2 * 150, meta
+    # Said once per freeze, as what it is; the agents' tokens that went and came back
+    # with the links are no fault to warn of.
+    said = re.findall(r"the supervisor did not run for (\d+) s \(stopped, or its machine "
+                      r"suspended\): the run's links are being made again", err)
+    assert len(said) == 2 and all(3 <= int(s) <= 6 for s in said), err[-3000:]
+    assert "WARNING" not in err, err[-3000:]
     sim(tmp_path / "sim", *args)
     for name in ("episodes.jsonl", "learning.jsonl"):
         assert (out / name).read_bytes() == (tmp_path / "sim" / name).read_bytes(), name

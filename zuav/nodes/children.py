@@ -25,6 +25,7 @@ import signal
 import subprocess
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -98,6 +99,9 @@ class Children:
         # through the env when the router is gone.
         self.env_listen = env_listen
         self.lease_ms = lease_ms
+        self.relinking: Callable[[], bool] = lambda: False
+        """Whether the supervisor's links are being made again after a stall of its own
+        (its agents' tokens then go and come back: said once, not per agent)."""
         self.zenoh_config = zenoh_config
         """The supervisor's Zenoh config file (TLS, access control), given to every child:
         an access-control list binds only the process that holds it (deploy/README.md)."""
@@ -291,7 +295,7 @@ class Children:
             if j in alive or p is None:
                 del self.slow[j]  # it came back: it was only slow
                 if p is not None:
-                    log.warning("agent %d is back: it was slow, not dead", j)
+                    self.note("agent %d is back: it was slow, not dead", j)
             elif self.finished() or self.stopping() or p.poll() == 0:
                 del self.slow[j]  # the run is ending, or it left as it should
             elif p.poll() is not None or stopped(p.pid) or now >= due:
@@ -303,6 +307,11 @@ class Children:
             if p.poll() not in (None, 0) and j not in alive and j not in self.slow:
                 self.on_agent_down(j)  # it died before its token was ever seen
         return failed
+
+    def note(self, *line: Any) -> None:
+        """A warning, or only information while the links are being made again after a
+        stall of the supervisor's (the supervisor says that once)."""
+        (log.info if self.relinking() else log.warning)(*line)
 
     def end_and_replace(self, j: int, p: Child, detail: str | None = None) -> None:
         """Agent j cannot answer (ended, stopped or hung): end it if it is still there,
@@ -325,8 +334,8 @@ class Children:
         if p.poll() is not None or stopped(p.pid):
             return True
         if j not in self.slow:
-            log.warning("agent %d: its token went but its process runs: slow, not dead "
-                        "(waiting up to %g s)", j, SLOW_GRACE_S)
+            self.note("agent %d: its token went but its process runs: slow, not dead "
+                      "(waiting up to %g s)", j, SLOW_GRACE_S)
             self.slow[j] = time.monotonic() + SLOW_GRACE_S
         return False
 

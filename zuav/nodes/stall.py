@@ -41,6 +41,8 @@ class StallWatch:
         """Seconds this process did not run, in all the stalls seen so far."""
         self.last_end: float | None = None
         """When the last stall seen ended (monotonic), None before the first."""
+        self.last_s = 0.0
+        """How long the last stall seen lasted, seconds."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="zuav-stall-watch",
                                         daemon=True)
@@ -52,7 +54,7 @@ class StallWatch:
             late = now - self.looked - self.look_s
             if late > self.stall_s:
                 self.stalled += late
-                self.last_end = now
+                self.last_s, self.last_end = late, now
             self.looked = now
 
     def under_way(self) -> bool:

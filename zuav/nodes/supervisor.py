@@ -34,6 +34,7 @@ from zuav.nodes.run_end import END_WAIT_S, TELL_ENV_S, RunEnd
 from zuav.nodes.scene_feed import SceneFeed
 from zuav.nodes.screen import Screen
 from zuav.nodes.segments import SegmentBook
+from zuav.nodes.stall import relink_s
 from zuav.nodes.start_watch import StartWatch
 from zuav.nodes.stats_ledger import StatsLedger
 from zuav.nodes.tape import Tape
@@ -47,6 +48,8 @@ log = logging.getLogger("zuav.supervisor")
 
 LOOP_S = 0.25
 """How long the main loop handles messages before it looks at the processes again."""
+STALL_TOLD_S = 2.0
+"""A stall of the supervisor this long is said (shorter ones pass without a word)."""
 
 
 class SupervisorNode(Node):
@@ -95,6 +98,8 @@ class SupervisorNode(Node):
         self.learning = Collector(s.world.uavs, self.write_learning, first_episode,
                                   waiting=self.stats.waiting)
         self.screen = Screen(s, progress, first_episode, adopt)
+        self.children.relinking = lambda: self.stalls.within(relink_s(lease_ms))
+        self.stall_told: float | None = None  # the end of the last stall said
         self.parts: tuple[Part, ...] = (self.tape, self.worlds, self.ledger, self.stats,
                                         self.end, self.store)
         """The parts that declare what they handle, answer and do in time (`Part`)."""
@@ -167,11 +172,23 @@ class SupervisorNode(Node):
                       timeout=TELL_ENV_S)
         return verdict.code
 
+    def tell_stall(self) -> None:
+        """Say once that the supervisor did not run for a while (Ctrl-Z and `fg`, a
+        suspended machine: the whole run stopped, most likely): its links, and the
+        agents' tokens, are then being made again, which is not a fault."""
+        st = self.stalls
+        if st.last_end is not None and st.last_end != self.stall_told \
+                and st.last_s >= STALL_TOLD_S:
+            self.stall_told = st.last_end
+            self.screen.say(f"the supervisor did not run for {st.last_s:.0f} s (stopped, or "
+                            "its machine suspended): the run's links are being made again")
+
     def look(self) -> None:
         """The main loop's round between messages: the processes, the run's start, the
         env's end, then each part's `due` (the checkpoints to ask for, a gap in the world
         states, the lines the env waits with, the recording's flush)."""
         self.failed = self.failed or self.end.stopped
+        self.tell_stall()
         self.failed = self.children.check(self.members.agents()) or self.failed
         self.learning.absent = set(self.children.given_up)  # not waited for
         self.learning.write_ready()  # those whose missing statistics are no longer asked for
