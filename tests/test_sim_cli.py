@@ -529,3 +529,31 @@ def test_a_ctrl_c_lost_in_a_library_still_stops_the_run_at_the_next_tick() -> No
         sim.run(settings, watch=watch)
     assert len(ticks) == 5  # not one tick more
     assert not interrupt.requested()  # (kept only while inside)
+
+
+def test_a_runs_files_are_found_from_any_folder(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # `--users u.csv` was recorded as given, relative: `zuav eval` (or --resume) from any
+    # other folder then said "users file u.csv does not exist". And a config file's
+    # relative users_file was read from the working folder, not from beside the file.
+    here, elsewhere, exp = tmp_path / "here", tmp_path / "elsewhere", tmp_path / "exp"
+    for d in (here, elsewhere, exp):
+        d.mkdir()
+    (here / "u.csv").write_text("x,y\n100,200\n500,600\n")
+    (exp / "users.csv").write_text("x,y\n300,300\n")
+    (exp / "exp.toml").write_text('[scenario]\nname = "file"\nusers_file = "users.csv"\n')
+    small = [a for a in SMALL if a != "clusters" and a != "--scenario"]
+    monkeypatch.chdir(here)
+    r = invoke("sim", "--out", str(tmp_path / "a"), "--users", "u.csv", *small)
+    assert r.exit_code == 0, r.output
+    monkeypatch.chdir(elsewhere)
+    s = Settings.load(tmp_path / "a" / "config.toml")
+    assert s.scenario.users_file == str(here / "u.csv")
+    r = invoke("eval", str(tmp_path / "a"), "--episodes", "1")
+    assert r.exit_code == 0, r.output
+    r = invoke("sim", "--out", str(tmp_path / "b"), "--config", str(exp / "exp.toml"), *small)
+    assert r.exit_code == 0, r.output
+    s = Settings.load(tmp_path / "b" / "config.toml")
+    assert (s.scenario.name, s.scenario.users_file) == ("file", str(exp / "users.csv"))
+    assert json.loads((tmp_path / "b" / "episodes.jsonl").read_text().splitlines()[0])[
+        "users_mean"] == 1.0

@@ -32,7 +32,7 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
 
     s = load_preset(preset) if preset else Settings()
     if config_file:
-        s = Settings.load(config_file, base=s)
+        s = _beside(Settings.load(config_file, base=s), s, Path(config_file))
     if uavs is not None:
         s.world.uavs = uavs
         if s.world.takeoff and len(s.world.takeoff) != uavs:
@@ -49,14 +49,15 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
         s.scenario.name, s.scenario.sumo_net = "sumo", sumo_net
     if sumo_routes is not None:
         s.scenario.sumo_routes = sumo_routes
-    if sumo_cfg is not None:  # absolute: the env process of `zuav up` reads config.toml
-        s.scenario.name, s.scenario.sumo_cfg = "sumo", str(Path(sumo_cfg).expanduser().resolve())
+    if sumo_cfg is not None:
+        s.scenario.name, s.scenario.sumo_cfg = "sumo", sumo_cfg
     if greedy:
         s.run.learn = False
     if chaos:
         s = s.with_chaos(chaos)
     for assignment in overrides:
         s = s.with_override(assignment)
+    s = _absolute(s)
     from zuav import registry
 
     sc = s.scenario
@@ -81,3 +82,36 @@ def resolve_settings(config_file: str | None = None, uavs: int | None = None,
 
         check(s.run.tensorboard)
     return area.validate()
+
+
+PATHS = (("run", "tensorboard"), ("scenario", "users_file"), ("scenario", "sumo_net"),
+         ("scenario", "sumo_routes"), ("scenario", "sumo_cfg"), ("scenario", "trace"))
+"""The settings that name files or folders. A run records them absolute (its
+config.toml), so that `zuav eval`, `zuav up --resume`, the processes `zuav up` starts
+and a run started again from its config.toml find the same files from any folder."""
+
+
+def _paths(s: Settings) -> list[tuple[Any, str, str]]:
+    return [(getattr(s, sec), key, getattr(getattr(s, sec), key)) for sec, key in PATHS]
+
+
+def _beside(loaded: Settings, base: Settings, config_file: Path) -> Settings:
+    """The file paths a config file gave, relative ones taken from the file's own folder
+    when they name something there (a config beside its users CSV, run from any
+    folder); the others stay relative to the working folder, as on the command line."""
+    for (section, key, value), (_, _, before) in zip(_paths(loaded), _paths(base),
+                                                      strict=True):
+        if value and value != before and not Path(value).expanduser().is_absolute():
+            there = config_file.expanduser().resolve().parent / value
+            if there.exists():
+                setattr(section, key, str(there))
+    return loaded
+
+
+def _absolute(s: Settings) -> Settings:
+    """`s` with every relative file path (`PATHS`) made absolute, from the working
+    folder (``~`` expanded)."""
+    for section, key, value in _paths(s):
+        if value:
+            setattr(section, key, str(Path(value).expanduser().resolve()))
+    return s
