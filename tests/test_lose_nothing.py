@@ -202,7 +202,7 @@ def test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon(
     said = re.findall(r"the supervisor did not run for (\d+) s \(stopped, or its machine "
                       r"suspended\): the run's links are being made again", err)
     assert len(said) == 2 and all(3 <= int(s) <= 6 for s in said), err[-3000:]
-    assert "WARNING" not in err, err[-3000:]
+    assert "WARNING" not in err and err.count("the env joined") == 1, err[-3000:]
     sim(tmp_path / "sim", *args)
     for name in ("episodes.jsonl", "learning.jsonl"):
         assert (out / name).read_bytes() == (tmp_path / "sim" / name).read_bytes(), name

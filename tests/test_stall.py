@@ -77,3 +77,34 @@ def test_a_pump_timeout_counts_only_the_time_the_node_ran() -> None:
         assert node.pump(came.is_set, timeout=1.0)
     finally:
         node.stalls.close()
+
+
+class Ago:
+    """A `StallWatch` whose last stall ended `ago` seconds back (None: none yet)."""
+
+    def __init__(self, ago: float | None = None) -> None:
+        self.ago = ago
+
+    def within(self, seconds: float) -> bool:
+        return self.ago is not None and self.ago < seconds
+
+
+def test_a_token_lost_while_relinking_is_a_link_until_it_is_back_or_the_bound() -> None:
+    from zuav.nodes.stall import Relinks
+
+    watch = Ago()
+    r = Relinks(lambda: watch, lambda: 8.0, max_s=60.0)
+    assert not r.token(3, put=False)  # no stall of ours: a peer gone
+    assert r.since({3}) is None
+    watch.ago = 0.5  # woken from a stall: the links are being made again
+    assert r.token(3, put=False) and r.token(4, put=False)
+    assert r.since({3, 5}) == float("inf")  # 3 is not back: waited for
+    assert r.since({5}) is None  # 5's token never went: waited for as ever
+    r.token(3, put=True)
+    back = r.since({3})
+    assert back is not None and back <= time.monotonic()
+    watch.ago = 20.0  # past the window, 4 still not back: relinking, up to the bound
+    assert r.active() and r.settle() == set()
+    watch.ago = 61.0
+    assert not r.active() and r.settle() == {4}  # gone after all
+    assert r.since({3}) is None and not r.active()

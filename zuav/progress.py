@@ -153,6 +153,7 @@ class Joining:
         self.settings = settings
         self.quiet = quiet
         self.agents = 0
+        self.env = False
 
     def __call__(self, role: str, members: Any) -> None:
         if role == "agent":
@@ -160,9 +161,10 @@ class Joining:
             phase(f"agents joined: {n}/{self.settings.world.uavs}",
                   self.quiet or n <= self.agents)
             self.agents = max(self.agents, n)
-        elif role == "env":
+        elif role == "env":  # once: its token comes again after a link is made again
             phase("the env joined; " + (warmup_note(self.settings) or "it builds the world"),
-                  self.quiet)
+                  self.quiet or self.env)
+            self.env = True
 
 
 def episode_text(line: dict[str, Any], learning: dict[str, Any] | None) -> str:

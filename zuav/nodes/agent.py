@@ -505,11 +505,12 @@ class AgentNode(Node):
         asking it every tenth would only add to the load that makes it late (with ten
         agents, 810 queries a tick instead of 270).
 
-        Time this process did not run (a stall: `zuav.nodes.stall`) does not count, and
-        for a while after a stall of its own (`relink_s`: its links are being made
-        again) the wait does not run out: a peer's token lost then is its link, not the
-        peer gone (`Relinks`), and its beacon comes once the link is back; unless a
-        newer Obs came (the env went on without this agent: the tick is over).
+        Time this process did not run (a stall: `zuav.nodes.stall`) does not count. For a
+        while after a stall of its own (`relink_s`: its links are being made again) a
+        peer's token that goes is its link, not the peer gone (`Relinks`): the wait for
+        that peer does not run out while its token is away, and lasts a full wait from
+        its return (its beacon, lost with the link, is asked for); unless a newer Obs
+        came (the env went on without this agent: the tick is over).
 
         While the env is unreachable the wait does not run out (it ends `ENV_GONE_S`
         later at most): a sender whose Obs was lost with the env's links gets it again
@@ -530,17 +531,21 @@ class AgentNode(Node):
             if self.stalls.stalled > stalled:  # this process did not run: nothing waited
                 end += self.stalls.stalled - stalled
                 stalled = self.stalls.stalled
+            missing = mail.still_missing()
             if self.relinks.active():
-                # After a stall of this agent's own its links are being made again: a
-                # peer's beacon lost with one comes once it is back (asked for), and the
-                # env holds the tick meanwhile, unless it went on (a newer Obs came).
-                if any((o.episode, o.tick) > tick for o in self.pending):
-                    break
-                end, pause = max(end, time.monotonic() + wait_s), wait_s / 10
+                # After a stall of this agent's own its links are being made again: the
+                # beacon of a peer whose token went with one comes once it is back
+                # (asked for then), and the env holds the tick meanwhile, unless it went
+                # on (a newer Obs came). Other peers are waited for as ever.
+                since = self.relinks.since(missing)
+                if since is not None:
+                    if any((o.episode, o.tick) > tick for o in self.pending):
+                        break
+                    end = max(end, min(since, time.monotonic()) + wait_s)
+                    pause = wait_s / 10
             else:
                 for gone in self.relinks.settle():  # lost and never back: gone after all
                     mail.peer(gone, False)
-            missing = mail.still_missing()
             away = self.end.env_away()
             if away is not None and away < ENV_GONE_S:
                 # The env is unreachable (frozen, cut off): no tick ends without it, and

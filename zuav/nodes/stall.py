@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 LOOK_S = 0.1
@@ -41,8 +42,8 @@ class StallWatch:
         """Seconds this process did not run, in all the stalls seen so far."""
         self.last_end: float | None = None
         """When the last stall seen ended (monotonic), None before the first."""
-        self.last_s = 0.0
-        """How long the last stall seen lasted, seconds."""
+        self.seen: deque[tuple[float, float]] = deque(maxlen=16)
+        """The last stalls seen: (when each ended, monotonic; how long it lasted, s)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="zuav-stall-watch",
                                         daemon=True)
@@ -54,7 +55,8 @@ class StallWatch:
             late = now - self.looked - self.look_s
             if late > self.stall_s:
                 self.stalled += late
-                self.last_s, self.last_end = late, now
+                self.last_end = now
+                self.seen.append((now, late))
             self.looked = now
 
     def under_way(self) -> bool:
@@ -102,6 +104,7 @@ class Relinks:
                  max_s: float = RELINK_MAX_S) -> None:
         self.stalls, self.window_s, self.max_s = stalls, window_s, max_s
         self.lost: set[int] = set()
+        self.back: dict[int, float] = {}  # lost, then back: when (monotonic)
         self._lock = threading.Lock()
 
     def active(self) -> bool:
@@ -118,7 +121,9 @@ class Relinks:
         being made again (kept in `lost`: a link, not a peer gone)."""
         if put:
             with self._lock:
-                self.lost.discard(who)
+                if who in self.lost:
+                    self.lost.discard(who)
+                    self.back[who] = time.monotonic()
             return False
         if not self.active():
             return False
@@ -126,11 +131,21 @@ class Relinks:
             self.lost.add(who)
         return True
 
+    def since(self, peers: set[int]) -> float | None:
+        """For a wait on `peers`: None if none of them lost its token while the links
+        were being made again; else when the last of them came back (monotonic), or
+        +inf while one is not back yet."""
+        with self._lock:
+            if peers & self.lost:
+                return float("inf")
+            got = [self.back[p] for p in peers if p in self.back]
+        return max(got) if got else None
+
     def settle(self) -> set[int]:
         """Once the links are no longer being made again (`active` is false): the peers
         whose tokens were lost and never came back (gone after all), forgotten here."""
         if self.active():
             return set()
         with self._lock:
-            out, self.lost = self.lost, set()
+            out, self.lost, self.back = self.lost, set(), {}
         return out

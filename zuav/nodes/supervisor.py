@@ -176,12 +176,14 @@ class SupervisorNode(Node):
         """Say once that the supervisor did not run for a while (Ctrl-Z and `fg`, a
         suspended machine: the whole run stopped, most likely): its links, and the
         agents' tokens, are then being made again, which is not a fault."""
-        st = self.stalls
-        if st.last_end is not None and st.last_end != self.stall_told \
-                and st.last_s >= STALL_TOLD_S:
-            self.stall_told = st.last_end
-            self.screen.say(f"the supervisor did not run for {st.last_s:.0f} s (stopped, or "
-                            "its machine suspended): the run's links are being made again")
+        told = self.stall_told or 0.0
+        for end, seconds in list(self.stalls.seen):
+            if end > told:
+                self.stall_told = end
+                if seconds >= STALL_TOLD_S:
+                    self.screen.say(f"the supervisor did not run for {seconds:.0f} s (stopped, "
+                                    "or its machine suspended): the run's links are being "
+                                    "made again")
 
     def look(self) -> None:
         """The main loop's round between messages: the processes, the run's start, the
