@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -119,21 +120,15 @@ def test_checkpoints_back_to_the_last_common_episode_are_kept_for_resume(
     assert resumed == {1, 2, 3}
 
 
-def test_an_env_frozen_for_1_to_4_s_costs_time_and_no_tick(tmp_path: Path, up_runs) -> None:
-    # SIGSTOP the env for 1, 2, 3 and 4 s, 40 ticks apart: past the lease its agents and
-    # supervisor close their links to it, and what was in flight is lost. Woken, it must
-    # not count the freeze against the deadline, must wait for the links to be made
-    # again, ask its agents again for the tick's actions and publish its last world
-    # state again: no UAV hovers for it, every tick is recorded, and the run ends byte
-    # for byte as `zuav sim` (before: every UAV hovered to the run's end).
+def freeze_at(run, ticks_at: list[int], seconds: list[float],
+              stop: Callable[[int], None], go: Callable[[int], None]) -> None:
+    """Once the run has published `ticks_at[k]` world states, `stop` the processes (by
+    signal), wait `seconds[k]`, and let them `go`, for each k."""
     import zenoh
 
     from zuav.mesh import keys
     from zuav.mesh.session import make_config
 
-    out = tmp_path / "up"
-    args = [*SMALL, "--episodes", "2", "--steps", "150"]
-    run = up_runs(out, *args)
     run_id = run.run_id()
     conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
                        scouting_delay_ms=0)
@@ -141,16 +136,35 @@ def test_an_env_frozen_for_1_to_4_s_costs_time_and_no_tick(tmp_path: Path, up_ru
     with zenoh.open(conf) as session:
         sub = session.declare_subscriber(keys.world(run_id), lambda _: ticks.append(1))
         try:
-            for k, seconds in enumerate((1.0, 2.0, 3.0, 4.0)):
-                wait_for(lambda k=k: len(ticks) >= 20 + 40 * k, 240, f"tick {20 + 40 * k}")
-                [env] = node_pids(run.pgid, "env")
-                os.kill(env, signal.SIGSTOP)
+            for at, pause in zip(ticks_at, seconds, strict=True):
+                wait_for(lambda at=at: len(ticks) >= at, 240, f"tick {at}")
+                stop(signal.SIGSTOP)
                 try:
-                    time.sleep(seconds)
+                    time.sleep(pause)
                 finally:
-                    os.kill(env, signal.SIGCONT)
+                    go(signal.SIGCONT)
         finally:
             sub.undeclare()
+
+
+def test_an_env_frozen_for_1_to_4_s_costs_time_and_no_tick(tmp_path: Path, up_runs) -> None:
+    # SIGSTOP the env for 1, 2, 3 and 4 s, 40 ticks apart: past the lease its agents and
+    # supervisor close their links to it, and what was in flight is lost. Woken, it must
+    # not count the freeze against the deadline, must wait for the links to be made
+    # again, ask its agents again for the tick's actions and publish its last world
+    # state again: no UAV hovers for it, every tick is recorded, and the run ends byte
+    # for byte as `zuav sim` (before: every UAV hovered to the run's end).
+    out = tmp_path / "up"
+    args = [*SMALL, "--episodes", "2", "--steps", "150"]
+    run = up_runs(out, *args)
+    env: list[int] = []
+
+    def stop(sig: int) -> None:
+        [pid] = node_pids(run.pgid, "env")
+        env[:] = [pid]
+        os.kill(pid, sig)
+    freeze_at(run, [20, 60, 100, 140], [1.0, 2.0, 3.0, 4.0], stop,
+              lambda sig: os.kill(env[0], sig))
     rc, _, err = run.wait(timeout=300)
     assert rc == 0, err[-3000:]
     assert "missed the deadline" not in err
@@ -169,30 +183,11 @@ def test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon(
     # link being made again, not a peer gone, and still wait for its beacon: the run
     # ends as `zuav sim`, what the agents learnt included (before: agents acted
     # without the beacons of the tick, counted nowhere, and learnt from that).
-    import zenoh
-
-    from zuav.mesh import keys
-    from zuav.mesh.session import make_config
-
     out = tmp_path / "up"
     args = [*SMALL, "--episodes", "2", "--steps", "150"]
     run = up_runs(out, *args, quiet=False)
-    run_id = run.run_id()
-    conf = make_config("peer", connect=run.endpoints(), listen=["tcp/127.0.0.1:0"],
-                       scouting_delay_ms=0)
-    ticks: list[int] = []  # world states seen (sealed: only their arrival)
-    with zenoh.open(conf) as session:
-        sub = session.declare_subscriber(keys.world(run_id), lambda _: ticks.append(1))
-        try:
-            for k in range(2):
-                wait_for(lambda k=k: len(ticks) >= 20 + 60 * k, 240, f"tick {20 + 60 * k}")
-                os.killpg(run.pgid, signal.SIGSTOP)
-                try:
-                    time.sleep(3.0)
-                finally:
-                    os.killpg(run.pgid, signal.SIGCONT)
-        finally:
-            sub.undeclare()
+    freeze_at(run, [20, 80], [3.0, 3.0], lambda sig: os.killpg(run.pgid, sig),
+              lambda sig: os.killpg(run.pgid, sig))
     rc, _, err = run.wait(timeout=300)
     assert rc == 0, err[-3000:]
     meta = json.loads((out / "run.json").read_text())
