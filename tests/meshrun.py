@@ -16,7 +16,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -170,6 +171,23 @@ SMALL = ["--uavs", "4", "--episodes", "2", "--steps", "30", "--scenario", "clust
          "--set", "scenario.users=300", "--set", "agent.batch_size=16",
          "--set", "agent.train_every=2", "--set", "agent.target_update=10",
          "--set", "agent.hidden=[32, 16]"]
+
+
+@contextmanager
+def by_hand(run: ZuavUp, *argv: str, **popen: Any) -> Iterator[subprocess.Popen[str]]:
+    """A node of `run` started by hand, as on another host (`zuav ARGV --run RUN
+    --connect ...`; its output to /dev/null unless `popen` says otherwise), ended at
+    the end if it is still there."""
+    kw: dict[str, Any] = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL,
+                          "text": True, **popen}
+    p = subprocess.Popen([sys.executable, "-m", "zuav", *argv, "--run", run.run_id(),
+                          *run.connect_args()], stdin=subprocess.DEVNULL, **kw)
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
 
 
 def episode_lines(out: Path) -> list[dict]:

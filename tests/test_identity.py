@@ -896,39 +896,34 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
     # there (before: they all ran on silently to the run's end). Each leaves at once
     # with one line, exit code 2, and the run is `zuav sim`'s. (Greedy, and long enough
     # to be flying still when they come.)
-    from meshrun import SMALL, sim, wait_for
+    from contextlib import ExitStack
+
+    from meshrun import SMALL, by_hand, sim, wait_for
 
     args = [*SMALL, "--greedy", "--episodes", "1", "--steps", "4000"]
     out = tmp_path / "up"
     run = up_runs(out, *args, "--local-agents", "0,1,2")
     run_id = run.run_id()
-
-    def node(*argv: str) -> subprocess.Popen[str]:
-        return subprocess.Popen([sys.executable, "-m", "zuav", *argv, "--run", run_id,
-                                 *run.connect_args()], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-    hand = node("agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key"))
+    again = (("uav-3.key", ("agent", "--uav", "3")), ("uav-0.key", ("agent", "--uav", "0")),
+             ("env.key", ("env",)))
     ticks: list[int] = []
-    try:
+    with by_hand(run, "agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key")) \
+            as hand:
         with _bare(*run.endpoints()) as watcher:
             world = watcher.declare_subscriber(keys.world(run_id), lambda s: ticks.append(1))
             wait_for(lambda: len(ticks) > 3, 240, "the run to fly")
             world.undeclare()
-        seconds = [node("agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key")),
-                   node("agent", "--uav", "0", "--key", str(out / "keys" / "uav-0.key")),
-                   node("env", "--key", str(out / "keys" / "env.key"))]
-        said = []
-        for p in seconds:
-            _, err = p.communicate(timeout=120)
-            said.append((p.returncode, err.strip().splitlines()[-1:]))
+        with ExitStack() as stack:
+            seconds = [stack.enter_context(by_hand(
+                run, *argv, "--key", str(out / "keys" / key), stderr=subprocess.PIPE))
+                for key, argv in again]
+            said = []
+            for p in seconds:
+                _, err = p.communicate(timeout=120)
+                said.append((p.returncode, err.strip().splitlines()[-1:]))
         flying = run.proc.poll() is None
         rc, _, err = run.wait(timeout=300)
         assert hand.wait(timeout=60) == 0
-    finally:
-        if hand.poll() is None:
-            hand.kill()
-            hand.wait(timeout=10)
     tail = ("its liveliness token is up (`{}` runs on this host or another, or the run's "
             "`zuav up` runs it); only one may, so this one leaves")
     assert said == [
