@@ -207,9 +207,11 @@ def check_address_space() -> str | None:
     """Why this process (and its children) may not reserve the address space a run's
     process does (`ulimit -v` below `VIRTUAL_PER_PROCESS` once raised to the hard
     limit), in one line, or None."""
-    if resource is None or not hasattr(resource, "RLIMIT_AS"):
+    if resource is None:
         return None
     raise_limits()
+    if not hasattr(resource, "RLIMIT_AS"):
+        return None
     space = _limit(resource.RLIMIT_AS)
     if space is None or space >= VIRTUAL_PER_PROCESS:
         return None
@@ -233,11 +235,8 @@ def check_fleet(agents: int, local: int | None = None, torch: bool = True) -> st
                 f"memory on this host (about {each} MiB an agent), and it has "
                 f"{_gib(free)} available: run fewer UAVs, or some of the agents on another "
                 "host (deploy/README.md)")
-    if resource is None:
-        return None
-    raise_limits()
-    too_little = check_address_space()
-    if too_little is not None:
+    too_little = check_address_space()  # (the limits raised first)
+    if too_little is not None or resource is None:
         return too_little
     files, need = _limit(resource.RLIMIT_NOFILE), files_needed(agents)
     if files is not None and files < need:

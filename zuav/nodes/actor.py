@@ -53,14 +53,15 @@ from zuav.mesh.identity import (
     SignedQuery,
 )
 from zuav.mesh.session import close_session, on_zenoh_thread  # noqa: F401 - re-exported
+from zuav.nodes import sole
 from zuav.nodes.inbox import Inbox, payload_size
-from zuav.nodes.procgroup import lifeline_fd
 from zuav.nodes.stall import StallWatch
 from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re-exported
     SETTINGS_GET_S,
     SETTINGS_SUPERVISED_S,
     SETTINGS_WAIT_S,
     SupervisorAsks,
+    by_hand,
 )
 
 log = logging.getLogger("zuav.node")
@@ -77,15 +78,6 @@ def other_version_line(expect: type, version: str, key: str) -> str:
     return (f"the {sender}'s {expect.KIND} messages on {key} are of message schema "
             f"{version}, and this zuav ({__version__}) speaks {codec.SCHEMA_VERSION}: "
             "run one zuav version on every host of a run")
-
-SOLE_WAIT_S = 5.0
-"""How long a node started by hand waits for a token of its identity to go before it
-refuses to start (`Node.check_sole`): a process of it that has just ended loses its
-token within a lease (two leases, if longer)."""
-SOLE_GET_S = 1.0
-"""How long one look for that token waits for the routers' answers."""
-SOLE_LOOK_S = 0.5
-"""How often it looks again while the token is up."""
 
 CLOSE_S = 3.0
 """The longest a node waits for its session to close (a frozen peer can hold it ~10 s)."""
@@ -181,7 +173,7 @@ class Node(SupervisorAsks):
             except zenoh.ZError as e:  # a client whose router never came: one line
                 raise ZuavError(f"the {self.role} cannot reach the run: "
                                 f"{' '.join(str(e).split(' at ')[0].split())}") from None
-            if self.needs_identity and self.role in keys.ROLES and lifeline_fd() is None:
+            if self.needs_identity and self.role in keys.ROLES and by_hand():
                 self.check_sole()  # started by hand: no other may hold its identity
             try:
                 self.on_start()
@@ -337,26 +329,29 @@ class Node(SupervisorAsks):
             self.refused(kind, key, e, len(payload))
             return None
 
+    def reply_message(self, reply: Any, key: str, expect: type) -> Any | None:
+        """One reply to a query on `key` (the queryable's sender's, signed), decoded as
+        `expect` and fitting the run (`absurd`); None for a bad one, dropped, counted and
+        logged."""
+        body = self.reply_body(reply, key, expect.KIND)
+        if body is None:
+            return None
+        try:
+            msg = codec.decode(body, expect, run=self.run)
+        except codec.BadMessage as err:
+            self.drops.drop(expect.KIND, err.reason, key)
+            return None
+        why = self.absurd(msg)
+        if why is not None:
+            self.drops.drop(expect.KIND, why, key)
+            return None
+        return msg
+
     def fetch(self, key: str, expect: type, *, timeout: float) -> list[Any]:
-        """Every reply to a query on `key` (the queryable's sender's, signed), decoded
-        as `expect` and fitting the run (`absurd`); a bad one is dropped, counted and
-        logged. Replies are not consolidated: one key can give many."""
-        got = []
-        for reply in self.get(key, timeout=timeout):
-            body = self.reply_body(reply, key, expect.KIND)
-            if body is None:
-                continue
-            try:
-                msg = codec.decode(body, expect, run=self.run)
-            except codec.BadMessage as err:
-                self.drops.drop(expect.KIND, err.reason, key)
-                continue
-            why = self.absurd(msg)
-            if why is not None:
-                self.drops.drop(expect.KIND, why, key)
-            else:
-                got.append(msg)
-        return got
+        """Every reply to a query on `key`, as `reply_message` takes it (the bad ones
+        left out). Replies are not consolidated: one key can give many."""
+        got = (self.reply_message(r, key, expect) for r in self.get(key, timeout=timeout))
+        return [m for m in got if m is not None]
 
     def unsubscribe(self, sub: Any) -> None:
         self._handles.remove(sub)
@@ -458,37 +453,11 @@ class Node(SupervisorAsks):
 
     def check_sole(self) -> None:
         """Refuse to start (`ZuavError`) while another process of the run holds this
-        node's identity: its liveliness token is up. Two agents of one UAV (`--uav 2`
-        typed twice, or on two hosts, or also in `--local-agents`) would each fly it,
-        the env taking whichever action came first; two envs would each step the world.
-        A token of a process that has just ended goes within a lease: waited for, up to
-        `SOLE_WAIT_S` (or two leases). Only for a node started by hand: those `zuav up`
-        starts are one per identity by construction (a replayed token must not stop
-        their restarts)."""
+        node's identity: its liveliness token is up (`zuav.nodes.sole`)."""
         assert self.session is not None and self.identity is not None
-        key = self.identity.token_key(self.alive_key())
-        try:
-            lease_s = float(self.conf.get_json("transport/link/tx/lease")) / 1000.0
-        except (TypeError, ValueError, zenoh.ZError):
-            lease_s = 1.0
-        end = time.monotonic() + max(SOLE_WAIT_S, 2 * lease_s)
-        info = self.session.info
-        while not (list(info.routers_zid()) or list(info.peers_zid())):
-            if time.monotonic() >= end or self.stop_requested.wait(0.05):
-                return  # no link yet: nothing to ask (what it waits for says so later)
-        while True:
-            if not any(r.ok is not None for r in self.session.liveliness().get(
-                    key, timeout=SOLE_GET_S)):
-                return
-            if time.monotonic() >= end or self.stop_requested.wait(SOLE_LOOK_S):
-                break
-        uav = getattr(self, "uav", None)
-        who = f"UAV {uav} of run {self.run} already has an agent" if uav is not None \
-            else f"run {self.run} already has {'an' if self.role == 'env' else 'a'} {self.role}"
-        command = f"zuav {self.role}" + ("" if uav is None else f" --uav {uav}")
-        raise ZuavError(f"{who}: its liveliness token is up (`{command}` runs on this "
-                        "host or another, or the run's `zuav up` runs it); only one may, "
-                        "so this one leaves")
+        sole.check(self.session, self.conf, self.identity.token_key(self.alive_key()),
+                   self.stop_requested,
+                   sole.refusal(self.run, self.role, getattr(self, "uav", None)))
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""

@@ -23,13 +23,14 @@ WORLDS_QUERY_S = 2.0
 
 
 class Asks:
-    """The queries, over the node's `get`, `fetch` and `reply_body`."""
+    """The queries, over the node's `get`, `fetch`, `reply_body` and `reply_message`."""
 
     def __init__(self, run: str, get: Callable[..., Any], fetch: Callable[..., list[Any]],
                  reply_body: Callable[[Any, str, str], bytes | None],
+                 reply_message: Callable[[Any, str, type], Any | None],
                  drops: codec.DropCounter) -> None:
-        self.run, self.get, self.fetch, self.reply_body, self.drops = (
-            run, get, fetch, reply_body, drops)
+        self.run, self.get, self.fetch, self.reply_body, self.reply_message, self.drops = (
+            run, get, fetch, reply_body, reply_message, drops)
 
     def state(self, j: int, on_state: Callable[[str, bytes], None]) -> None:
         """Ask agent j for its snapshot: `on_state(key, data)` with its reply (UAV j's
@@ -44,17 +45,13 @@ class Asks:
 
     def stats(self, j: int, on_stats: Callable[[AgentStats], None]) -> None:
         """Ask agent j for its statistics of its last episodes: `on_stats` with each
-        (UAV j's own, signed; one of another UAV or run is dropped and counted)."""
+        (UAV j's own, signed, fitting the run; one of another UAV or run is dropped and
+        counted)."""
         key = keys.stats_sent(self.run, j)
 
         def on_reply(reply: Any) -> None:
-            body = self.reply_body(reply, key, AgentStats.KIND)
-            if body is None:
-                return
-            try:
-                st = codec.decode(body, AgentStats, run=self.run)
-            except codec.BadMessage as err:
-                self.drops.drop(AgentStats.KIND, err.reason, key)
+            st = self.reply_message(reply, key, AgentStats)
+            if st is None:
                 return
             if st.uav != j:
                 self.drops.drop(AgentStats.KIND, "id_mismatch", key)

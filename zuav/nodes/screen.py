@@ -1,5 +1,6 @@
 """What the supervisor shows its user on stderr: the processes joining, then the bar
-(every `PROGRESS_EVERY` ticks and at each episode line, with the learning figures).
+(every `PROGRESS_EVERY` ticks and at each episode line, with the learning figures), and
+a stall of its own.
 Quiet without `--progress`; an adopting supervisor does not tell the start-up again."""
 
 from __future__ import annotations
@@ -8,10 +9,13 @@ from typing import Any
 
 from zuav.config import Settings
 from zuav.mesh.messages import WorldState
+from zuav.nodes.stall import StallWatch
 from zuav.progress import Bar, Joining, Progress, phase
 
 PROGRESS_EVERY = 50
 """The progress bar moves every this many ticks (and at each episode line)."""
+STALL_TOLD_S = 2.0
+"""A stall of the supervisor this long is said (shorter ones pass without a word)."""
 
 
 class Screen:
@@ -22,6 +26,8 @@ class Screen:
         self.bar: Bar | None = None
         self.last_line: dict[str, Any] | None = None
         """The latest episode's figures (the bar shows them)."""
+        self.stall_told = 0.0
+        """When the last stall looked at by `stalls` ended (monotonic)."""
 
     def __enter__(self) -> Screen:
         self.bar = Bar(self.settings, quiet=not self.show,
@@ -35,6 +41,17 @@ class Screen:
     def say(self, line: str) -> None:
         """A start-up phase's line."""
         phase(line, not self.show)
+
+    def stalls(self, watch: StallWatch) -> None:
+        """Say once each stall of the supervisor's of `STALL_TOLD_S` or more (Ctrl-Z and
+        `fg`, a suspended machine: the whole run stopped, most likely): its links, and
+        the agents' tokens, are then being made again, which is not a fault."""
+        for end, seconds in list(watch.seen):
+            if end > self.stall_told:
+                self.stall_told = end
+                if seconds >= STALL_TOLD_S:
+                    self.say(f"the supervisor did not run for {seconds:.0f} s (stopped, or "
+                             "its machine suspended): the run's links are being made again")
 
     def joined(self, role: str, members: Any) -> None:
         self.joining(role, members)

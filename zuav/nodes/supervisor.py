@@ -48,8 +48,6 @@ log = logging.getLogger("zuav.supervisor")
 
 LOOP_S = 0.25
 """How long the main loop handles messages before it looks at the processes again."""
-STALL_TOLD_S = 2.0
-"""A stall of the supervisor this long is said (shorter ones pass without a word)."""
 
 
 class SupervisorNode(Node):
@@ -79,7 +77,8 @@ class SupervisorNode(Node):
                                     self.recorder.path)
         self.tape = Tape(self.recorder, self.segments, self.rundir, s.mesh.record_every)
         self.faults = FaultLog(self.recorder.write, first_episode)
-        self.asks = Asks(self.run, self.get, self.fetch, self.reply_body, self.drops)
+        self.asks = Asks(self.run, self.get, self.fetch, self.reply_body, self.reply_message,
+                         self.drops)
         self.worlds = WorldLedger(self.asks.worlds, None if adopt else (first_episode, -1))
         self.ledger = EpisodeLedger(first_episode, self.asks.episodes)
         self.stats = StatsLedger(lambda j: self.asks.stats(j, self.on_fetched_stats))
@@ -99,7 +98,6 @@ class SupervisorNode(Node):
                                   waiting=self.stats.waiting)
         self.screen = Screen(s, progress, first_episode, adopt)
         self.children.relinking = lambda: self.stalls.within(relink_s(lease_ms))
-        self.stall_told: float | None = None  # the end of the last stall said
         self.parts: tuple[Part, ...] = (self.tape, self.worlds, self.ledger, self.stats,
                                         self.end, self.store)
         """The parts that declare what they handle, answer and do in time (`Part`)."""
@@ -172,25 +170,12 @@ class SupervisorNode(Node):
                       timeout=TELL_ENV_S)
         return verdict.code
 
-    def tell_stall(self) -> None:
-        """Say once that the supervisor did not run for a while (Ctrl-Z and `fg`, a
-        suspended machine: the whole run stopped, most likely): its links, and the
-        agents' tokens, are then being made again, which is not a fault."""
-        told = self.stall_told or 0.0
-        for end, seconds in list(self.stalls.seen):
-            if end > told:
-                self.stall_told = end
-                if seconds >= STALL_TOLD_S:
-                    self.screen.say(f"the supervisor did not run for {seconds:.0f} s (stopped, "
-                                    "or its machine suspended): the run's links are being "
-                                    "made again")
-
     def look(self) -> None:
         """The main loop's round between messages: the processes, the run's start, the
         env's end, then each part's `due` (the checkpoints to ask for, a gap in the world
         states, the lines the env waits with, the recording's flush)."""
         self.failed = self.failed or self.end.stopped
-        self.tell_stall()
+        self.screen.stalls(self.stalls)
         self.failed = self.children.check(self.members.agents()) or self.failed
         self.learning.absent = set(self.children.given_up)  # not waited for
         self.learning.write_ready()  # those whose missing statistics are no longer asked for

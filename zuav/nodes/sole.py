@@ -1,0 +1,68 @@
+"""One process per node identity: a node started by hand leaves while another holds it.
+
+Two agents of one UAV (`--uav 2` typed twice, or on two hosts, or a UAV `zuav up` also
+runs with `--local-agents`) would each fly it, the env taking whichever action came
+first; two envs would each step the world. So a node started by hand (no lifeline from
+a `zuav up`: `zuav.nodes.supervisor_asks.by_hand`) first looks, once it has a link, for
+its own liveliness token, and refuses to start while it is up (`check`). A token of a
+process that has just ended goes within a lease: it is waited for, up to `SOLE_WAIT_S`
+(or two leases). The nodes `zuav up` starts are one per identity by construction and
+are not checked, so that a token replayed by a process that saw it cannot stop their
+restarts.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from zuav.errors import ZuavError
+
+SOLE_WAIT_S = 5.0
+"""How long a node started by hand waits for a token of its identity to go before it
+refuses to start: a process of it that has just ended loses its token within a lease
+(two leases, if longer)."""
+SOLE_GET_S = 1.0
+"""How long one look for that token waits for the routers' answers."""
+SOLE_LOOK_S = 0.5
+"""How often it looks again while the token is up."""
+LINK_LOOK_S = 0.05
+"""How often it looks for a first link before it asks."""
+
+
+def refusal(run: str, role: str, uav: int | None) -> str:
+    """The line of a node that leaves because its identity is already in the run."""
+    who = f"UAV {uav} of run {run} already has an agent" if uav is not None \
+        else f"run {run} already has {'an' if role == 'env' else 'a'} {role}"
+    command = f"zuav {role}" + ("" if uav is None else f" --uav {uav}")
+    return (f"{who}: its liveliness token is up (`{command}` runs on this host or "
+            "another, or the run's `zuav up` runs it); only one may, so this one leaves")
+
+
+def _lease_s(conf: zenoh.Config) -> float:
+    try:
+        return float(conf.get_json("transport/link/tx/lease")) / 1000.0
+    except (TypeError, ValueError, zenoh.ZError):
+        return 1.0
+
+
+def check(session: Any, conf: zenoh.Config, token_key: str, stop: threading.Event,
+          why: str) -> None:
+    """Return once no other process holds `token_key` (the node's token key with its
+    proof), or at once while the session has no link yet (nothing to ask: what the node
+    waits for says so later); raise ZuavError(`why`) if the token stays up."""
+    end = time.monotonic() + max(SOLE_WAIT_S, 2 * _lease_s(conf))
+    info = session.info
+    while not (list(info.routers_zid()) or list(info.peers_zid())):
+        if time.monotonic() >= end or stop.wait(LINK_LOOK_S):
+            return
+    while True:
+        if not any(r.ok is not None for r in session.liveliness().get(
+                token_key, timeout=SOLE_GET_S)):
+            return
+        if time.monotonic() >= end or stop.wait(SOLE_LOOK_S):
+            break
+    raise ZuavError(why)
