@@ -353,9 +353,10 @@ class Node(SupervisorAsks):
         got = (self.reply_message(r, key, expect) for r in self.get(key, timeout=timeout))
         return [m for m in got if m is not None]
 
-    def unsubscribe(self, sub: Any) -> None:
-        self._handles.remove(sub)
-        sub.undeclare()
+    def undeclare(self, handle: Any) -> None:
+        """Undeclare a subscriber or publisher this node declared, before it closes."""
+        self._handles.remove(handle)
+        handle.undeclare()
 
     def watch_liveliness(self, key: str, handler: Handler) -> Any:
         """Liveliness PUT/DELETE samples on `key` (with history) go to `handler`, those

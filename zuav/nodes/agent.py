@@ -3,31 +3,20 @@
 Per tick (the same order as `zuav sim`, see `zuav.agents.base`):
 
 1. an `Obs` of (episode, t) arrives from the env;
-2. the agent publishes its beacon under the grid cell of its position
-   (``beacon/<cx>/<cy>/<uav>``); it is subscribed only to the 3 x 3 cells around it;
+2. the agent publishes its beacon under the grid cell of its position; it listens only
+   to the 3 x 3 cells around it;
 3. it waits for the beacons of (episode, t) from the UAVs the Obs names in `expect`
    (the live UAVs that can change its neighbour table this tick: those within the
    range plus two steps), until all are in, a sender's liveliness goes, or
-   `beacon_wait_ms` passes; a beacon still missing after a tenth of that is fetched
-   from its sender's ``latest beacon`` queryable (a subscription declared an instant
-   too late must not change the result);
+   `beacon_wait_ms` passes; a beacon still missing is fetched from its sender (steps
+   2 and 3 are `zuav.nodes.peer_round`).
    An agent of a centralised-critic approach (MADDPG, `Agent.shares`) sends no beacon;
    it publishes its `Share` on ``uav/<uav>/share`` and waits, the same way, for the
    shares of every UAV the Obs names in `live` (it subscribes to every UAV's share);
-4. it acts: first it subscribes to the cells around where the move takes it (so they
+4. it acts: first it listens to the cells around where the move takes it (so they
    are declared before anyone sends the next tick's beacons), then it publishes its
    `Action`, then it learns on a worker thread: training overlaps the world's step and
    the next tick's beacon round, and the next `act` waits for it.
-
-Beacons and shares are filed on Zenoh's own thread as they arrive (decoded, checked,
-stored under a lock); the node's thread is woken once, when the last one it waits for is
-in, not once per message.
-
-Cells are the communication range plus two steps wide, so the 3 x 3 block around a
-UAV holds every UAV that was in range at the previous tick (see docs/protocol.md).
-
-Length: over 400 lines because the beacon round (cells, filing on Zenoh's thread, the
-wait with its fetches) and the tick loop share one agent's state under one lock.
 """
 
 from __future__ import annotations
@@ -42,21 +31,18 @@ from typing import Any
 import zenoh
 
 from zuav.agents import AgentTick, make_agent
-from zuav.agents.base import Shared
 from zuav.config import Settings
 from zuav.errors import ZuavError
-from zuav.mesh import codec, keys
+from zuav.mesh import keys
 from zuav.mesh.codec import encode
-from zuav.mesh.messages import Action, AgentStats, Beacon, Control, Obs, Share
-from zuav.model.neighbours import Beacon as ModelBeacon
-from zuav.model.neighbours import beacon_reach, link_drops
+from zuav.mesh.messages import Action, AgentStats, Control, Obs
+from zuav.model.neighbours import link_drops
 from zuav.model.world import Border
 from zuav.nodes import wire
 from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node, other_version_line
-from zuav.nodes.agent_end import DONE_POLL_S, ENV_GONE_S, AgentEnd
-from zuav.nodes.peer_mail import PeerMail
+from zuav.nodes.agent_end import DONE_POLL_S, AgentEnd
+from zuav.nodes.peer_round import PeerRound
 from zuav.nodes.procgroup import lifeline_fd
-from zuav.nodes.stall import Relinks, relink_s
 from zuav.progress import say
 from zuav.registry import APPROACHES
 from zuav.run import checkpoint
@@ -69,8 +55,6 @@ CHECKPOINT_WAIT_S = SETTINGS_WAIT_S
 """How long it keeps asking while it has not seen the supervisor's token (as for the
 settings: 60 s); once seen, up to `SETTINGS_SUPERVISED_S` (a supervisor that is there but
 slow: a resumed run starting on a loaded machine)."""
-LATEST_GET_S = 1.0
-"""How long a `latest` query for a missing beacon or share may take."""
 ENV_POLL_S = 0.5
 """How often an agent waiting for its next Obs looks whether its env is still there."""
 STATS_KEPT = 16
@@ -100,12 +84,6 @@ def learner_pool(threads: Callable[[], int]) -> ThreadPoolExecutor:
                               initializer=lambda: set_torch_threads(threads()))
 
 
-def cell_size(settings: Settings) -> float:
-    """Beacon grid cell width: the beacon reach (the range plus two steps), so that the
-    3 x 3 block around a UAV holds every UAV whose beacon can change its table."""
-    return beacon_reach(settings.neighbours.comm_range, settings.world.step_size)
-
-
 class AgentNode(Node):
     role = "agent"
 
@@ -116,11 +94,6 @@ class AgentNode(Node):
         self.snapshot = b""
         self.snapshot_episode = -1
         self.served_episode = -1  # a reply sent: not yet one received
-        self.held_again: float | None = None  # when the env last asked again (`wait_peers`)
-        # Peers' tokens lost while this agent's links are made again after a stall of
-        # its own: links, not peers gone (`wait_peers`).
-        self.relinks = Relinks(lambda: self.stalls,
-                               lambda: relink_s(self.settings.mesh.lease_ms))
         self.restored: tuple[int, int | None] | None = None
         set_torch_threads(1)
         self.settings = settings  # type: ignore[assignment]  # fetched in on_start if None
@@ -129,16 +102,11 @@ class AgentNode(Node):
         self.sent: tuple[int, int, bytes] = (-1, -1, b"")  # the last action sent
         self.heard = (-1, 0.0)
         """The latest episode an Obs was accepted of, and when the last Obs came."""
-        # The peers' messages by tick and the traffic counts, filed on Zenoh's threads.
-        self.mail = PeerMail(uav, self.drops, lambda: self.inbox.put((self.on_peers_in, None)),
-                             handled=lambda: self.processed[:2], episode=lambda: self.episode,
-                             lost=self.link_drops)
-        self.latest_payload = b""
-        self.cell_subs: dict[tuple[int, int], Any] = {}
-        self.cell_centres: tuple[tuple[int, int], ...] = ()
-        self.beacon_pubs: dict[tuple[int, int], Any] = {}
         self.processed: tuple[int, int, bool] = (-1, -1, False)
         self.episode = -1
+        # The beacon round: the cells, the peers' messages by tick and the traffic
+        # counts (filed on Zenoh's threads), the wait for them.
+        self.peers = PeerRound(self)
         # One update at a time runs on this thread while the node handles the next tick's
         # messages (torch releases the GIL); `act` waits for it, so the order of
         # updates and actions is exactly zuav sim's.
@@ -166,7 +134,6 @@ class AgentNode(Node):
         set_torch_threads(s.run.threads)
         if self.restore:
             self.restore_checkpoint()
-        self.cell_size = cell_size(s)
         self.takeoff = s.takeoff_positions()[self.uav]
         self.border = Border.from_settings(s)
         self.action_pub = self.publisher(keys.action(run, self.uav))
@@ -177,14 +144,7 @@ class AgentNode(Node):
         self.watch_liveliness(keys.alive_signed(run, "supervisor"), self.on_supervisor_alive)
         self.queryable(keys.agent_state(run, self.uav), self.on_state_query)
         self.queryable(keys.stats_sent(run, self.uav), self.on_stats_query)
-        if self.agent.communicates or self.agent.shares:
-            self.watch_liveliness(keys.alive_all(run), self.on_alive)
-            self.queryable(keys.latest_beacon(run, self.uav), self.on_latest_query)
-        if self.agent.communicates:
-            self.follow(self.takeoff, self.takeoff)
-        if self.agent.shares:
-            self.share_pub = self.publisher(keys.share(run, self.uav))
-            self.subscribe_direct(keys.share_all(run), self.on_share)
+        self.peers.start(s, self.takeoff, self.agent.communicates, self.agent.shares)
         # The token says "ready": the env starts the run once every agent has one.
         self.token(self.alive_key())
 
@@ -207,30 +167,10 @@ class AgentNode(Node):
             self.drops.drop(Obs.KIND, "absurd_episode", str(sample.key_expr))
             return
         self.heard = (max(self.heard[0], obs.episode), now)
-        self.count(bytes_received=len(sample.payload))
-        if obs.again and self.mail.waits_for((obs.episode, obs.tick)):
-            self.held_again = now  # the env still holds this tick (`wait_peers`)
+        self.peers.count(bytes_received=len(sample.payload))
+        if obs.again:
+            self.peers.env_asks_again((obs.episode, obs.tick), now)
         self.pending.append(obs)
-
-    def count(self, **n: int) -> None:
-        """Add to this episode's traffic counters."""
-        self.mail.count(**n)
-
-    def on_beacon(self, sample: Any) -> None:
-        """On Zenoh's thread."""
-        # Never its own beacon: its publisher does not deliver to its own session.
-        b = self.decode(sample, Beacon, cell_size=self.cell_size)
-        if b is not None:
-            self.mail.keep_beacon(b, bytes_received=len(sample.payload), beacons_received=1)
-
-    def on_share(self, sample: Any) -> None:
-        """On Zenoh's thread."""
-        sh = self.decode(sample, Share)
-        if sh is not None:
-            self.mail.keep_share(sh, bytes_received=len(sample.payload), shares_received=1)
-
-    def on_peers_in(self, _: None) -> None:
-        """A wake-up only: the peers' messages `pump` waits for are all in."""
 
     def on_state_query(self, query: Any) -> None:
         if self.snapshot:
@@ -263,55 +203,6 @@ class AgentNode(Node):
         self.ask_supervisor(key, "checkpoint", take, timeout_s=CHECKPOINT_WAIT_S,
                             supervised_s=SETTINGS_SUPERVISED_S, get_s=CHECKPOINT_GET_S)
 
-    def link_drops(self, sender: int, episode: int, tick: int) -> bool:
-        c = self.settings.chaos
-        return link_drops(c.seed, self.uav, sender, episode, tick, c.drop_beacon)
-
-    def on_latest_query(self, query: Any) -> None:
-        """The latest beacon, or for an agent that shares (and sends no beacons) the
-        latest share."""
-        payload = self.latest_payload
-        if payload:  # superseded next tick: never wait for a stuck link (see fetch_missing)
-            query.reply(query.key_expr, payload, congestion_control=zenoh.CongestionControl.DROP)
-
-    def on_latest_reply(self, key: str, reply: Any) -> None:
-        kind = Share if self.agent.shares else Beacon  # what `latest` serves (see there)
-        body = self.reply_body(reply, key, kind.KIND)  # UAV `sender`'s own, signed
-        if body is None:
-            return
-        try:
-            sender = keys.parse_key(key).uav
-            b = codec.decode(body, kind, run=self.run)
-        except (ValueError, codec.BadMessage) as e:
-            self.drops.drop(kind.KIND, getattr(e, "reason", "wrong_key"), key)
-            return
-        why = "id_mismatch" if b.uav != sender else self.absurd(b)
-        if why is not None:
-            self.drops.drop(kind.KIND, why, key)
-            return
-        if isinstance(b, Share):
-            self.mail.keep_share(b, beacons_fetched=1)
-        else:
-            self.mail.keep_beacon(b, beacons_fetched=1)
-
-    def fetch_missing(self, missing: set[int]) -> None:
-        for uav in sorted(missing):
-            # DROP: a query to a peer whose link is stuck must not hold this tick up
-            # (the default, BLOCK, waits for room in that link's queue).
-            key = keys.latest_beacon(self.run, uav)
-            self.get(key, lambda r, key=key: self.on_latest_reply(key, r),
-                     timeout=LATEST_GET_S, congestion_control=zenoh.CongestionControl.DROP)
-
-    def on_alive(self, sample: Any) -> None:
-        try:
-            role, uav = keys.parse_alive(str(sample.key_expr))
-        except ValueError:
-            return
-        if role == "agent" and uav is not None:
-            put = sample.kind == zenoh.SampleKind.PUT
-            if not self.relinks.token(uav, put):  # (a loss after a stall: a link)
-                self.mail.peer(uav, put)
-
     def on_env_alive(self, sample: Any) -> None:
         self.end.on_env_token(sample.kind == zenoh.SampleKind.PUT)
 
@@ -343,46 +234,6 @@ class AgentNode(Node):
                 self.end.on_stored(episode)
         self.get(key, on_reply, timeout=DONE_POLL_S)
 
-    # -- cells -------------------------------------------------------------------------
-    def follow(self, here: Any, next_xy: Any) -> None:
-        """Subscribe to the 3 x 3 cells around `here` and around `next_xy`, only."""
-        centres = tuple(keys.cell_of(float(x), float(y), self.cell_size)
-                        for x, y in (here, next_xy))
-        if centres == self.cell_centres:
-            return  # most ticks: the same two cells, the same subscriptions
-        self.cell_centres = centres
-        wanted: set[tuple[int, int]] = set()
-        for c in centres:
-            wanted.update(keys.cells_around(*c))
-        for cell in list(self.cell_subs):
-            if cell not in wanted:
-                self.unsubscribe(self.cell_subs.pop(cell))
-        for cell in sorted(wanted - set(self.cell_subs)):
-            self.cell_subs[cell] = self.subscribe_direct(
-                keys.beacon_cell(self.run, *cell), self.on_beacon)
-
-    def send_beacon(self, b: ModelBeacon, episode: int, to: list[int]) -> None:
-        """Publish our beacon in the cell of our position, with a MAC for each UAV that
-        waits for it (`to`: the Obs's `expect`, which is symmetric)."""
-        cell = keys.cell_of(b.x, b.y, self.cell_size)
-        pub = self.beacon_pubs.get(cell)
-        if pub is None:
-            for old in list(self.beacon_pubs):
-                self._handles.remove(self.beacon_pubs[old])
-                self.beacon_pubs.pop(old).undeclare()
-            pub = self.beacon_pubs[cell] = self.publisher(
-                keys.beacon(self.run, *cell, self.uav), remote_only=True)
-        payload = encode(wire.beacon_message(b, self.run, episode))
-        self.latest_payload = payload
-        pub.put_to(payload, to)
-        self.count(bytes_sent=len(payload), beacons_sent=1)
-
-    def send_share(self, sh: Shared, episode: int) -> None:
-        payload = encode(wire.share_message(sh, self.run, episode))
-        self.latest_payload = payload
-        self.share_pub.put(payload)
-        self.count(bytes_sent=len(payload), shares_sent=1)
-
     # -- the loop ----------------------------------------------------------------------
     def main(self) -> int:
         while not self.finished():
@@ -407,7 +258,7 @@ class AgentNode(Node):
         return 0
 
     def step(self, obs: Obs) -> None:
-        agent = self.agent
+        agent, peers = self.agent, self.peers
         if (obs.episode, obs.tick) <= self.processed[:2]:
             if obs.last and (obs.episode, obs.tick, False) == self.processed:
                 self.ended_after_acting(obs)
@@ -426,21 +277,21 @@ class AgentNode(Node):
         tick = (obs.episode, obs.tick)
         heard, gathered = {}, {}
         if this.beacon is not None:
-            self.send_beacon(this.beacon, obs.episode, obs.expect)
+            peers.send_beacon(this.beacon, obs.episode, obs.expect)
             # A beacon the (chaos) link loses is neither heard nor waited for.
-            heard = {k: wire.model_beacon(b) for k, b in self.wait_peers("beacons", tick, {
-                k for k in obs.expect if not self.link_drops(k, obs.episode, obs.tick)}).items()}
+            heard = {k: wire.model_beacon(b) for k, b in peers.wait("beacons", tick, {
+                k for k in obs.expect if not peers.link_drops(k, obs.episode, obs.tick)}).items()}
         if this.share is not None:
-            self.send_share(this.share, obs.episode)
+            peers.send_share(this.share, obs.episode)
             gathered = {k: wire.shared(sh) for k, sh in
-                        self.wait_peers("shares", tick, set(obs.live)).items()}
+                        peers.wait("shares", tick, set(obs.live)).items()}
         self.finish_learning()  # act uses the networks the last update left
         move = this.act(heard, gathered)
         if agent.communicates:  # before the action: see the module docstring
             if obs.last:
-                self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
+                peers.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
             elif move is not None:
-                self.follow((obs.x, obs.y), self.border.point(obs.x + float(move[0]),
+                peers.follow((obs.x, obs.y), self.border.point(obs.x + float(move[0]),
                                                               obs.y + float(move[1])))
         if move is not None:
             payload = encode(Action(run=self.run, episode=obs.episode, tick=obs.tick, uav=self.uav,
@@ -448,7 +299,7 @@ class AgentNode(Node):
                                     goal=agent.goal_hit))
             self.action_pub.put(payload)
             self.sent = (obs.episode, obs.tick, payload)
-            self.count(bytes_sent=len(payload))
+            self.peers.count(bytes_sent=len(payload))
         self.processed = (obs.episode, obs.tick, obs.last)
         if self.settings.run.learn and agent.learns:
             self.learning = self.learner_thread.submit(agent.learn)
@@ -461,7 +312,7 @@ class AgentNode(Node):
         as `zuav sim`'s does after that tick's actions."""
         self.processed = (obs.episode, obs.tick, True)
         if self.agent.communicates:
-            self.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
+            self.peers.follow((obs.x, obs.y), self.takeoff)  # the next episode starts there
         self.finish_episode(obs.episode)
 
     def finish_episode(self, episode: int) -> None:
@@ -469,7 +320,7 @@ class AgentNode(Node):
         checkpoint episode (the supervisor collects it)."""
         self.finish_learning()
         stats = self.agent.end_episode()
-        stats.update(self.mail.take_traffic())
+        stats.update(self.peers.mail.take_traffic())
         stats["bad_messages"] = self.drops.total - self.drops_before
         stats["torch_loaded"] = int("torch" in sys.modules)  # a greedy DQN agent: 0 (#15)
         stats["stale_obs"] = self.stale
@@ -493,76 +344,6 @@ class AgentNode(Node):
         if not link_drops(c.seed, -1, self.uav, episode, -1, c.drop_stats):
             self.stats_pub.put(body)
 
-    def wait_peers(self, store: str, tick: tuple[int, int],
-                   expect: set[int]) -> dict[int, Any]:
-        """The beacons (or shares: `store`) of `tick`, once every expected sender's is in
-        (or the sender is gone); peers' messages of that tick and older are then forgotten.
-
-        A message still missing after a tenth of the wait is asked for from its sender's
-        latest queryable (a subscription declared an instant too late, a lost sample),
-        and again after twice as long each time (at 0.1, 0.3 and 0.7 of the wait): a
-        sender that is only slow (a loaded machine) answers with its previous tick's, so
-        asking it every tenth would only add to the load that makes it late (with ten
-        agents, 810 queries a tick instead of 270).
-
-        Time this process did not run (a stall: `zuav.nodes.stall`) does not count. For a
-        while after a stall of its own (`relink_s`: its links are being made again) a
-        peer's token that goes is its link, not the peer gone (`Relinks`): the wait for
-        that peer does not run out while its token is away, and lasts a full wait from
-        its return (its beacon, lost with the link, is asked for); unless a newer Obs
-        came (the env went on without this agent: the tick is over).
-
-        While the env is unreachable the wait does not run out (it ends `ENV_GONE_S`
-        later at most): a sender whose Obs was lost with the env's links gets it again
-        when the env is back (`Obs.again`), and its beacon then comes. Nor while the env
-        asks this agent again for the tick (an `Obs.again` of it): the env holds the tick
-        while its links are made again after a stall, and a sender whose link is not
-        back yet gets the Obs later than this one; each ask is a full wait more.
-        """
-        wait_s = self.settings.mesh.beacon_wait_ms / 1000.0
-        end, pause = time.monotonic() + wait_s, wait_s / 10
-        stalled = self.stalls.stalled
-        self.held_again = None
-        mail = self.mail
-        mail.expect(store, tick, expect)
-        while not self.pump(mail.all_in, timeout=max(0.0, min(pause, end - time.monotonic()))):
-            if self.stop_requested.is_set():
-                break
-            if self.stalls.stalled > stalled:  # this process did not run: nothing waited
-                end += self.stalls.stalled - stalled
-                stalled = self.stalls.stalled
-            missing = mail.still_missing()
-            if self.relinks.active():
-                # After a stall of this agent's own its links are being made again: the
-                # beacon of a peer whose token went with one comes once it is back
-                # (asked for then), and the env holds the tick meanwhile, unless it went
-                # on (a newer Obs came). Other peers are waited for as ever.
-                since = self.relinks.since(missing)
-                if since is not None:
-                    if any((o.episode, o.tick) > tick for o in self.pending):
-                        break
-                    end = max(end, min(since, time.monotonic()) + wait_s)
-                    pause = wait_s / 10
-            else:
-                for gone in self.relinks.settle():  # lost and never back: gone after all
-                    mail.peer(gone, False)
-            away = self.end.env_away()
-            if away is not None and away < ENV_GONE_S:
-                # The env is unreachable (frozen, cut off): no tick ends without it, and
-                # back, it sends the tick's Obs again to whoever lost it. A sender still
-                # missing may be one of those: waited for, a full wait from its return.
-                end = max(end, time.monotonic() + wait_s)
-            if self.held_again is not None:  # the env asked again: it holds the tick
-                end = max(end, self.held_again + wait_s)
-            if time.monotonic() >= end:
-                self.count(beacon_timeouts=1)
-                log.warning("uav %d: %s of %s missing after %.0f ms", self.uav, store,
-                            sorted(missing), wait_s * 1000)
-                break
-            self.fetch_missing(missing)
-            pause *= 2
-        return mail.take(store, tick)
-
     def finish_learning(self) -> None:
         if self.learning is not None:
             self.learning.result()  # re-raises what the update raised
@@ -585,5 +366,5 @@ class AgentNode(Node):
     def on_unaddressed(self, kind: str, size: int) -> None:
         """A beacon for others only (a UAV in our cells but out of reach): counted in
         the traffic, not heard."""
-        self.count(beacons_unaddressed=1, bytes_received=size)
+        self.peers.count(beacons_unaddressed=1, bytes_received=size)
 
