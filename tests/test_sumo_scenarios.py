@@ -120,6 +120,30 @@ def test_read_sumocfg_resolves_files_and_times():
     assert parse_time("1:00:05") == 3605.0 and parse_time("triggered") is None
 
 
+def test_sumocfg_is_read_as_sumo_reads_it(tmp_path):
+    """SUMO takes an option's value from `value`, `v` or the element's text, at any depth,
+    under its long name, its short one or a synonym (`net`, `routes`, `additional`), in a
+    root with a namespace: so does zuav, and a one-letter option goes on as `-x`."""
+    (tmp_path / "w.xml").write_text("<x/>")
+    cfg = tmp_path / "s.sumocfg"
+    cfg.write_text(
+        '<configuration xmlns="http://sumo.dlr.de/xsd/sumoConfiguration.xsd">\n'
+        f'  <input><net v="{ONEWAY_NET}"/>\n'
+        f'    <routes>{DATA / "oneway.rou.xml"}</routes>\n'
+        f'    <more><additional value="{DATA / "vtypes.add.xml"}"/></more></input>\n'
+        '  <time><b value="100"/><end>1300</end></time>\n'
+        '  <w value="w.xml"/><time-to-teleport value="120"/>\n'
+        '</configuration>\n')
+    c = read_sumocfg(cfg)
+    assert (c.net, c.routes, c.additional) == (
+        ONEWAY_NET.resolve(), ((DATA / "oneway.rou.xml").resolve(),),
+        ((DATA / "vtypes.add.xml").resolve(),))
+    assert (c.begin, c.end) == (100.0, 1300.0)
+    assert c.command_line() == ["-w", str(tmp_path / "w.xml"), "--time-to-teleport", "120"]
+    with build_user_source(cfg_settings(cfg, sumo_warmup=20.0)) as src:
+        assert src.mode == "routes" and len(run(src, 0, 2)[-1]) > 0
+
+
 def test_sumocfg_drops_outputs_and_keeps_other_options(tmp_path):
     (tmp_path / "w.xml").write_text("<x/>")
     cfg = tmp_path / "s.sumocfg"

@@ -2,8 +2,10 @@
 
 A SUMO configuration (``sumo -c FILE.sumocfg``) is XML: a root ``<configuration>`` (SUMO
 itself writes ``<sumoConfiguration>``) holding sections (``<input>``, ``<time>``,
-``<processing>``, ...) of options ``<name value="..."/>``. `read_sumocfg` reads it without
-SUMO and returns:
+``<processing>``, ...) of options ``<name value="..."/>`` (as SUMO reads it: ``v="..."``
+or the element's text also give a value, options may stand at any depth, and SUMO's
+short names and synonyms, ``n`` or ``net`` for ``net-file``, count). `read_sumocfg` reads
+it without SUMO and returns:
 
 - the input files (``net-file``, ``route-files``, ``additional-files``), resolved against
   the file's folder as SUMO does, each checked to exist;
@@ -40,9 +42,11 @@ from zuav.errors import InputError
 
 VEHICLE_TAGS = frozenset({"vehicle", "trip", "flow"})
 ROUTE_TAGS = frozenset({"route", "routeDistribution"})
-INPUT_KEYS = {"net-file": "net-file", "n": "net-file", "route-files": "route-files",
-              "r": "route-files", "additional-files": "additional-files",
-              "a": "additional-files"}
+INPUT_KEYS = {"net-file": "net-file", "n": "net-file", "net": "net-file",
+              "route-files": "route-files", "r": "route-files", "routes": "route-files",
+              "additional-files": "additional-files", "a": "additional-files",
+              "additional": "additional-files"}
+"""The input options by every name SUMO takes for them: long, short and synonym."""
 TIME_KEYS = {"begin": "begin", "b": "begin", "end": "end", "e": "end",
              "step-length": "step-length"}
 SET_BY_ZUAV = frozenset({
@@ -76,7 +80,7 @@ class SumoConfig:
         out: list[str] = []
         for k, v in self.options.items():
             if k not in skip:
-                out += [f"--{k}", v]
+                out += [f"-{k}" if len(k) == 1 else f"--{k}", v]  # SUMO's short forms
         return out
 
 
@@ -138,19 +142,24 @@ def read_sumocfg(path: str | Path) -> SumoConfig:
         for _, elem in events:
             if root is None:
                 root = elem
-                if elem.tag not in ("configuration", "sumoConfiguration"):
+                if _local(elem.tag) not in ("configuration", "sumoConfiguration"):
                     raise InputError(f"{what} {p} is not a SUMO configuration: its root "
                                      f"element is <{elem.tag}>, expected <configuration>")
                 break
-    # The file is small: parse it whole for the structure (sections and options).
+    # The file is small: parse it whole. As SUMO reads one, every element below the root,
+    # at any depth, is an option if it has a value: its `value` or `v` attribute, or its
+    # text; the sections (<input>, <time>, ...) only group them.
     tree = ET.parse(p) if not _gzipped(p) else ET.ElementTree(ET.fromstring(
         gzip.decompress(p.read_bytes())))
-    for child in tree.getroot():
-        if "value" in child.attrib:
-            raw.append(("", child.tag, child.get("value", "")))
-        for opt in child:
-            if "value" in opt.attrib:
-                raw.append((child.tag, opt.tag, opt.get("value", "")))
+    root = tree.getroot()
+    parents = {child: elem for elem in root.iter() for child in elem}
+    for opt in root.iter():
+        value = opt.get("value", opt.get("v"))
+        if value is None and len(opt) == 0 and (opt.text or "").strip():
+            value = (opt.text or "").strip()
+        if opt is not root and value is not None:
+            parent = parents[opt]
+            raw.append(("" if parent is root else _local(parent.tag), _local(opt.tag), value))
     base = p.resolve().parent
     files: dict[str, tuple[Path, ...]] = {}
     times: dict[str, float] = {}
@@ -186,6 +195,11 @@ def read_sumocfg(path: str | Path) -> SumoConfig:
                       additional=files.get("additional-files", ()),
                       begin=times.get("begin"), end=times.get("end"), step_length=step,
                       options=options)
+
+
+def _local(tag: str) -> str:
+    """An element's name without its XML namespace (``{uri}name``), as SUMO reads it."""
+    return tag.rsplit("}", 1)[-1]
 
 
 def _gzipped(p: Path) -> bool:
