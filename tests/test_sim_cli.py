@@ -557,3 +557,55 @@ def test_a_runs_files_are_found_from_any_folder(tmp_path: Path,
     assert (s.scenario.name, s.scenario.users_file) == ("file", str(exp / "users.csv"))
     assert json.loads((tmp_path / "b" / "episodes.jsonl").read_text().splitlines()[0])[
         "users_mean"] == 1.0
+
+
+def test_a_stopped_sim_resumes_as_if_never_stopped(tmp_path: Path) -> None:
+    """A learning `zuav sim` stopped mid-run (SIGTERM: a scheduler, a timeout) goes on
+    with `zuav sim --resume`: its agents restored from their checkpoints, it ends with
+    the episode lines, learning records and CSV rows of a run never stopped; a second
+    --resume, of the complete run, and one of a `zuav up` run are refused in one line."""
+    import signal
+
+    from meshrun import end_group, start_logged, wait_for
+
+    run = ["--uavs", "2", "--episodes", "150", "--steps", "8", "--seed", "5",
+           "--scenario", "clusters", "--set", "scenario.users=30", "--set",
+           "agent.batch_size=4", "--set", "agent.hidden=[16]", "--quiet"]
+    ref, out, err = tmp_path / "ref", tmp_path / "run", tmp_path / "err"
+    proc = start_logged([sys.executable, "-m", "zuav", "sim", *run, "--out", str(out)], err)
+    try:
+        wait_for(lambda: proc.poll() is not None or _episodes_done(out) >= 3, 120,
+                 "three episodes in run.json")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 130, err.read_text()[-2000:]
+    finally:
+        end_group(proc)
+    stopped = _episodes_done(out)
+    assert 3 <= stopped < 150
+    said = subprocess.run([sys.executable, "-m", "zuav", "inspect", str(out)],
+                          capture_output=True, text=True, timeout=120).stdout
+    assert f"to continue it: zuav sim --resume {out}" in said, said
+    r = subprocess.run([sys.executable, "-m", "zuav", "sim", "--resume", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"resuming at episode {stopped + 1} (counted from 1)" in r.stderr
+    assert subprocess.run([sys.executable, "-m", "zuav", "sim", *run, "--out", str(ref)],
+                          capture_output=True, timeout=600).returncode == 0
+    for name in ("episodes.jsonl", "learning.jsonl"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    for name in ("steps.csv.gz", "trajectory.csv.gz"):
+        assert gzip.decompress((out / name).read_bytes()) == \
+            gzip.decompress((ref / name).read_bytes()), name
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "complete" and meta["resumes"][0]["first_episode"] == stopped
+    assert (out / "scene.mcap").is_file() and (out / "scene-1.mcap").is_file()
+    assert (out / "policies").is_dir() and not (out / "checkpoints").exists()
+
+    again = invoke("sim", "--resume", str(out))
+    assert again.exit_code == 2 and "the run is complete" in again.output
+    (ref / "keys").mkdir()  # what makes a run directory zuav up's
+    meta = json.loads((ref / "run.json").read_text())
+    (ref / "run.json").write_text(json.dumps({**meta, "status": "interrupted"}))
+    other = invoke("sim", "--resume", str(ref))
+    assert other.exit_code == 2 and f"zuav up --resume {ref}" in other.output
+    assert invoke("sim", "--resume", str(out), "--uavs", "3").exit_code == 2

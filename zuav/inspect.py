@@ -298,12 +298,10 @@ def how_to_continue(s: dict[str, Any]) -> str | None:
     if s["status"] == "complete" or s.get("alive"):
         return None
     path = s.get("path", "RUN_DIR")
-    if not s.get("mesh"):  # a `zuav sim` run: no checkpoints; its settings rerun it
-        return (f"to run it again: zuav sim --config {path}/config.toml --out NEW_DIR "
-                "(the same episodes)")
+    runner = "up" if s.get("mesh") else "sim"
     done, keeps = s["episodes_done"], min(s.get("resume_keeps", 0), s["episodes_done"])
     if keeps >= s["episodes_asked"]:  # all ran, and are kept, but not as they should
-        return (f"to run it again: zuav up --config {path}/config.toml --out NEW_DIR "
+        return (f"to run it again: zuav {runner} --config {path}/config.toml --out NEW_DIR "
                 "(the same episodes)")
     rerun = done - keeps
     kept = f"episodes 1-{keeps}" if keeps > 1 else "episode 1" if keeps else "no episode"
@@ -311,4 +309,4 @@ def how_to_continue(s: dict[str, Any]) -> str | None:
     rest = (f", then episodes {done + 1}-{s['episodes_asked']}"
             if done + 1 < s["episodes_asked"] else
             f", then episode {done + 1}" if done < s["episodes_asked"] else "")
-    return f"to continue it: zuav up --resume {path} (keeps {kept}{again}{rest})"
+    return f"to continue it: zuav {runner} --resume {path} (keeps {kept}{again}{rest})"

@@ -50,21 +50,61 @@ def interrupted_before_start(path: Path) -> Iterator[None]:
         raise
 
 
+def resume_option(runner: str) -> Any:
+    """`--resume RUN_DIR`, of `zuav sim` and `zuav up`."""
+    return click.option(
+        "--resume", "resume_dir", type=click.Path(file_okay=False),
+        help="Continue a run that was stopped or killed, in the same run directory (no "
+             "other run option with it). It keeps every episode up to the last one every "
+             "UAV has a checkpoint of (by default one after every episode: all finished "
+             "ones) and runs the rest again, as an uninterrupted run would; a resume that "
+             "ends short of complete with fewer finished episodes than it found, or having "
+             "finished none, leaves the directory as it found it. Refused for a complete "
+             "run and for one still going"
+             + (", and for a run of `zuav up` (its recording is zuav up's)." if runner == "sim"
+                else "."))
+
+
+def plan_resume(resume_dir: str, out: str | None, opts: dict[str, Any], mesh: bool) -> Any:
+    """`Resume.plan` of `--resume`, refused with other run options; `zuav sim`'s
+    (`mesh` False) also for a run of `zuav up`, whose recording only `zuav up` goes on
+    writing."""
+    from zuav.run.resume import Resume
+
+    given = [k for k, v in opts.items() if v not in (None, (), False)]
+    if given or out:
+        raise UserError("--resume continues a run with its own settings: give no "
+                        f"other run option (got {', '.join(given + (['out'] if out else []))})")
+    resume = Resume.plan(resume_dir)
+    if resume.mesh and not mesh:
+        raise UserError(f"{resume.path} is a run of zuav up (its recording is recording.mcap): "
+                        f"continue it with zuav up --resume {resume.path}")
+    return resume
+
+
 @cli.command()
 @run_options
 @live_option
+@resume_option("sim")
 @click.option("--quiet", is_flag=True,
               help="No progress bar and no phases: the run's first and last lines only.")
 @user_errors
-def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
+def sim(out: str | None, quiet: bool, live: str | None, resume_dir: str | None,
+        **opts: Any) -> None:
     """Train in one process: the reference runner (same seed, same results).
 
     Writes a run directory with config.toml, episodes.jsonl and the per-step metrics
     and trajectories (steps.csv.gz, trajectory.csv.gz), the Foxglove scene every
-    mesh.scene_every ticks (scene.mcap), and at the end the trained policies (policies/,
-    read by `zuav eval`).
+    mesh.scene_every ticks (scene.mcap), every agent's checkpoint after each episode
+    (checkpoints/, for --resume), and at the end the trained policies (policies/, read
+    by `zuav eval`).
     """
-    settings = resolve_settings(**opts)
+    resume = None
+    if resume_dir is not None:
+        resume = plan_resume(resume_dir, out, opts, mesh=False)
+        settings = resume.settings
+    else:
+        settings = resolve_settings(**opts)
     too_little = limits.check_address_space()
     if too_little is not None:
         raise UserError(too_little)
@@ -77,7 +117,8 @@ def sim(out: str | None, quiet: bool, live: str | None, **opts: Any) -> None:
             phase("loading torch and the scenario", quiet)
             from zuav.sim import train
 
-            path, lines = train(settings, out, show_progress=not quiet, watch=watch)
+            path, lines = train(settings, out, show_progress=not quiet, watch=watch,
+                                resume=resume)
     except interrupt.RunInterrupted:  # it said where it stopped; before the run: one line (cli)
         raise SystemExit(130) from None
     finally:
@@ -173,15 +214,7 @@ def prepare(router: str, listen_host: str, zenoh_config: str | None, out: str | 
 @click.option("--local-agents", callback=uav_list, metavar="IDS",
               help="UAVs whose agents run on this machine, e.g. 0-4 (default: all); "
                    "the others join with `zuav agent` from other machines.")
-@click.option("--resume", "resume_dir", type=click.Path(file_okay=False),
-              help="Continue a run that was stopped or killed, in the same run "
-                   "directory (no other run option with it). It keeps every episode up "
-                   "to the last one every UAV has a checkpoint of (by default one after "
-                   "every episode: all finished ones) and runs the rest again, as an "
-                   "uninterrupted run would; a resume that ends short of complete with "
-                   "fewer finished episodes than it found, or having finished none, "
-                   "leaves the directory as it found it. "
-                   "Refused for a complete run and for one still going.")
+@resume_option("up")
 @click.option("--quiet", is_flag=True,
               help="No progress bar and no phases: the run's first and last lines only.")
 @live_option
@@ -206,13 +239,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         parse_address(live)  # a bad address is bad input: nothing starts
     first_episode = 0
     if resume_dir is not None:
-        given = [k for k, v in opts.items() if v not in (None, (), False)]
-        if given or out:
-            raise UserError("--resume continues a run with its own settings: give no "
-                            f"other run option (got {', '.join(given + (['out'] if out else []))})")
-        from zuav.run.resume import Resume
-
-        resume = Resume.plan(resume_dir)
+        resume = plan_resume(resume_dir, out, opts, mesh=True)
         path, settings, run_id = resume.path, resume.settings, resume.run_id
         first_episode = resume.first_episode
     else:
@@ -250,11 +277,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
             else:  # written only now that the input is checked
                 resume.apply()
                 make_run_credentials(path, run_id, n, fresh=True)  # old payloads: refused
-                rerun = (f"; {plural(resume.rerun, 'finished episode')} after the last "
-                         "checkpoint of every UAV run again" if resume.rerun else "")
-                click.echo(f"run {run_id}: resuming at episode {first_episode + 1} (counted "
-                           f"from 1), keeping {plural(first_episode, 'finished episode')}"
-                           f"{rerun}", err=True)
+                click.echo(f"run {run_id}: {resume.line()}", err=True)
         if live_sock is not None:
             click.echo(live_line(live_host, live_port), err=True)
         every = settings.mesh.checkpoint_every
@@ -286,9 +309,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
                 live_sock.close()
             if resume_dir is not None and resume.finish():  # it failed: put back as found
                 undone = True
-                click.echo(f"{path}: the resume ended with fewer finished episodes than the "
-                           f"{resume.found} it found, or none of its own: the run directory "
-                           "is back as it found it", err=True)
+                click.echo(f"{path}: {resume.undone_line()}", err=True)
     if undone:
         raise SystemExit(rc if rc > 0 else 128 - rc if rc < 0 else 1)
     from zuav.run.runlog import read_episodes

@@ -22,7 +22,7 @@ from zuav.nodes.faults import FaultLog
 from zuav.nodes.routing import Part
 from zuav.run import checkpoint
 from zuav.run.files import RunDirGone, remove_torn_temps
-from zuav.run.resume import resume_point
+from zuav.run.resume import prune_checkpoints
 from zuav.run.runlog import (
     RunDir,
     checkpoint_dir,
@@ -148,23 +148,16 @@ class CheckpointStore(Part):
             return  # an older snapshot (asked again shortly), or one we hold already
         # else a late reply to a collection given up or overtaken: newer than what is
         # stored, so a restart loads it rather than an older one.
-        path = self.path(j, episode)
-        self.rundir.write_inside(path, data)
-        self.rundir.write_inside(path.with_name("latest"), path.name.encode())
+        self.rundir.write_checkpoint(j, episode, data)
         self.latest[j] = episode
         self.prune()
 
     def prune(self) -> None:
-        """Per UAV, remove all but its newest `mesh.keep_checkpoints` checkpoints, and
-        never the newest episode every UAV has one of: that is where `zuav up --resume`
-        continues from, whichever agent fell behind (killed and not yet back, given up
-        on, or its snapshot still under way)."""
-        uavs = self.settings.world.uavs
-        common = resume_point(self.run_dir, uavs)
-        for j in range(uavs):
-            for old in checkpoint_episodes(self.run_dir, j)[:-self.settings.mesh.keep_checkpoints]:
-                if old != common:
-                    self.path(j, old).unlink(missing_ok=True)
+        """Per UAV, the newest `mesh.keep_checkpoints` and the newest common one are kept
+        (`prune_checkpoints`): a UAV killed and not yet back, given up on, or its
+        snapshot still under way, does not lose the resume point."""
+        prune_checkpoints(self.run_dir, self.settings.world.uavs,
+                          self.settings.mesh.keep_checkpoints)
 
     # -- serving -----------------------------------------------------------------------
     def on_checkpoint_query(self, query: Any, j: int) -> None:

@@ -22,15 +22,7 @@ from zuav.foxglove.sink import FoxgloveSink, live_line, parse_address
 from zuav.mesh.messages import WorldState
 from zuav.model.coverage import auto_radius
 from zuav.progress import say
-
-
-def scene_path(run_dir: Path) -> Path:
-    """The first unused scene file name of a run directory."""
-    p, n = run_dir / "scene.mcap", 0
-    while p.exists():
-        n += 1
-        p = run_dir / f"scene-{n}.mcap"
-    return p
+from zuav.run.runlog import scene_path
 
 
 class SceneFeed:

@@ -32,6 +32,7 @@ from zuav.run.files import write_atomic
 from zuav.run.runlog import (
     CSV_FILES,
     checkpoint_episodes,
+    checkpoint_file,
     read_episodes,
     read_learning,
     read_run,
@@ -54,6 +55,17 @@ def resume_point(path: str | Path, uavs: int, upto: int | None = None) -> int:
     if common and upto is not None:
         common = {e for e in common if e <= upto}
     return max(common) if common else -1
+
+
+def prune_checkpoints(path: str | Path, uavs: int, keep: int) -> None:
+    """Per UAV, remove all but its newest `keep` checkpoints, and never the newest episode
+    every UAV has one of: that is where a resume continues from, whichever UAV fell
+    behind."""
+    common = resume_point(path, uavs)
+    for j in range(uavs):
+        for old in checkpoint_episodes(path, j)[:-keep]:
+            if old != common:
+                checkpoint_file(path, j, old).unlink(missing_ok=True)
 
 
 def truncate_to(path: str | Path, last_episode: int) -> None:
@@ -176,6 +188,25 @@ class Resume:
         last = max((int(x["episode"]) for x in done), default=-1)
         point = resume_point(source, settings.world.uavs, upto=last)
         return cls(p, settings, meta["run"], point + 1, len(done), restore)
+
+    @property
+    def mesh(self) -> bool:
+        """Whether `zuav up` ran it (its nodes' credentials, keys/), not `zuav sim`."""
+        return (self.path / "keys").is_dir()
+
+    def line(self) -> str:
+        """Where the resumed run starts, and what it keeps and runs again."""
+        from zuav.progress import plural
+
+        rerun = (f"; {plural(self.rerun, 'finished episode')} after the last checkpoint "
+                 "of every UAV run again" if self.rerun else "")
+        return (f"resuming at episode {self.first_episode + 1} (counted from 1), keeping "
+                f"{plural(self.first_episode, 'finished episode')}{rerun}")
+
+    def undone_line(self) -> str:
+        """What `finish` did when it put the run directory back."""
+        return (f"the resume ended with fewer finished episodes than the {self.found} it "
+                "found, or none of its own: the run directory is back as it found it")
 
     @property
     def rerun(self) -> int:

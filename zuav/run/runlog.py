@@ -189,6 +189,13 @@ class RunDir:
                 raise RunDirGone(self.path) from e
             raise
 
+    def write_checkpoint(self, uav: int, episode: int, data: bytes) -> None:
+        """UAV `uav`'s checkpoint of `episode` (`zuav.run.checkpoint.encode`), written
+        atomically, then ``latest`` moved to it."""
+        path = checkpoint_file(self.path, uav, episode)
+        self.write_inside(path, data)
+        self.write_inside(path.with_name("latest"), path.name.encode())
+
     def _write_meta(self) -> None:
         """run.json, at every episode's end and status change."""
         self.write_inside(self.path / "run.json", json.dumps(self._meta, indent=2) + "\n")
@@ -332,6 +339,16 @@ def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
     except (OSError, ValueError) as e:
         raise InputError(f"{p}/run.json cannot be read: {e}") from None
     return Settings.load(p / "config.toml").validate(), meta
+
+
+def scene_path(run_dir: Path) -> Path:
+    """The first unused scene file name of a run directory: scene.mcap, then (a resumed
+    run's next part) scene-1.mcap, scene-2.mcap, ..."""
+    p, n = run_dir / "scene.mcap", 0
+    while p.exists():
+        n += 1
+        p = run_dir / f"scene-{n}.mcap"
+    return p
 
 
 # -- checkpoints on disk: checkpoints/uav-<j>/ep-<e>.pt, and `latest` naming the newest --
