@@ -1032,3 +1032,48 @@ def test_a_stale_query_is_refused_with_how_far_off_it_is() -> None:
             check(key, q)
         assert (e.value.reason, e.value.asker, e.value.skew_ns) == ("stale", 2,
                                                                     off_s * 10**9)
+
+
+@pytest.mark.slow
+def test_a_second_node_that_links_late_is_refused_all_the_same(tmp_path: Path,
+                                                              up_runs) -> None:
+    # UAV 1's agent started again by hand on a host whose router comes up later (or is
+    # slow to link, on a loaded machine): no link within the identity check's wait, so
+    # that check looks again before the node declares anything, and it leaves at once
+    # with its line once linked (before: it found nothing to ask, went on unchecked,
+    # and flew UAV 1 beside the agent `zuav up` runs).
+    from meshrun import SMALL, wait_for
+
+    out = tmp_path / "up"
+    run = up_runs(out, *SMALL, "--greedy", "--episodes", "1", "--steps", "40000")
+    run_id = run.run_id()
+    port, err = free_port(), tmp_path / "second.err"
+    hand = subprocess.Popen(
+        [sys.executable, "-m", "zuav", "agent", "--uav", "1", "--run", run_id, "--connect",
+         f"tcp/127.0.0.1:{port}", "--listen", "tcp/127.0.0.1:0",
+         "--key", str(out / "keys" / "uav-1.key")],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err.open("w"), text=True)
+    try:
+        # It says it has no link only once it asks for the settings: past the check.
+        wait_for(lambda: hand.poll() is not None or "no link to" in err.read_text(), 120,
+                 "the second agent to say it has no link")
+        assert hand.poll() is None, err.read_text()
+        relay = subprocess.Popen([sys.executable, "-m", "zuav", "router", "--listen",
+                                  f"tcp/127.0.0.1:{port}", *run.connect_args()],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        try:
+            assert hand.wait(timeout=120) == 2, err.read_text()
+            assert relay.poll() is None
+        finally:
+            relay.kill()
+            relay.wait(timeout=10)
+    finally:
+        if hand.poll() is None:
+            hand.kill()
+            hand.wait(timeout=10)
+    assert err.read_text().strip().splitlines()[-1] == (
+        f"zuav: error: UAV 1 of run {run_id} already has an agent: its liveliness token "
+        "is up (`zuav agent --uav 1` runs on this host or another, or the run's `zuav up` "
+        "runs it); only one may, so this one leaves")
+    run.stop()

@@ -142,6 +142,8 @@ class Node(SupervisorAsks):
         """How far (s) this host's clock was found ahead of a queryable's (`reply_body`)."""
         self.stalls = StallWatch()
         self._handles: list[Any] = []
+        self.sole_due = False
+        """A node started by hand whose identity check waits for its first link."""
 
     @property
     def principal(self) -> str:
@@ -174,7 +176,8 @@ class Node(SupervisorAsks):
                 raise ZuavError(f"the {self.role} cannot reach the run: "
                                 f"{' '.join(str(e).split(' at ')[0].split())}") from None
             if self.needs_identity and self.role in keys.ROLES and by_hand():
-                self.check_sole()  # started by hand: no other may hold its identity
+                self.sole_due = True  # started by hand: no other may hold its identity
+                self.check_sole()
             try:
                 self.on_start()
                 return self.main()
@@ -274,8 +277,7 @@ class Node(SupervisorAsks):
 
     def subscribe(self, key: str, handler: Handler) -> Any:
         """Samples on `key` go to the inbox and are handled by `handler`."""
-        assert self.session is not None
-        return self._keep(self.session.declare_subscriber(
+        return self._keep(self.declaring().declare_subscriber(
             key, on_zenoh_thread(self.later(handler, self.max_message))))
 
     def subscribe_direct(self, key: str, callback: Callable[[Any], None]) -> Any:
@@ -283,8 +285,7 @@ class Node(SupervisorAsks):
         inbox: for a stream of small messages the node only files away (a peer's beacon)
         and need not wake for one by one. The callback must be quick, never block, never
         call Zenoh, and guard what it shares with the node's thread by a lock."""
-        assert self.session is not None
-        return self._keep(self.session.declare_subscriber(key, on_zenoh_thread(callback)))
+        return self._keep(self.declaring().declare_subscriber(key, on_zenoh_thread(callback)))
 
     def get(self, key: str, handler: Handler | None = None, *, timeout: float,
             **options: Any) -> Any:
@@ -373,7 +374,7 @@ class Node(SupervisorAsks):
                 drop("alive", e.reason, k, sender=e.signer)
                 return
             put((handler, sample))
-        return self._keep(self.session.liveliness().declare_subscriber(
+        return self._keep(self.declaring().liveliness().declare_subscriber(
             key, on_zenoh_thread(on_token), history=True))
 
     def queryable(self, key: str, handler: Handler) -> Any:
@@ -413,7 +414,7 @@ class Node(SupervisorAsks):
                     drop(f"{query_kind(k)}_query", e.reason, k, sender=e.signer)
                 return
             put((checked, q))
-        return self._keep(self.session.declare_queryable(key, on_zenoh_thread(arrived)))
+        return self._keep(self.declaring().declare_queryable(key, on_zenoh_thread(arrived)))
 
     def _tell_the_time(self, q: Any, key: str, e: Stale) -> None:
         """Answer a query refused as stale with an error reply that holds our time,
@@ -454,16 +455,25 @@ class Node(SupervisorAsks):
 
     def check_sole(self) -> None:
         """Refuse to start (`ZuavError`) while another process of the run holds this
-        node's identity: its liveliness token is up (`zuav.nodes.sole`)."""
+        node's identity: its liveliness token is up (`zuav.nodes.sole`). Looked for once
+        there is a link: until then it stays due (`sole_due`)."""
         assert self.session is not None and self.identity is not None
-        sole.check(self.session, self.conf, self.identity.token_key(self.alive_key()),
-                   self.stop_requested,
-                   sole.refusal(self.run, self.role, getattr(self, "uav", None)))
+        self.sole_due = not sole.check(
+            self.session, self.conf, self.identity.token_key(self.alive_key()),
+            self.stop_requested, sole.refusal(self.run, self.role, getattr(self, "uav", None)))
+
+    def declaring(self) -> zenoh.Session:
+        """The session, to declare on: first the identity check, while it is due (a node
+        started by hand before it had a link), so that nothing is declared unchecked."""
+        assert self.session is not None
+        if self.sole_due:
+            self.check_sole()
+        return self.session
 
     def token(self, key: str) -> Any:
         """Declare this node's liveliness token: `key` with its proof chunk."""
         assert self.session is not None and self.identity is not None
-        return self._keep(self.session.liveliness().declare_token(
+        return self._keep(self.declaring().liveliness().declare_token(
             self.identity.token_key(key)))
 
     def publisher(self, key: str, remote_only: bool = False) -> Any:
@@ -474,7 +484,7 @@ class Node(SupervisorAsks):
         ident = self.identity
         assert ident is not None
         where = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        return self._keep(SignedPublisher(self.session.declare_publisher(
+        return self._keep(SignedPublisher(self.declaring().declare_publisher(
             key, congestion_control=zenoh.CongestionControl.DROP, allowed_destination=where),
             ident.sealer(key), lambda body, to: ident.seal_to(key, body, to)))
 

@@ -4,7 +4,9 @@ Two agents of one UAV (`--uav 2` typed twice, or on two hosts, or a UAV `zuav up
 runs with `--local-agents`) would each fly it, the env taking whichever action came
 first; two envs would each step the world. So a node started by hand (no lifeline from
 a `zuav up`: `zuav.nodes.supervisor_asks.by_hand`) first looks, once it has a link, for
-its own liveliness token, and refuses to start while it is up (`check`). A token of a
+its own liveliness token, and refuses to start while it is up (`check`); with no link
+yet (its router not reached in time: a loaded machine, a router started later), it
+looks again before its first declaration, so it never acts unchecked. A token of a
 process that has just ended goes within a lease: it is waited for, up to `SOLE_WAIT_S`
 (or two leases). The nodes `zuav up` starts are one per identity by construction and
 are not checked, so that a token replayed by a process that saw it cannot stop their
@@ -50,19 +52,20 @@ def _lease_s(conf: zenoh.Config) -> float:
 
 
 def check(session: Any, conf: zenoh.Config, token_key: str, stop: threading.Event,
-          why: str) -> None:
-    """Return once no other process holds `token_key` (the node's token key with its
-    proof), or at once while the session has no link yet (nothing to ask: what the node
-    waits for says so later); raise ZuavError(`why`) if the token stays up."""
+          why: str) -> bool:
+    """True once no other process holds `token_key` (the node's token key with its
+    proof); False if the session has no link yet (nothing to ask: the node looks again
+    before it declares anything, `Node.declaring`, and what it waits for meanwhile it
+    says); raise ZuavError(`why`) if the token stays up."""
     end = time.monotonic() + max(SOLE_WAIT_S, 2 * _lease_s(conf))
     info = session.info
     while not (list(info.routers_zid()) or list(info.peers_zid())):
         if time.monotonic() >= end or stop.wait(LINK_LOOK_S):
-            return
+            return False
     while True:
         if not any(r.ok is not None for r in session.liveliness().get(
                 token_key, timeout=SOLE_GET_S)):
-            return
+            return True
         if time.monotonic() >= end or stop.wait(SOLE_LOOK_S):
             break
     raise ZuavError(why)
