@@ -404,9 +404,10 @@ def test_a_full_disk_fails_the_run_in_one_line_and_resume_works_with_space(
         (sim(tmp_path / "sim", *args) and (tmp_path / "sim" / "episodes.jsonl").read_bytes())
 
 
-@pytest.mark.parametrize("leave", [0, 192 * 1024], ids=["full", "fills-during-the-run"])
+@pytest.mark.parametrize("leave", [0, 640 * 1024], ids=["full", "fills-during-the-run"])
 def test_zuav_sim_on_a_full_disk_says_so_in_one_line(tiny_disk: Path, leave: int) -> None:
-    # A disk full before the run (its first file) or during it (the per-step files):
+    # A disk full before the run (its first file) or during it (an episode's checkpoints,
+    # about 100 KB per UAV, and the per-step files):
     # one line naming the run directory or the file and ENOSPC, exit code 1, no
     # traceback; the episodes written before it stay.
     fill(tiny_disk, leave)
