@@ -45,10 +45,10 @@ Every recording and every run is a plain `zuav` command executed by zuav.study, 
 scripts/reproduce.py's are: `--jobs` at a time in a local pool, or one Ray task each on
 a cluster (`--ray auto|ADDRESS`; OUT on a filesystem the workers share, or
 `--ray-collect`, which then runs SUMO in every city run); a run directory already
-complete is kept, so an interrupted ablation continues where it stopped (`--fresh`
-starts over); a failed run is tried again `--retries` times; OUT/traces.json and
-OUT/study.json hold every recording's and run's status, attempts and CPU time, and the
-ETA.
+complete is kept and one whose `zuav sim` stopped short is resumed, so an interrupted
+ablation continues where it stopped (`--fresh` starts over); a failed run is tried
+again `--retries` times; OUT/traces.json and OUT/study.json hold every recording's
+and run's status, attempts and CPU time, and the ETA.
 """
 
 from __future__ import annotations

@@ -25,8 +25,9 @@ Scales (`--scale`):
 
 Every other setting is MODEL.md's default (10 UAVs, 3 km x 3 km, 1000 static users or
 the embedded city's vehicles). The runs are executed by zuav.study: a run whose
-directory already holds a complete run and evaluation is kept, so an interrupted
-reproduction continues where it stopped (`--fresh` starts over); a run that fails is
+directory already holds a complete run and evaluation is kept, and one whose `zuav sim`
+stopped short is resumed (`zuav sim --resume`), so an interrupted reproduction
+continues where it stopped (`--fresh` starts over); a run that fails is
 tried again `--retries` times; OUT/study.json has every run's status and attempts, and
 the ETA. Runs go in parallel, each on one torch thread: `--jobs` at a time in a local
 pool (default: the cores), or, with `--ray ADDRESS` (or `auto`), one Ray task of one CPU

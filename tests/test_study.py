@@ -287,3 +287,32 @@ def test_a_kept_run_keeps_its_record_and_a_failing_run_fails_after_its_retries(
     assert b["status"] == "failed" and b["attempts"] == 2 and len(b["errors"]) == 2
     assert "exited with 2" in b["errors"][0]["error"]
     assert any("retrying" in m for m in said) and any("FAILED after 2" in m for m in said)
+
+
+def test_a_run_killed_with_its_study_goes_on_where_it_stopped(tmp_path: Path) -> None:
+    """The study's driver killed mid-run (its `zuav sim` dies with it): started again, it
+    resumes that run (`zuav sim --resume`) instead of starting it over, and the run ends
+    with the episode lines of a study never stopped."""
+    root, ref = tmp_path / "study", tmp_path / "ref"
+    args = ("--jobs", "1", "--runs", "1", "--episodes", "80", "--steps", "20")
+    run0 = root / "runs" / "run0"
+    p = driver(root, *args)
+    try:
+        wait_for(lambda: lines(run0 / "episodes.jsonl") >= 3, 600, "three episodes of run0")
+        p.kill()  # the driver only: its zuav sim dies with it (PR_SET_PDEATHSIG)
+        p.wait(timeout=30)
+    finally:
+        finish(p)
+    wait_for(lambda: not sims_of(run0), 60, "the killed driver's zuav sim to end")
+    kept = lines(run0 / "episodes.jsonl")
+    assert 3 <= kept < 80
+    p = driver(root, *args)
+    out = finish(p)
+    assert p.returncode == 0, out
+    log = (root / "runs" / "run0.log").read_text()
+    assert f"$ zuav sim --resume {run0} --quiet" in log, log[-2000:]
+    assert study.complete(run0) and study.read_study(root)["status"] == "complete"
+    p = driver(ref, *args)
+    assert finish(p) and p.returncode == 0
+    assert (run0 / "episodes.jsonl").read_bytes() == \
+        (ref / "runs" / "run0" / "episodes.jsonl").read_bytes()

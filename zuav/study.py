@@ -20,7 +20,10 @@ scripts/ablation.py); this module only executes. Layout under the study's direct
 (`run_study` takes other names for runs/ and study.json.) A run is done when every
 `outputs` directory under its run directory holds a run.json (or the spec's `marker`
 file) that says "complete"; such a run is kept when the study starts again (a killed
-study reruns only the rest). A run that is not done is started over from an empty directory.
+study reruns only the rest). A run that is not done goes on where it stopped when its
+`zuav sim` run directory is there (`zuav sim --resume`: killed with the study, or its
+process killed; the outputs it had not completed are made again), and is started over
+from an empty directory otherwise (a run written on a Ray worker and not sent back).
 A run whose commands fail, or whose process or Ray worker dies, is tried again up to
 `retries` more times, and each attempt's error is kept in study.json.
 
@@ -98,6 +101,43 @@ def is_done(spec: RunSpec, run: Path) -> bool:
     return all(complete(run / o, spec.marker) for o in spec.outputs)
 
 
+def stopped_sim(path: Path) -> bool:
+    """Whether `path` holds a `zuav sim` run that stopped short (run.json, not complete;
+    not a `zuav up` run): `zuav sim --resume` goes on with it."""
+    try:
+        status = json.loads((path / "run.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return status != "complete" and not (path / "keys").is_dir()
+
+
+def clear_for_rerun(spec: RunSpec, run: Path) -> None:
+    """Before a run not done runs again: a `zuav sim` run directory that stopped short is
+    kept, to be resumed (`resumed`), and so is a complete one, with every other output of
+    the run that is complete; the others are removed. Anything else starts over from an
+    empty directory."""
+    if not (stopped_sim(run) or complete(run)):
+        shutil.rmtree(run, ignore_errors=True)
+        return
+    for o in spec.outputs:
+        if o != "." and not complete(run / o, spec.marker):
+            shutil.rmtree(run / o, ignore_errors=True)
+
+
+def resumed(argv: list[str]) -> list[str] | None:
+    """A run's command as it goes on after an attempt that stopped: a `zuav sim` whose
+    --out holds a stopped run goes on with `zuav sim --resume` (its --quiet kept), one
+    whose run is complete is not run again ([]); None: run it as it is."""
+    if not argv or argv[0] != "sim" or "--out" not in argv[:-1]:
+        return None
+    out = Path(argv[argv.index("--out") + 1])
+    if complete(out):
+        return []
+    if stopped_sim(out):
+        return ["sim", "--resume", str(out), *(["--quiet"] if "--quiet" in argv else [])]
+    return None
+
+
 # --- executing one run (in the driver's pool, or in a Ray worker) -------------------------
 
 def _die_with_parent() -> None:
@@ -110,8 +150,10 @@ def _die_with_parent() -> None:
 
 def execute(spec: RunSpec, out: Path, log: Path,
             started: Callable[[subprocess.Popen[bytes]], None] | None = None) -> dict[str, Any]:
-    """Runs the spec's commands into `out` (which must not exist or be empty), their
-    output appended to `log`; RunFailed when one fails. Returns where and how long."""
+    """Runs the spec's commands into `out` (which must not exist, be empty, or hold what
+    an earlier attempt left, `clear_for_rerun`: a stopped `zuav sim` is resumed, a
+    complete one not run again, `resumed`), their output appended to `log`; RunFailed
+    when one fails. Returns where and how long."""
     t0 = time.monotonic()
     cpu = 0.0
     # One thread for every numeric library, as `zuav sim` sets torch's: runs side by side
@@ -120,6 +162,10 @@ def execute(spec: RunSpec, out: Path, log: Path,
                                  OPENBLAS_NUM_THREADS="1"))
     for args in spec.commands:
         argv = [a.replace("{out}", str(out)) for a in args]
+        again = resumed(argv)
+        if again == []:
+            continue  # done by an earlier attempt
+        argv = again or argv
         with log.open("a") as f:
             f.write(f"$ zuav {' '.join(argv)}\n")
             f.flush()
@@ -388,7 +434,7 @@ def run_study(specs: Sequence[RunSpec], root: Path, executor: Executor, *, retri
             while queue and len(inflight) < executor.slots():
                 spec = queue.popleft()
                 run = study.runs / spec.name
-                shutil.rmtree(run, ignore_errors=True)  # not done: start it over
+                clear_for_rerun(spec, run)  # not done: go on, or start it over
                 st = study.state[spec.name]
                 st.update(status="running", attempts=st["attempts"] + 1)
                 with run.with_name(run.name + ".log").open("a") as f:
