@@ -293,7 +293,8 @@ class MeshSettings:
     fork_agents: bool = _f(True, "the supervisor forks its agents from one process that has "
                            "imported torch (zuav.nodes.zygote): a start costs a fork, not "
                            "2 s of CPU; false: a new interpreter per agent")
-    checkpoint_every: int = _f(1, "the supervisor collects every agent's state every this many "
+    checkpoint_every: int = _f(1, "every agent's state is stored (by zuav up's supervisor, or "
+                               "by zuav sim) every this many "
                                "episodes, and after the first and the last (1: after every "
                                "episode, so --resume reruns no finished episode; N > 1: "
                                "--resume reruns the episodes since the last one)", ge=1)
