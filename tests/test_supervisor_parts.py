@@ -728,3 +728,29 @@ def test_an_agent_whose_statistics_are_asked_for_is_told_to_stay(tmp_path: Path)
             key_expr=key, reply=lambda k, body: replies.__setitem__(k, body)))
     assert replies == {"zuav/r1/uav/0/stored": b"4", "zuav/r1/uav/1/stored": b"3"}
     rd.close("interrupted")
+
+
+def test_a_backup_the_disk_cannot_hold_leaves_no_half_copy(tmp_path: Path,
+                                                          monkeypatch) -> None:
+    """The disk full while a resume keeps its backup: the error goes up (one line at the
+    CLI), the run directory is as it was, and no half-written backup is left in it."""
+    import errno
+    import shutil
+
+    from zuav.run import resume
+
+    path = killed_run(tmp_path)
+    before = snapshot(path)
+    copied: list[str] = []
+
+    def full_after_one(src: str, dst: str, **kw: object) -> None:
+        if copied:
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        copied.append(str(dst))
+        shutil.copyfile(src, dst)
+
+    monkeypatch.setattr(resume.shutil, "copy2", full_after_one)
+    with pytest.raises(OSError, match="No space left"):
+        Resume.plan(path).apply()
+    assert copied and snapshot(path) == before
+    assert not (path / (resume.BACKUP + ".tmp")).exists()

@@ -107,18 +107,22 @@ def keep_backup(path: Path) -> None:
     backup = path / BACKUP
     tmp = path / (BACKUP + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    for rel in _files(path, skip=BACKUP):
-        if rel.parts[0] == tmp.name:
-            continue
-        src, dst = path / rel, tmp / rel
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        if rel.name.endswith(LINKED):
-            try:
-                os.link(src, dst)
+    try:
+        for rel in _files(path, skip=BACKUP):
+            if rel.parts[0] == tmp.name:
                 continue
-            except OSError:  # a file system without hard links: a copy
-                pass
-        shutil.copy2(src, dst)
+            src, dst = path / rel, tmp / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            if rel.name.endswith(LINKED):
+                try:
+                    os.link(src, dst)
+                    continue
+                except OSError:  # a file system without hard links: a copy
+                    pass
+            shutil.copy2(src, dst)
+    except BaseException:  # a full disk: no half backup left behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     shutil.rmtree(backup, ignore_errors=True)
     os.replace(tmp, backup)
 
