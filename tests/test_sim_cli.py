@@ -609,3 +609,29 @@ def test_a_stopped_sim_resumes_as_if_never_stopped(tmp_path: Path) -> None:
     other = invoke("sim", "--resume", str(ref))
     assert other.exit_code == 2 and f"zuav up --resume {ref}" in other.output
     assert invoke("sim", "--resume", str(out), "--uavs", "3").exit_code == 2
+
+
+def test_a_stopped_evaluation_is_made_again_not_resumed(run_dir: Path, tmp_path: Path) -> None:
+    """An evaluation killed mid-way is no training run to go on with: `--resume` of it
+    (either runner) is refused in one line naming `zuav eval`, and `zuav inspect` says
+    to evaluate again (before, `zuav sim --resume` went on with untrained agents)."""
+    import signal
+
+    from meshrun import end_group, start_logged, wait_for
+
+    ev, err = tmp_path / "ev", tmp_path / "err"
+    proc = start_logged([sys.executable, "-m", "zuav", "eval", str(run_dir), "--episodes",
+                         "100000", "--out", str(ev), "--quiet"], err)
+    try:
+        wait_for(lambda: proc.poll() is not None or _episodes_done(ev) >= 1, 120,
+                 "an evaluation episode")
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        end_group(proc)
+    for runner in ("sim", "up"):
+        r = invoke(runner, "--resume", str(ev))
+        assert r.exit_code == 2, r.output
+        assert "is an evaluation of run" in r.output and f"zuav eval {run_dir}" in r.output
+    said = invoke("inspect", str(ev)).output
+    assert f"to evaluate again: zuav eval {run_dir}" in said, said

@@ -119,6 +119,7 @@ def evaluate(run_dir: str | Path, episodes: int, out_dir: str | Path | None = No
     agents = load_policies(run_dir, s)
     with (closing(build_user_source(s)) as users,
           RunDir.create(eval_dir(run_dir, out_dir), s, new_run_id()) as rundir):
-        rundir.note(evaluates=manifest["run"], policies=str(run_dir / "policies"))
+        # In run.json now: an evaluation killed before its end is still one (`Resume`).
+        rundir.update(evaluates=manifest["run"], policies=str(run_dir / "policies"))
         with Bar(s, quiet=not show_progress) as bar:
             return sim.run(s, out=rundir, progress=bar, agents=agents, users=users)

@@ -23,7 +23,7 @@ from zuav.errors import InputError
 from zuav.nodes.procgroup import command_line
 from zuav.progress import ordinal, plural
 from zuav.run.recording import read_messages, segments, tick_report
-from zuav.run.resume import resume_point
+from zuav.run.resume import again_command, resume_point
 from zuav.run.runlog import latest_checkpoint, read_episodes, read_jsonl, read_run
 
 
@@ -163,6 +163,8 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "alive": (alive := run_pids(meta.get("run"), path)),
         "gone": meta.get("status") in ("running", "starting") and not alive,
         "mesh": (path / "keys").is_dir(),
+        "evaluates": meta.get("evaluates"),
+        "again": again_command(meta) if meta.get("evaluates") else None,
         "resume_keeps": resume_point(path, settings.world.uavs,
                                      upto=max((int(x["episode"]) for x in lines),
                                               default=-1)) + 1,
@@ -298,6 +300,8 @@ def how_to_continue(s: dict[str, Any]) -> str | None:
     if s["status"] == "complete" or s.get("alive"):
         return None
     path = s.get("path", "RUN_DIR")
+    if s.get("evaluates"):  # an evaluation is made again, not resumed
+        return f"to evaluate again: {s['again']} (a new evaluation beside this one)"
     runner = "up" if s.get("mesh") else "sim"
     done, keeps = s["episodes_done"], min(s.get("resume_keeps", 0), s["episodes_done"])
     if keeps >= s["episodes_asked"]:  # all ran, and are kept, but not as they should

@@ -148,6 +148,14 @@ def _episode_count(path: Path) -> int:
         return 0
 
 
+def again_command(meta: dict) -> str:
+    """The command that evaluates again the run an evaluation's run.json (`meta`) is of
+    (`zuav eval` writes `evaluates` and `policies`: the evaluated run's policies/)."""
+    policies = meta.get("policies")
+    run = str(Path(policies).parent) if policies else "RUN_DIR"
+    return f"zuav eval {run}" + (" --mesh" if meta.get("start_from") else "")
+
+
 @dataclass(frozen=True)
 class Resume:
     """How a stopped or killed run goes on: read and checked (`plan`), nothing written
@@ -174,6 +182,9 @@ class Resume:
 
         p = Path(path)
         settings, meta = read_run(p)
+        if meta.get("evaluates"):
+            raise InputError(f"{p} is an evaluation of run {meta['evaluates']}: an "
+                             f"evaluation is made again, not resumed: {again_command(meta)}")
         if meta.get("status") == "complete":
             raise InputError(f"{p}: the run is complete; there is nothing to resume")
         pids = run_pids(meta.get("run"), p)
