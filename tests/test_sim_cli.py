@@ -621,7 +621,7 @@ def test_a_stopped_evaluation_is_made_again_not_resumed(run_dir: Path, tmp_path:
 
     ev, err = tmp_path / "ev", tmp_path / "err"
     proc = start_logged([sys.executable, "-m", "zuav", "eval", str(run_dir), "--episodes",
-                         "100000", "--out", str(ev), "--quiet"], err)
+                         "2000", "--out", str(ev), "--quiet"], err)
     try:
         wait_for(lambda: proc.poll() is not None or _episodes_done(ev) >= 1, 120,
                  "an evaluation episode")
