@@ -311,6 +311,7 @@ def test_an_agent_started_by_hand_says_what_it_waits_for(tmp_path: Path, reach: 
            f"linked, but no supervisor of run {run} answers (is the run id the one "
            "`zuav up` printed, and the run still going?)")
     lines = r.stderr.strip().splitlines()
+    assert lines[0] == f"zuav agent 0: joining run {run} through tcp/127.0.0.1:{port}"
     assert any(x.startswith(f"zuav agent 0: {why}; still asking, ") for x in lines), r.stderr
     assert lines[-1] == (f"zuav: error: no supervisor of run '{run}' answered on "
                          f"zuav/{run}/config within 6 s: {why}")

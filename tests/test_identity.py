@@ -907,8 +907,9 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
     again = (("uav-3.key", ("agent", "--uav", "3")), ("uav-0.key", ("agent", "--uav", "0")),
              ("env.key", ("env",)))
     ticks: list[int] = []
-    with by_hand(run, "agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key")) \
-            as hand:
+    first = tmp_path / "first.err"
+    with by_hand(run, "agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key"),
+                 stderr=first.open("w")) as hand:
         with _bare(*run.endpoints()) as watcher:
             world = watcher.declare_subscriber(keys.world(run_id), lambda s: ticks.append(1))
             wait_for(lambda: len(ticks) > 3, 240, "the run to fly")
@@ -933,6 +934,12 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
              + tail.format("zuav agent --uav 0")]),
         (2, [f"zuav: error: run {run_id} already has an env: " + tail.format("zuav env")])]
     assert rc == 0 and flying, err[-3000:]
+    # The first one, by hand, said what it joined, and that it left with the run.
+    where = ", ".join(run.endpoints())
+    assert first.read_text().splitlines() == [
+        f"zuav agent 3: joining run {run_id} through {where}",
+        f"zuav agent 3: in run {run_id}; it leaves when the run ends",
+        f"zuav agent 3: run {run_id} ended; leaving"], first.read_text()
     sim(tmp_path / "sim", *args)
     assert (out / "episodes.jsonl").read_bytes() == \
         (tmp_path / "sim" / "episodes.jsonl").read_bytes()

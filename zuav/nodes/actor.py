@@ -63,6 +63,7 @@ from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re
     SupervisorAsks,
     by_hand,
 )
+from zuav.progress import say
 
 log = logging.getLogger("zuav.node")
 
@@ -175,11 +176,18 @@ class Node(SupervisorAsks):
             except zenoh.ZError as e:  # a client whose router never came: one line
                 raise ZuavError(f"the {self.role} cannot reach the run: "
                                 f"{' '.join(str(e).split(' at ')[0].split())}") from None
-            if self.needs_identity and self.role in keys.ROLES and by_hand():
+            alone = by_hand()  # started by hand: it says what it does (`zuav up` does)
+            if alone:
+                say(f"zuav {self.speaker()}: joining run {self.run} through "
+                    f"{self.endpoints() or 'the endpoints its Zenoh config names'}")
+            if self.needs_identity and self.role in keys.ROLES and alone:
                 self.sole_due = True  # started by hand: no other may hold its identity
                 self.check_sole()
             try:
                 self.on_start()
+                if alone:
+                    say(f"zuav {self.speaker()}: in run {self.run}; it leaves when the run "
+                        "ends")
                 return self.main()
             except BaseException as e:
                 self.on_failure(e)

@@ -255,6 +255,8 @@ class AgentNode(Node):
             say(f"zuav agent {self.uav}: the env stopped the run ({self.end.stopped_by}); "
                 "leaving")
             return 1
+        if self.end.alone:  # started by hand: `zuav up`'s lines are not this host's
+            say(f"zuav agent {self.uav}: run {self.run} ended; leaving")
         return 0
 
     def step(self, obs: Obs) -> None:

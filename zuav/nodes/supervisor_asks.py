@@ -37,6 +37,8 @@ SETTINGS_RETRY_S = 0.2
 WAITING_NOTICE_S = 10.0
 """How often a node started by hand (no `zuav up` over it) says why it still waits for
 the run's settings."""
+FIRST_NOTICE_S = 3.0
+"""When it first says so: a run that answers at once is never waited for aloud."""
 
 
 def by_hand() -> bool:
@@ -98,7 +100,7 @@ class SupervisorAsks:
         seen, watch = self.watch_supervisor()
         try:
             start = time.monotonic()
-            told = start
+            told = start - WAITING_NOTICE_S + FIRST_NOTICE_S
             while not self.stop_requested.is_set():
                 now = time.monotonic()
                 if now - start >= (supervised_s if seen.is_set() else timeout_s):
@@ -106,10 +108,8 @@ class SupervisorAsks:
                 if kind == "config" and now - told >= WAITING_NOTICE_S and by_hand():
                     told = now
                     left = (supervised_s if seen.is_set() else timeout_s) - (now - start)
-                    uav = getattr(self, "uav", None)
-                    who = self.role if uav is None else f"{self.role} {uav}"
-                    say(f"zuav {who}: {self.waiting_for_run(seen.is_set())}; still asking, "
-                        f"{left:.0f} s left")
+                    say(f"zuav {self.speaker()}: {self.waiting_for_run(seen.is_set())}; "
+                        f"still asking, {left:.0f} s left")
                 for reply in self.get(key, timeout=get_s):
                     body = self.reply_body(reply, key, kind)
                     if body is None:
@@ -134,16 +134,25 @@ class SupervisorAsks:
         raise ZuavError(f"no supervisor of run {self.run!r} answered on {key} "
                         f"within {timeout_s:.0f} s: {self.waiting_for_run(False)}")
 
+    def speaker(self) -> str:
+        """How this node's lines name it: ``agent 3``, ``env``."""
+        uav = getattr(self, "uav", None)
+        return self.role if uav is None else f"{self.role} {uav}"
+
+    def endpoints(self) -> str:
+        """The endpoints this node was told to connect to, as one string."""
+        try:
+            return ", ".join(json.loads(self.conf.get_json("connect/endpoints")))
+        except (ValueError, TypeError, zenoh.ZError):
+            return ""
+
     def waiting_for_run(self, supervisor_seen: bool) -> str:
         """Why the run's settings have not come yet, as far as this node can tell: no
         link to any endpoint it was given, or links and no supervisor of the run."""
         info = self.session.info
         linked = bool(list(info.routers_zid()) or list(info.peers_zid()))
         if not linked:
-            try:
-                where = ", ".join(json.loads(self.conf.get_json("connect/endpoints")))
-            except (ValueError, TypeError, zenoh.ZError):
-                where = ""
+            where = self.endpoints()
             return (f"no link to {where or 'any node of the run'} (is that host reachable, "
                     "and its firewall open on those ports? deploy/README.md, Network)")
         if supervisor_seen:
