@@ -986,7 +986,10 @@ def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_ru
             hand.wait()
     assert hand.returncode == 2, err[-3000:]
     said = [x for x in err.splitlines() if x.startswith("zuav agent 1:")]
-    assert said == [f"zuav agent 1: the env's obs messages on zuav/{run_id}/uav/1/obs are of "
+    assert said[:2] == [
+        f"zuav agent 1: joining run {run_id} through {', '.join(run.endpoints())}",
+        f"zuav agent 1: in run {run_id}; it leaves when the run ends"], err[-3000:]
+    assert said[2:] == [f"zuav agent 1: the env's obs messages on zuav/{run_id}/uav/1/obs are of "
                     f"message schema {codec.SCHEMA_VERSION}, and this zuav "
                     f"({zuav.__version__}) speaks {codec.SCHEMA_VERSION + 1}: run one zuav "
                     "version on every host of a run; leaving"], err[-3000:]

@@ -133,8 +133,10 @@ def test_the_env_leaves_a_run_the_supervisor_ended_without_telling_it(tmp_path: 
                 os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=30)
     said = [x for x in logs[2].read_text().splitlines() if x.startswith("zuav env:")]
-    assert len(said) == 1 and "the supervisor has been gone" in said[0] \
-        and said[0].endswith("; leaving"), logs[2].read_text()[-3000:]
+    # (the first two: what it joined, and that it is in)
+    assert len(said) == 3 and said[0].startswith("zuav env: joining run ") \
+        and "the supervisor has been gone" in said[2] \
+        and said[2].endswith("; leaving"), logs[2].read_text()[-3000:]
 
 
 def test_a_greedy_fleet_s_agents_are_told_to_skip_torch(tmp_path: Path) -> None:
