@@ -144,7 +144,9 @@ class Node(SupervisorAsks):
         self.stalls = StallWatch()
         self._handles: list[Any] = []
         self.sole_due = False
-        """A node started by hand whose identity check waits for its first link."""
+        """A node started by hand whose identity check is not done: looked again at its
+        first declaration (`declaring`), that time for the last time."""
+        self.sole_looked = False
 
     @property
     def principal(self) -> str:
@@ -463,12 +465,16 @@ class Node(SupervisorAsks):
 
     def check_sole(self) -> None:
         """Refuse to start (`ZuavError`) while another process of the run holds this
-        node's identity: its liveliness token is up (`zuav.nodes.sole`). Looked for once
-        there is a link: until then it stays due (`sole_due`)."""
+        node's identity: its liveliness token is up (`zuav.nodes.sole`). Not known yet
+        (no link, or no token of the run seen yet), it stays due (`sole_due`) and is
+        looked for a last time at the node's first declaration."""
         assert self.session is not None and self.identity is not None
         self.sole_due = not sole.check(
             self.session, self.conf, self.identity.token_key(self.alive_key()),
-            self.stop_requested, sole.refusal(self.run, self.role, getattr(self, "uav", None)))
+            keys.alive_all(self.run), self.stop_requested,
+            sole.refusal(self.run, self.role, getattr(self, "uav", None)),
+            last=self.sole_due and self.sole_looked)
+        self.sole_looked = True
 
     def declaring(self) -> zenoh.Session:
         """The session, to declare on: first the identity check, while it is due (a node

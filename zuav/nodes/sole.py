@@ -29,6 +29,9 @@ refuses to start: a process of it that has just ended loses its token within a l
 (two leases, if longer)."""
 SOLE_GET_S = 1.0
 """How long one look for that token waits for the routers' answers."""
+SOLE_SYNC_S = 1.5
+"""How long it looks for the run's tokens at its start before it leaves the check to
+its first declaration (none seen: the routes not made yet, or the run's first node)."""
 SOLE_LOOK_S = 0.5
 """How often it looks again while the token is up."""
 LINK_LOOK_S = 0.05
@@ -51,21 +54,30 @@ def _lease_s(conf: zenoh.Config) -> float:
         return 1.0
 
 
-def check(session: Any, conf: zenoh.Config, token_key: str, stop: threading.Event,
-          why: str) -> bool:
+def check(session: Any, conf: zenoh.Config, token_key: str, run_tokens: str,
+          stop: threading.Event, why: str, last: bool = False) -> bool:
     """True once no other process holds `token_key` (the node's token key with its
-    proof); False if the session has no link yet (nothing to ask: the node looks again
-    before it declares anything, `Node.declaring`, and what it waits for meanwhile it
-    says); raise ZuavError(`why`) if the token stays up."""
-    end = time.monotonic() + max(SOLE_WAIT_S, 2 * _lease_s(conf))
+    proof) as far as the run's tokens (`run_tokens`, ``alive/**``) show; raise
+    ZuavError(`why`) if it stays up. A node that has just linked may get no token back
+    (the routes still being made, on a loaded machine), which proves nothing: without a
+    link, or with no token of the run seen within `SOLE_SYNC_S`, False (not known yet:
+    the node looks again before it declares anything, `Node.declaring`, with `last`:
+    then no token seen is taken as none there, a node of a run not started yet)."""
+    now = time.monotonic()
+    end, sync = now + max(SOLE_WAIT_S, 2 * _lease_s(conf)), now + SOLE_SYNC_S
     info = session.info
     while not (list(info.routers_zid()) or list(info.peers_zid())):
         if time.monotonic() >= end or stop.wait(LINK_LOOK_S):
-            return False
+            return last  # (the last look: nothing to be seen, nothing to refuse)
     while True:
-        if not any(r.ok is not None for r in session.liveliness().get(
-                token_key, timeout=SOLE_GET_S)):
+        seen = {str(r.ok.key_expr) for r in session.liveliness().get(
+            run_tokens, timeout=SOLE_GET_S) if r.ok is not None}
+        if token_key not in seen and (seen or last):
             return True
-        if time.monotonic() >= end or stop.wait(SOLE_LOOK_S):
+        if not seen and time.monotonic() >= sync:
+            return False
+        if time.monotonic() >= end or stop.wait(SOLE_LOOK_S if seen else LINK_LOOK_S):
             break
-    raise ZuavError(why)
+    if token_key in seen:
+        raise ZuavError(why)
+    return False
