@@ -352,6 +352,10 @@ class Node(SupervisorAsks):
         except codec.BadMessage as err:
             self.drops.drop(expect.KIND, err.reason, key)
             return None
+        return self._fitting(msg, expect, key)
+
+    def _fitting(self, msg: Any, expect: type, key: str) -> Any | None:
+        """`msg` if it fits the run (`absurd`); else None, dropped and counted."""
         why = self.absurd(msg)
         if why is not None:
             self.drops.drop(expect.KIND, why, key)
@@ -555,11 +559,7 @@ class Node(SupervisorAsks):
             if e.reason == "wrong_version":
                 self.other_version(expect, e.detail, key)
             return None
-        why = self.absurd(msg)
-        if why is not None:
-            self.drops.drop(expect.KIND, why, key)
-            return None
-        return msg
+        return self._fitting(msg, expect, key)
 
     def other_version(self, expect: type, version: str, key: str) -> None:
         """A message whose sender passed every check of its identity (the seal comes
