@@ -198,6 +198,45 @@ def test_a_beacon_carries_a_tag_for_each_uav_that_waits_for_it_only() -> None:
         == "unsigned"  # more entries than bytes
 
 
+def test_a_payload_delivered_under_another_key_is_told_from_a_forgery() -> None:
+    # Zenoh, while links are made again after a freeze, has delivered the env's world
+    # state under the Control key, and a beacon under another cell's key. The tag covers
+    # the key, so it is refused there; `misrouted` names the key it was sealed for
+    # (the one its body names) only if our tag is good there, and it opens there only.
+    creds = identity.generate(RUN, 4)
+    env, sup, one, two = creds["env"], creds["supervisor"], creds["uav/1"], creds["uav/2"]
+    world, ctl = keys.world(RUN), keys.control(RUN)
+    body = encode(Episode(run=RUN, episode=0, metrics={"cdr": 0.5}))
+    ep = keys.episode(RUN)
+    p = env.sealer(ep)(body)
+    assert _reason(sup, ctl, p) == "bad_tag"
+    assert sup.misrouted(ctl, p) == ep and sup.misrouted(world, p) == ep
+    assert sup.misrouted(ep, p) is None  # its own key: no other key to name
+    assert sup.open(ep, p) == body
+    # A changed body, a changed tag, a body naming no message: a bad tag, no more.
+    assert sup.misrouted(ctl, _flip(p, 3)) is None
+    assert sup.misrouted(ctl, _flip(p, len(p) - 5)) is None
+    assert sup.misrouted(ctl, env.sealer(ep)(b"not msgpack")) is None
+    # Not for us (no tag), or the same body sealed by another signer for its own key.
+    assert creds["uav/3"].misrouted(ctl, p) is None
+    assert sup.misrouted(ctl, two.sealer(keys.agent_stats(RUN, 2))(body)) is None
+    # A beacon's key holds its cell: named from its position and the grid's cell size.
+    b = encode(Beacon(run=RUN, episode=0, tick=3, uav=1, x=250.0, y=40.0, connected=2,
+                      energy=1.0, neighbourhood=3))
+    own = keys.beacon(RUN, 2, 0, 1)  # cells of 100 m
+    other = keys.beacon(RUN, 1, 0, 1)
+    pb = one.seal_to(own, b, [2])
+    assert _reason(two, other, pb) == "bad_tag"
+    assert two.misrouted(other, pb, cell_size=100.0) == own
+    assert two.misrouted(other, pb) is None  # no grid, no cell: not named
+    assert two.open(own, pb) == b
+    # The looks are budgeted per signer: a flood of bad tags costs a MAC each beyond it.
+    flood = [env.sealer(ep)(encode(Episode(run=RUN, episode=k, metrics={})))
+             for k in range(3 * int(identity.MISROUTE_LOOKS_PER_S))]
+    named = [sup.misrouted(ctl, f) for f in flood]
+    assert 1 <= sum(x is not None for x in named) <= identity.MISROUTE_LOOKS_PER_S + 1
+
+
 def test_a_reply_is_readable_by_its_asker_only() -> None:
     sup, two, three = CREDS["supervisor"], CREDS["uav/2"], CREDS["uav/3"]
     ck = keys.checkpoint(RUN, 2)
@@ -617,6 +656,49 @@ def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> 
         node.pump(timeout=0.5)
         assert 1 <= len(handled) <= 8
         pub.undeclare()
+
+
+def test_a_message_delivered_under_another_key_is_lost_or_taken_never_bad(
+        router: str, caplog: Any) -> None:
+    # What Zenoh did to a run frozen past its lease (every process stopped and woken at
+    # once): the env's world state and episode line delivered under the Control key, an
+    # agent's beacon under another cell's key. Put so here, by a session that plays the
+    # env and two agents: a payload of another kind is dropped as lost (asked for again
+    # as any message a link loses), one of its handler's kind is taken under its own key,
+    # and neither is a bad message or a warning. A tag that fits no key stays bad.
+    fresh = identity.generate(RUN, 4)  # what a node took, it refuses again: its own
+    env, one = fresh["env"], fresh["uav/1"]
+    ctl, wk, ep = keys.control(RUN), keys.world(RUN), keys.episode(RUN)
+    stop = Control(run=RUN, command="stop", reason="test")
+    line = Episode(run=RUN, episode=0, metrics={"cdr": 0.5})
+    near = Beacon(run=RUN, episode=0, tick=3, uav=1, x=250.0, y=40.0, connected=2,
+                  energy=1.0, neighbourhood=3)
+    b_own, b_other = keys.beacon(RUN, 2, 0, 1), keys.beacon(RUN, 1, 0, 1)
+    controls: list[Any] = []
+    beacons: list[Any] = []
+    with _bare(router) as s, Probe("uav/2", router) as node, \
+            caplog.at_level("INFO", logger="zuav.mesh"):
+        node.identity = fresh["uav/2"]
+        node.subscribe(ctl, lambda m: controls.append(node.decode(m, Control)))
+        node.subscribe_direct(b_other, lambda m: beacons.append(
+            node.decode(m, Beacon, cell_size=100.0)))
+        from meshrun import wait_for, wait_matched
+
+        pub_ctl, pub_b = s.declare_publisher(ctl), s.declare_publisher(b_other)
+        assert wait_matched(pub_ctl, WAIT_S) and wait_matched(pub_b, WAIT_S)
+        pub_ctl.put(env.seal(ep, encode(line), [2]))  # an episode line under Control
+        pub_ctl.put(env.seal(wk, encode(line), [2]))  # sealed for a key it names not: bad
+        pub_b.put(one.seal_to(b_own, encode(near), [2]))  # a beacon under a cell not its
+        pub_ctl.put(env.seal(ctl, encode(stop)))
+        wait_for(lambda: bool(beacons) and node.pump(lambda: bool(controls), 0.2),
+                 WAIT_S, "the beacon and the Control")
+        assert controls == [stop] and beacons == [near]
+        assert node.drops.misrouted_as_dict() == {"episode": 1, "beacon": 1}
+        assert node.drops.as_dict() == {"control:bad_tag": 1} and node.drops.total == 1
+    said = [r.getMessage() for r in caplog.records]
+    assert sum("arrived under" in m for m in said) == 2
+    assert [r.levelname for r in caplog.records if "arrived under" in r.getMessage()] \
+        == ["INFO", "INFO"]
 
 
 def test_a_message_absurd_for_the_run_is_dropped_and_counted(router: str) -> None:

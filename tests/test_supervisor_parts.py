@@ -377,6 +377,18 @@ def test_inspect_counts_episodes_from_1_everywhere(tmp_path: Path) -> None:
     assert "last episode (2): CDR 1.000" in text, text
 
 
+def test_inspect_says_what_zenoh_delivered_under_another_key(tmp_path: Path) -> None:
+    path = killed_run(tmp_path)
+    assert "under another key" not in format_summary(summarize(path))  # none: not said
+    meta = json.loads((path / "run.json").read_text())
+    meta["misrouted"] = {"world": 2, "episode": 1}  # the supervisor's, as it notes them
+    write_atomic(path / "run.json", json.dumps(meta))
+    text = format_summary(summarize(path))
+    assert "messages Zenoh delivered to the supervisor under another key than their own " \
+        "(while links were made again): 3, dropped as lost" in text, text
+    assert "bad messages dropped: 0 by the env, 0 by the supervisor" in text, text
+
+
 def test_resume_with_bad_input_writes_nothing(tmp_path: Path) -> None:
     path = killed_run(tmp_path)
     before = (path / "episodes.jsonl").read_bytes()

@@ -182,6 +182,7 @@ def summarize(run_dir: str | Path) -> dict[str, Any]:
         "deadline_ticks": sum(int(x.get("deadline_ticks", 0)) for x in lines),
         "bad_messages_env": sum(int(x.get("bad_messages", 0)) for x in lines),
         "bad_messages_supervisor": sum((meta.get("bad_messages") or {}).values()),
+        "misrouted_supervisor": sum((meta.get("misrouted") or {}).values()),
         "ticks_missing": missing,
         "ticks_replaced": replaced,
         "supervisor_restarts": int(meta.get("supervisor_restarts", 0)),
@@ -277,6 +278,10 @@ def format_summary(s: dict[str, Any]) -> str:
                f"{s['deadline_ticks']}")
     out.append(f"bad messages dropped: {s['bad_messages_env']} by the env, "
                f"{s['bad_messages_supervisor']} by the supervisor")
+    if s["misrouted_supervisor"]:
+        out.append(f"messages Zenoh delivered to the supervisor under another key than "
+                   f"their own (while links were made again): {s['misrouted_supervisor']},"
+                   " dropped as lost")
     if s["checkpoints"]:
         eps = sorted({e + 1 for e in s["checkpoints"].values()})
         out.append(f"checkpoints: {len(s['checkpoints'])} UAVs, latest after episode"

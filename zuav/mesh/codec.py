@@ -83,6 +83,7 @@ __all__ = [
     "DropCounter",
     "decode",
     "encode",
+    "own_key",
 ]
 
 
@@ -401,6 +402,31 @@ def _parse_key(key: str) -> keys.ParsedKey:
             _KEY_CACHE.clear()
         _KEY_CACHE[key] = pk
     return pk
+
+
+def own_key(body: bytes, cell_size: float | None = None) -> str | None:
+    """The key a message's body names for itself, unchecked: its kind (``k``), its
+    ``run`` and, by the kind's scope, its ``uav`` (a beacon's cell: the cell of its ``x``
+    and ``y`` in a grid of `cell_size`). None for a body that is no message of a known
+    kind, or a beacon without `cell_size`. For a payload refused on one key, to see
+    which key it was sealed for (`zuav.mesh.identity.Identity.misrouted`)."""
+    if len(body) > MAX_PAYLOAD:
+        return None
+    try:
+        d = msgpack.unpackb(body, raw=False, strict_map_key=True)
+        cls = KINDS.get(d.get("k")) if type(d) is dict else None
+        if cls is None:
+            return None
+        scope, run = cls.SCOPE, d.get("run")  # type: ignore[attr-defined]
+        if scope == "cell":
+            if cell_size is None:
+                return None
+            cx, cy = keys.cell_of(float(d["x"]), float(d["y"]), cell_size)
+            return keys.beacon(run, cx, cy, d["uav"])
+        return keys.message_key(cls.KIND, run,  # type: ignore[attr-defined]
+                                d.get("uav") if scope == "uav" else None)
+    except Exception:  # noqa: BLE001 - whatever the body is, it names no key
+        return None
 
 
 def decode(payload: bytes | bytearray | memoryview, expect: type[M], key: str | None = None,

@@ -49,6 +49,7 @@ class DropCounter:
         self._lock = threading.Lock()
         self.total = 0
         """Drops of every kind and reason so far."""
+        self._misrouted: dict[str, int] = {}
 
     def drop(self, kind: str | type, reason: str | BadMessage, key: str | None = None,
              *, sender: str | None = None) -> int:
@@ -84,6 +85,29 @@ class DropCounter:
             self._log.warning("%sdropped %s message on %s: %s%s (%d so far)%s", who, kind,
                               key, reason, f" ({detail})" if detail else "", n, more)
         return n
+
+    def misrouted(self, kind: str, key: str, own: str, *, taken: bool) -> int:
+        """Count a `kind` payload that arrived under `key` though sealed for `own`, its
+        own key (`zuav.mesh.identity.Identity.misrouted`): `taken` under its own key,
+        or dropped as a message lost with a link; never a bad message (`total` is not
+        moved). Said once per kind, at INFO. Returns that kind's count."""
+        with self._lock:
+            if kind not in self._misrouted and len(self._misrouted) >= self.MAX_REASONS:
+                kind = "other"
+            n = self._misrouted[kind] = self._misrouted.get(kind, 0) + 1
+        if n == 1:
+            who = f"{self.name}: " if self.name else ""
+            self._log.info("%sa %s message sealed for %s arrived under %s (Zenoh delivered "
+                           "it under another key, as it can while links are made again): "
+                           "%s", who, kind, own, key,
+                           "taken under its own key" if taken
+                           else "dropped, as a message lost with a link")
+        return n
+
+    def misrouted_as_dict(self) -> dict[str, int]:
+        """``{"<kind>": count}`` of the payloads that arrived under another key, sorted."""
+        with self._lock:
+            return dict(sorted(self._misrouted.items()))
 
     def count(self, kind: str, reason: str) -> int:
         """Drops of one (kind, reason) so far."""

@@ -24,6 +24,13 @@ credentials can make no tag, so its flood is refused here and never reaches a
 signature check or the node's inbox. `open` then checks the signature (``s2``), at
 most `REFUSALS_PER_S` failures a second per signer, and records the payload as taken.
 
+A tag covers the key, so a payload delivered under another key than its own is refused
+(``bad_tag``) wherever it arrives: a world state under the `Control` key is never taken
+for one. Zenoh does deliver so, rarely, while links are made again after every process
+of a run was frozen past its lease (docs/reliability.md); `misrouted` tells such a
+payload (our tag good for the key its body names) from a forgery, and nodes drop it as
+a message lost with a link, not as a bad one.
+
 What a tag proves: that the payload comes from the signer or from the receiver itself
 (the two holders of that pair key). So a tag is enough for the kinds UAVs send to one
 another and to the env every tick (``auth="mac"``: actions, beacons), and a signature is
@@ -128,6 +135,7 @@ __all__ = [
     "DUPLICATE",
     "ENV",
     "IGNORED",
+    "MISROUTE_LOOKS_PER_S",
     "NOT_ADDRESSED",
     "REFUSALS_PER_S",
     "SIGNED",
@@ -154,6 +162,11 @@ __all__ = [
     "supervisor_key",
     "unverified_body",
 ]
+
+MISROUTE_LOOKS_PER_S = 10.0
+"""Payloads refused as ``bad_tag`` whose body a node reads per signer per second, with
+as many in a burst, to see whether another key's tag fits (`Identity.misrouted`); past
+it they are refused as they are."""
 
 REFUSALS_PER_S = 50.0
 """Failed signature checks (bad signatures, bad token proofs) a node spends on one
@@ -226,6 +239,7 @@ class Identity:
         self._taken: set[bytes] = set()
         self._taken_order: deque[bytes] = deque()
         self.budget = _Budget()
+        self._looks = _Budget(MISROUTE_LOOKS_PER_S)
 
     # -- keys -------------------------------------------------------------------------
     def pair_with(self, code: int) -> bytes | None:
@@ -411,6 +425,35 @@ class Identity:
         if p.signed and self.budget.spent(p.signer):
             raise Refused("over_budget", principal_name(p.signer))
         return p, d
+
+    def misrouted(self, key: str, payload: bytes, cell_size: float | None = None
+                  ) -> str | None:
+        """For a payload refused on `key` as ``bad_tag``: the key it was sealed for, if
+        that is another key and our tag is good there, else None. Such a payload is its
+        signer's, unchanged, made for another key: Zenoh delivered it under a key it was
+        not put on (which it can do while links are made again, after a freeze), or
+        someone who holds it put it there. It opens on its own key only. The key is the
+        one its body names (`zuav.mesh.codec.own_key`; `cell_size`, a beacon's grid);
+        at most `MISROUTE_LOOKS_PER_S` looks a second per signer."""
+        from zuav.mesh.codec import own_key
+
+        try:
+            p = _parse(payload, self._signer)
+        except Refused:
+            return None
+        k = self._key_in(p.signer)
+        if p.tag is None or k is None:
+            return None
+        with self._lock:
+            if self._looks.spent(p.signer):
+                return None
+            self._looks.charge(p.signer)
+        body = payload[:p.body_end]
+        other = own_key(body, cell_size)
+        if other is None or other == key:
+            return None
+        good = hmac.compare_digest(p.tag, _tag(k, _digest(other.encode(), p.raw_signer, body)))
+        return other if good else None
 
     def admit(self, key: str, payload: bytes) -> None:
         """The cheap checks (no public-key operation), for Zenoh's thread: nothing if

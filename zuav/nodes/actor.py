@@ -273,7 +273,13 @@ class Node(SupervisorAsks):
         try:
             ident.admit(key, payload)
         except Refused as e:
-            self.refused(_kind_of(key), key, e, size)
+            own = self.misrouted(key, e, payload)
+            if own is None:
+                self.refused(_kind_of(key), key, e, size)
+            elif _kind_of(own) == _kind_of(key):
+                return True  # its handler's `decode` takes it under its own key
+            else:
+                self.drops.misrouted(_kind_of(own), key, own, taken=False)
             return False
         return True
 
@@ -284,6 +290,15 @@ class Node(SupervisorAsks):
             self.on_unaddressed(kind, size)
         elif e.reason != DUPLICATE:
             self.drops.drop(kind, e.reason, key, sender=e.signer)
+
+    def misrouted(self, key: str, e: Refused, payload: bytes,
+                  cell_size: float | None = None) -> str | None:
+        """The key a payload refused on `key` was sealed for, if it is another one
+        (`Identity.misrouted`: Zenoh delivered it under a key it was not put on); None
+        for any other refusal."""
+        if e.reason != "bad_tag" or self.identity is None:
+            return None
+        return self.identity.misrouted(key, payload, cell_size)
 
     def subscribe(self, key: str, handler: Handler) -> Any:
         """Samples on `key` go to the inbox and are handled by `handler`."""
@@ -547,9 +562,23 @@ class Node(SupervisorAsks):
         if len(payload) > self.max_message:
             self.drops.drop(expect.KIND, "too_large", key)
             return None
+        raw = payload.to_bytes()
+        assert self.identity is not None
         try:
-            assert self.identity is not None
-            body = self.identity.open(key, payload.to_bytes())
+            try:
+                body = self.identity.open(key, raw)
+            except Refused as e:
+                own = self.misrouted(key, e, raw, checks.get("cell_size"))
+                if own is None:
+                    raise
+                # Under another key of its own kind (a beacon of another cell, the
+                # action of another UAV), it is taken under the key it was made for;
+                # of another kind, it is lost, as with a link.
+                taken = _kind_of(own) == expect.KIND
+                self.drops.misrouted(_kind_of(own), key, own, taken=taken)
+                if not taken:
+                    return None
+                key, body = own, self.identity.open(own, raw)
             msg = codec.decode(body, expect, key, run=self.run, **checks)
         except Refused as e:
             self.refused(expect.KIND, key, e, len(payload))

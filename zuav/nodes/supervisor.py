@@ -219,7 +219,9 @@ class SupervisorNode(Node):
     def _close_rundir(self) -> None:
         self.learning.flush()
         self.screen.finish()
+        misrouted = self.drops.misrouted_as_dict()
         self.rundir.note(bad_messages=self.drops.as_dict(),
+                         **({"misrouted": misrouted} if misrouted else {}),
                          **self.segments.report(self.recorder.closed), **self.worlds.report(),
                          **self.children.counters(), **self.stats.report(),
                          **self.store.asks_report(self.rundir.meta))
