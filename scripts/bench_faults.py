@@ -15,9 +15,17 @@
    process (the launcher noticed), to its first recorded world state, and to the end of
    its adoption; the ticks missing from the recording and the UAVs' missed actions.
 
-    python scripts/bench_faults.py              # all three
+4. Freeze the whole run twice past its lease (SIGSTOP to every process, 3 s, SIGCONT),
+   beside two busy loops and an observer peer, in each of RUNS learning runs, two runs
+   at a time: how many payloads Zenoh
+   delivered to the supervisor under another key than the one they were put on
+   (run.json `misrouted`, docs/reliability.md), the bad messages counted, and whether
+   the run still ends as `zuav sim` (`episodes.jsonl` byte for byte).
+
+    python scripts/bench_faults.py              # 1. to 3.
     python scripts/bench_faults.py supervisor   # only 3.
     python scripts/bench_faults.py checkpoint   # only 2.
+    python scripts/bench_faults.py freeze [RUNS]   # only 4. (default 10 runs)
 """
 
 from __future__ import annotations
@@ -30,7 +38,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from mcap.reader import make_reader
 
@@ -206,12 +216,109 @@ def supervisor_fault(tmp: Path) -> dict:
             "missed_actions": s["missed_actions"], "episodes": s["episodes_done"]}
 
 
+FROZEN = ["--uavs", "4", "--episodes", "2", "--steps", "150", "--scenario", "clusters",
+          "--set", "world.width=1500.0", "--set", "world.height=1500.0",
+          "--set", "scenario.users=300", "--set", "agent.batch_size=16",
+          "--set", "agent.train_every=2", "--set", "agent.target_update=10",
+          "--set", "agent.hidden=[32, 16]"]
+"""The freeze runs: the fault tests' small learning run (tests/meshrun.py `SMALL`), with
+the steps of `test_the_whole_run_frozen_past_its_lease_costs_time_and_no_beacon`."""
+
+
+def frozen_run(out: Path) -> dict:
+    """One `zuav up` of FROZEN, every process stopped for 3 s once 20 and once 80 world
+    states were out, as seen by an observer peer that is not stopped (a viewer, a
+    monitor; the test's own session): run.json's counts, and its episodes.jsonl."""
+    import zenoh
+
+    from zuav.mesh import keys
+    from zuav.mesh.session import make_config
+
+    cmd = [sys.executable, "-m", "zuav", "up", "--out", str(out), "--port",
+           str(free_port()), "--quiet", *FROZEN]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, start_new_session=True)
+
+    def until(what: str, done: Any) -> Any:
+        deadline = time.monotonic() + 300
+        while not (got := done()):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise SystemExit(f"zuav up ended, or took too long, before {what}")
+            time.sleep(0.05)
+        return got
+
+    def meta() -> dict:
+        try:
+            return json.loads((out / "run.json").read_text())
+        except (OSError, ValueError):
+            return {}
+    try:
+        ends = until("its endpoints", lambda: meta().get("endpoints"))
+        conf = make_config("peer", connect=[ends["router"], ends["env"]],
+                           listen=["tcp/127.0.0.1:0"], scouting_delay_ms=0)
+        seen: list[int] = []
+        with zenoh.open(conf) as session:
+            sub = session.declare_subscriber(keys.world(meta()["run"]),
+                                             lambda _: seen.append(1))
+            for at in (20, 80):
+                until(f"world state {at}", lambda at=at: len(seen) >= at)
+                os.killpg(proc.pid, signal.SIGSTOP)
+                time.sleep(3.0)
+                os.killpg(proc.pid, signal.SIGCONT)
+            sub.undeclare()
+        _, err = proc.communicate(timeout=600)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    meta = json.loads((out / "run.json").read_text())
+    return {"rc": proc.returncode, "status": meta.get("status"),
+            "misrouted": meta.get("misrouted") or {},
+            "bad": sum((meta.get("bad_messages") or {}).values()),
+            "warnings": err.decode(errors="replace").count(" WARNING "),
+            "episodes": (out / "episodes.jsonl").read_bytes()}
+
+
+def print_freeze(runs: int) -> None:
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            subprocess.run([sys.executable, "-m", "zuav", "sim", "--out", f"{tmp}/sim",
+                            "--quiet", *FROZEN], check=True, stdin=subprocess.DEVNULL,
+                           stdout=subprocess.DEVNULL)
+            want = (Path(tmp) / "sim" / "episodes.jsonl").read_bytes()
+
+            def one(i: int) -> dict:
+                r = frozen_run(Path(tmp) / f"up-{i}")
+                print(f"run {i + 1}/{runs}: {r['status']}, misrouted {r['misrouted'] or 0}",
+                      file=sys.stderr, flush=True)
+                return r
+            with ThreadPoolExecutor(2) as pool:
+                rows = list(pool.map(one, range(runs)))
+    finally:
+        for b in busy:
+            b.kill()
+            b.wait()
+    print("| run | status | misrouted at the supervisor | bad messages | warnings | "
+          "episodes.jsonl as zuav sim's |\n|---|---|---|---|---|---|")
+    for i, r in enumerate(rows, 1):
+        mis = ", ".join(f"{k} {n}" for k, n in r["misrouted"].items()) or "0"
+        print(f"| {i} | {r['status']} (exit {r['rc']}) | {mis} | {r['bad']} | {r['warnings']} "
+              f"| {'yes' if r['episodes'] == want else 'NO'} |")
+    n = sum(bool(r["misrouted"]) for r in rows)
+    print(f"\n{n} of {runs} runs (two freezes each) had a payload misrouted to the "
+          "supervisor")
+
+
 def main() -> None:
     print(f"# faults and checkpoints ({os.cpu_count()} cores)\n")
     if sys.argv[1:] == ["supervisor"]:
         return print_supervisor()
     if sys.argv[1:] == ["checkpoint"]:
         return print_checkpoint()
+    if sys.argv[1:2] == ["freeze"]:
+        return print_freeze(int(sys.argv[2]) if len(sys.argv) > 2 else 10)
     with tempfile.TemporaryDirectory() as tmp:
         rows = [one_fault(sig, Path(tmp)) for sig in (signal.SIGKILL, signal.SIGSTOP)]
     print("| fault | detected after | restarted after | rejoined after | ticks its UAV hovered |")
