@@ -661,8 +661,8 @@ def test_a_flood_of_large_messages_keeps_a_nodes_memory_bounded(router: str) -> 
 def test_a_message_delivered_under_another_key_is_lost_or_taken_never_bad(
         router: str, caplog: Any) -> None:
     # What Zenoh did to a run frozen past its lease (every process stopped and woken at
-    # once): the env's world state and episode line delivered under the Control key, an
-    # agent's beacon under another cell's key. Put so here, by a session that plays the
+    # once): the env's world state delivered under the Control key and the episode key,
+    # an agent's beacon under another cell's key. Put so here, by a session that plays the
     # env and two agents: a payload of another kind is dropped as lost (asked for again
     # as any message a link loses), one of its handler's kind is taken under its own key,
     # and neither is a bad message or a warning. A tag that fits no key stays bad.
