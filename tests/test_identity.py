@@ -679,7 +679,7 @@ def test_a_message_delivered_under_another_key_is_lost_or_taken_never_bad(
     with _bare(router) as s, Probe("uav/2", router) as node, \
             caplog.at_level("INFO", logger="zuav.mesh"):
         node.identity = fresh["uav/2"]
-        node.subscribe(ctl, lambda m: controls.append(node.decode(m, Control)))
+        node.subscribe(ctl, lambda m: (c := node.decode(m, Control)) and controls.append(c))
         node.subscribe_direct(b_other, lambda m: beacons.append(
             node.decode(m, Beacon, cell_size=100.0)))
         from meshrun import wait_for, wait_matched

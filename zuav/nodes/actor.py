@@ -266,20 +266,18 @@ class Node(SupervisorAsks):
 
     def identity_admit(self, key: str, payload: bytes, size: int) -> bool:
         """The cheap checks of a payload on `key` (`Identity.admit`), on Zenoh's thread:
-        True if it may be queued; a refusal is counted (an ignored one is not)."""
+        True if it may be queued; a refusal is counted (an ignored one is not). A
+        payload sealed for another key (`misrouted`) is queued: its handler's `decode`
+        sorts it, as it does what comes straight from Zenoh."""
         ident = self.identity
         if ident is None:
             return True
         try:
             ident.admit(key, payload)
         except Refused as e:
-            own = self.misrouted(key, e, payload)
-            if own is None:
-                self.refused(_kind_of(key), key, e, size)
-            elif _kind_of(own) == _kind_of(key):
-                return True  # its handler's `decode` takes it under its own key
-            else:
-                self.drops.misrouted(_kind_of(own), key, own, taken=False)
+            if self.misrouted(key, e, payload) is not None:
+                return True  # its handler's `decode` takes it, or drops it as lost
+            self.refused(_kind_of(key), key, e, size)
             return False
         return True
 
