@@ -24,7 +24,8 @@ def test_up_says_its_phases_and_writes_the_same_learning_record_as_sim(
     assert run.members() == [], "processes left behind"
     for phase in ("4 UAVs, dacemad, clusters, 2 episodes x 30 steps, training",
                   "Ctrl-C stops it, `zuav up --resume", "starting the router",
-                  "starting the supervisor", "the env joined", "agents joined: 4/4"):
+                  "starting the supervisor, the env and the agents (each loads torch)",
+                  "the env joined", "agents joined: 4/4"):
         assert phase in err, (phase, err[-3000:])
     sim(tmp_path / "sim", *SMALL)
     up_learning = (tmp_path / "up" / "learning.jsonl").read_bytes()
@@ -58,6 +59,8 @@ def test_repeated_ctrl_c_ends_with_130(tmp_path: Path, up_runs) -> None:
             os.killpg(run.pgid, signal.SIGINT)
     rc, _, err = run.wait(timeout=60)
     assert rc == 130, err[-3000:]
+    # A greedy DQN fleet's agents load no torch, and start-up does not say they do.
+    assert "starting the supervisor, the env and the agents\n" in err, err[-3000:]
     assert before >= 7
     assert err.count("stopping: ") == 1, err[-3000:]  # once, not per process ended
     assert "Traceback" not in err

@@ -96,7 +96,8 @@ def evaluate_mesh(run_dir: str | Path, episodes: int, out_dir: str | Path | None
     prepare_mesh_run(target, s, run_id, evaluates=manifest["run"],
                      policies=str(run_dir / DIRNAME),
                      start_from=str((run_dir / DIRNAME).resolve()))
-    return launcher.up(target, lease_ms=s.mesh.lease_ms, progress=show_progress)
+    return launcher.up(target, lease_ms=s.mesh.lease_ms, progress=show_progress,
+                       torch=not agent_torch(s))
 
 
 def evaluate(run_dir: str | Path, episodes: int, out_dir: str | Path | None = None,

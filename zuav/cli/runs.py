@@ -302,7 +302,7 @@ def up(out: str | None, port: int | None, listen_host: str, env_port: int | None
         try:  # every supervisor of the run serves on the socket opened here
             rc = launcher.up(path, lease_ms=settings.mesh.lease_ms, progress=not quiet,
                              local_agents=local_agents, first_episode=first_episode, live=live,
-                             layout=layout,
+                             layout=layout, torch=not agent_torch(settings),
                              live_fd=None if live_sock is None else live_sock.fileno())
         finally:
             if live_sock is not None:

@@ -261,7 +261,7 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
        local_agents: list[int] | None = None, first_episode: int = 0,
        max_supervisor_restarts: int = MAX_SUPERVISOR_RESTARTS,
        live: str | None = None, layout: Layout | None = None,
-       live_fd: int | None = None) -> int:
+       live_fd: int | None = None, torch: bool = True) -> int:
     """Run a prepared run directory to the end; returns the (last) supervisor's exit code.
 
     `layout` says where every process listens (default: loopback, the router on `port`
@@ -271,6 +271,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
     `live` is `--live [HOST:]PORT`, the supervisor's Foxglove WebSocket server, and
     `live_fd` the socket listening there (opened by the caller, so that a taken port is
     bad input before anything starts): every supervisor, a replacement too, serves on it.
+    `torch`: whether the agents load torch (a greedy DQN fleet does not), for the line
+    that says what start-up waits for.
     """
     # Leading our group, the run's processes share it; under a wrapper that leads it
     # (and so gets the terminal's Ctrl-C with us) they get one of their own, the
@@ -323,7 +325,8 @@ def up(run_dir: Path, port: int | None = None, lease_ms: int = 1000,
         if stop:  # stopped before the run started: nothing of it ran
             _mark(run_dir, "interrupted", "stopped before it started")
             return 128 + stop[0]
-        phase("starting the supervisor, the env and the agents (each loads torch)", not progress)
+        phase("starting the supervisor, the env and the agents"
+              + (" (each loads torch)" if torch else ""), not progress)
         # The env listens on a port of its own that every process also connects to, so
         # that a process restarted after the router died still finds the run.
         command = [*py, "supervisor", "--run-dir", str(run_dir), "--connect", endpoint,
