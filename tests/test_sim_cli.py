@@ -467,6 +467,10 @@ def test_inspect_prints_a_failed_runs_error(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(cli, ["inspect", str(run)])
     assert r.exit_code == 0 and "error:" not in r.output
+    # One process: no restarts, agent deaths or messages to tell of.
+    assert r.output.splitlines()[0].endswith(", 2 UAVs, in one process"), r.output
+    for mesh_only in ("restarts:", "agent deaths:", "bad messages"):
+        assert mesh_only not in r.output, r.output
     set_status(run, "failed", "the env stopped the run: agents missing")
     r = CliRunner().invoke(cli, ["inspect", str(run)])
     assert r.exit_code == 0, r.output

@@ -379,6 +379,7 @@ def test_inspect_counts_episodes_from_1_everywhere(tmp_path: Path) -> None:
 
 def test_inspect_says_what_zenoh_delivered_under_another_key(tmp_path: Path) -> None:
     path = killed_run(tmp_path)
+    (path / "keys").mkdir()  # a `zuav up` run's: its nodes' credentials
     assert "under another key" not in format_summary(summarize(path))  # none: not said
     meta = json.loads((path / "run.json").read_text())
     meta["misrouted"] = {"world": 2, "episode": 1}  # the supervisor's, as it notes them

@@ -7,7 +7,9 @@ supervisor) or a resumed run recorded again (replaced), the agents, restarts ove
 every part of the run (of agents and of the supervisor; and the checkpoints restarted
 agents loaded) and other faults,
 missed and late actions, dropped bad messages, the latest checkpoint of every UAV and
-whether the trained policies are there.
+whether the trained policies are there. A `zuav sim` run (one process) has no restarts
+or messages to tell of: its summary says it ran in one process, and how often it was
+resumed.
 """
 
 from __future__ import annotations
@@ -232,6 +234,7 @@ def format_summary(s: dict[str, Any]) -> str:
     out = [
         f"run {s['run']}: {s['status']}{state}"
         + f", {s['approach']} on {s['scenario']}, {plural(s['uavs'], 'UAV')}"
+        + ("" if s.get("mesh", True) else ", in one process")
         + (f"\nerror: {s['error']}" if s.get("error") else ""),
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done"
         + ("; episodes.jsonl ends in a torn line (a write cut short: the process killed, "
@@ -258,14 +261,19 @@ def format_summary(s: dict[str, Any]) -> str:
                    + ")")
     if s["supervisor_restarts"]:
         out.append(f"supervisor restarts: {s['supervisor_restarts']}")
+    # A `zuav sim` run is one process: no restarts, deaths or messages to tell of.
+    mesh = s.get("mesh", True)
     restarts, loaded = s["restarts"], s.get("loaded", {})
-    out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
-                               if restarts else "none")
-        + (f" over {s['resumes'] + 1} parts (resumed {s['resumes']}x)" if s.get("resumes")
-           else "")
-        + (f"; given up: UAVs {s['given_up']}" if s["given_up"] else "")
-        + (f"; given up before a resume: UAVs {s['given_up_before_resume']}"
-           if s.get("given_up_before_resume") else ""))
+    if mesh:
+        out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
+                                   if restarts else "none")
+            + (f" over {s['resumes'] + 1} parts (resumed {s['resumes']}x)" if s.get("resumes")
+               else "")
+            + (f"; given up: UAVs {s['given_up']}" if s["given_up"] else "")
+            + (f"; given up before a resume: UAVs {s['given_up_before_resume']}"
+               if s.get("given_up_before_resume") else ""))
+    elif s.get("resumes"):
+        out.append(f"resumed {s['resumes']}x ({s['resumes'] + 1} parts)")
     if loaded:
         out.append("checkpoints loaded (by restarted or resumed agents): " + "; ".join(
             f"UAV {j}: episode{'s' if len(eps) > 1 else ''} "
@@ -273,11 +281,13 @@ def format_summary(s: dict[str, Any]) -> str:
             for j, eps in loaded.items()))
     if s["faults"]:
         out.append("faults: " + ", ".join(f"{k} {n}" for k, n in sorted(s["faults"].items())))
-    out.append(f"agent deaths: {s['deaths']}, missed actions: {s['missed_actions']}, "
-               f"late actions: {s['late_actions']}, steps closed by the deadline: "
-               f"{s['deadline_ticks']}")
-    out.append(f"bad messages dropped: {s['bad_messages_env']} by the env, "
-               f"{s['bad_messages_supervisor']} by the supervisor")
+    if mesh or s["deaths"] or s["missed_actions"] or s["late_actions"] or s["deadline_ticks"]:
+        out.append(f"agent deaths: {s['deaths']}, missed actions: {s['missed_actions']}, "
+                   f"late actions: {s['late_actions']}, steps closed by the deadline: "
+                   f"{s['deadline_ticks']}")
+    if mesh:
+        out.append(f"bad messages dropped: {s['bad_messages_env']} by the env, "
+                   f"{s['bad_messages_supervisor']} by the supervisor")
     if s["misrouted_supervisor"]:
         out.append(f"messages Zenoh delivered to the supervisor under another key than "
                    f"their own (while links were made again): {s['misrouted_supervisor']},"
