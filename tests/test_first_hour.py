@@ -319,6 +319,7 @@ def test_help_lists_the_users_commands_first_and_the_node_commands_apart() -> No
     for name in ("agent", "env", "router", "supervisor"):
         assert out.index(f"  {name} ") > nodes
     assert commands.index("  up ") < commands.index("  sim ")
+    assert "  zygote " not in out  # the supervisor starts it, never a user
 
 
 @pytest.mark.parametrize("option, default", [

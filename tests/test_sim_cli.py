@@ -337,7 +337,8 @@ def test_every_command_has_help() -> None:
     assert top.exit_code == 0
     assert cli.commands, "no commands"
     for name, cmd in cli.commands.items():
-        assert name in top.stdout
+        # A hidden command (the zygote, which only the supervisor starts) is not listed.
+        assert (f"  {name} " in top.stdout) != cmd.hidden, name
         assert (cmd.help or "").strip(), f"{name} has no help text"
         r = invoke(name, "--help")
         assert r.exit_code == 0, (name, r.output)

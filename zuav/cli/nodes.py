@@ -181,7 +181,7 @@ def router(listen: tuple[str, ...], connect: tuple[str, ...], lease_ms: int,
     raise SystemExit(served(RouterNode(conf)))
 
 
-@cli.command()
+@cli.command(hidden=True)  # the supervisor's, never a user's: not in `zuav --help`
 @click.option("--fd", type=click.IntRange(min=0), required=True,
               help="The socket the supervisor sends its requests on.")
 @click.option("--no-torch", is_flag=True, help="Agents that need no torch: not imported.")
