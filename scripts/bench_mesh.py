@@ -236,14 +236,16 @@ def run_up(out: Path, args: list[str], pss_every_s: float = 0.0) -> dict:
     """One `zuav up`, sampled from /proc every half second (PSS every `pss_every_s`
     seconds if given: reading smaps_rollup of a hundred processes is not free)."""
     port = free_port()
-    cmd = [sys.executable, "-m", "zuav", "up", "--out", str(out), "--port", str(port),
+    cmd = [sys.executable, "-m", "zuav", "up", "--out", str(out.resolve()), "--port", str(port),
            "--quiet", *args]
     launched_ns = time.time_ns()
     next_pss = 0.0
     pss: dict[str, int] = {}
     t0 = time.monotonic()
+    # Not in the checkout: `python -m` puts the working directory first on sys.path, and
+    # the run's processes are to import the tree PYTHONPATH names (two trees compared).
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            start_new_session=True)
+                            start_new_session=True, cwd=tempfile.gettempdir())
     peak: dict[str, int] = {}
     cpu: list[tuple[int, dict[int, tuple[str, tuple[float, float]]]]] = []  # t ns, pid -> cpu
     names: dict[int, str] = {}
