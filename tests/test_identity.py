@@ -235,6 +235,9 @@ def test_a_payload_delivered_under_another_key_is_told_from_a_forgery() -> None:
              for k in range(3 * int(identity.MISROUTE_LOOKS_PER_S))]
     named = [sup.misrouted(ctl, f) for f in flood]
     assert 1 <= sum(x is not None for x in named) <= identity.MISROUTE_LOOKS_PER_S + 1
+    # One found before is named again without a look (the inbox's check, then the
+    # handler's decode), though the flood spent the budget.
+    assert sup.misrouted(ctl, p) == ep
 
 
 def test_a_reply_is_readable_by_its_asker_only() -> None:

@@ -66,6 +66,7 @@ declares the same key as before.
 from __future__ import annotations
 
 import base64
+import hashlib
 import hmac
 import json
 import os
@@ -135,6 +136,7 @@ __all__ = [
     "DUPLICATE",
     "ENV",
     "IGNORED",
+    "MISROUTES_KEPT",
     "MISROUTE_LOOKS_PER_S",
     "NOT_ADDRESSED",
     "REFUSALS_PER_S",
@@ -167,6 +169,11 @@ MISROUTE_LOOKS_PER_S = 10.0
 """Payloads refused as ``bad_tag`` whose body a node reads per signer per second, with
 as many in a burst, to see whether another key's tag fits (`Identity.misrouted`); past
 it they are refused as they are."""
+MISROUTES_KEPT = 64
+"""The last misrouted payloads found that a node remembers (by the key they came on, the
+beacon grid asked with and a hash of all of the payload), so that the second look at
+one (the inbox's check on Zenoh's thread, then its handler's decode) reads no body and
+spends no look."""
 
 REFUSALS_PER_S = 50.0
 """Failed signature checks (bad signatures, bad token proofs) a node spends on one
@@ -240,6 +247,8 @@ class Identity:
         self._taken_order: deque[bytes] = deque()
         self.budget = _Budget()
         self._looks = _Budget(MISROUTE_LOOKS_PER_S)
+        self._misroutes: dict[tuple[str, float | None, bytes], str] = {}
+        """(key, cell size, the payload's hash) -> its own key: `misrouted`'s finds."""
 
     # -- keys -------------------------------------------------------------------------
     def pair_with(self, code: int) -> bytes | None:
@@ -434,7 +443,8 @@ class Identity:
         not put on (which it can do while links are made again, after a freeze), or
         someone who holds it put it there. It opens on its own key only. The key is the
         one its body names (`zuav.mesh.codec.own_key`; `cell_size`, a beacon's grid);
-        at most `MISROUTE_LOOKS_PER_S` looks a second per signer."""
+        at most `MISROUTE_LOOKS_PER_S` looks a second per signer; one found is
+        remembered (`MISROUTES_KEPT`), and named again without a look."""
         from zuav.mesh.codec import own_key
 
         try:
@@ -444,7 +454,11 @@ class Identity:
         k = self._key_in(p.signer)
         if p.tag is None or k is None:
             return None
+        seen = (key, cell_size, hashlib.blake2b(payload, digest_size=16).digest())
         with self._lock:
+            found = self._misroutes.get(seen)
+            if found is not None:
+                return found
             if self._looks.spent(p.signer):
                 return None
             self._looks.charge(p.signer)
@@ -452,8 +466,14 @@ class Identity:
         other = own_key(body, cell_size)
         if other is None or other == key:
             return None
-        good = hmac.compare_digest(p.tag, _tag(k, _digest(other.encode(), p.raw_signer, body)))
-        return other if good else None
+        if not hmac.compare_digest(p.tag, _tag(k, _digest(other.encode(), p.raw_signer,
+                                                          body))):
+            return None
+        with self._lock:
+            self._misroutes[seen] = other
+            while len(self._misroutes) > MISROUTES_KEPT:
+                del self._misroutes[next(iter(self._misroutes))]
+        return other
 
     def admit(self, key: str, payload: bytes) -> None:
         """The cheap checks (no public-key operation), for Zenoh's thread: nothing if
