@@ -212,6 +212,8 @@ def _loaded(meta: dict[str, Any]) -> dict[int, list[int]]:
 
 
 def format_summary(s: dict[str, Any]) -> str:
+    # A `zuav sim` run is one process: no restarts, deaths or messages to tell of.
+    mesh = s.get("mesh", True)
     steps = s["steps"]
     per_ep = s["ticks_per_episode"]
     every = s.get("record_every", 1)
@@ -234,7 +236,7 @@ def format_summary(s: dict[str, Any]) -> str:
     out = [
         f"run {s['run']}: {s['status']}{state}"
         + f", {s['approach']} on {s['scenario']}, {plural(s['uavs'], 'UAV')}"
-        + ("" if s.get("mesh", True) else ", in one process")
+        + ("" if mesh else ", in one process")
         + (f"\nerror: {s['error']}" if s.get("error") else ""),
         f"episodes: {s['episodes_done']} of {s['episodes_asked']} done"
         + ("; episodes.jsonl ends in a torn line (a write cut short: the process killed, "
@@ -261,8 +263,6 @@ def format_summary(s: dict[str, Any]) -> str:
                    + ")")
     if s["supervisor_restarts"]:
         out.append(f"supervisor restarts: {s['supervisor_restarts']}")
-    # A `zuav sim` run is one process: no restarts, deaths or messages to tell of.
-    mesh = s.get("mesh", True)
     restarts, loaded = s["restarts"], s.get("loaded", {})
     if mesh:
         out.append("restarts: " + (", ".join(f"UAV {j} x{n}" for j, n in restarts.items())
