@@ -16,13 +16,11 @@ Every subscriber, queryable, liveliness token and the session itself are release
 Trust: a node holds its credentials (`identity`, `zuav.mesh.identity`) and seals every
 payload it sends for its receivers: its publishers, its queries, its query replies (for
 the asker alone) and its liveliness token key are wrapped here, so a node's own code
-puts plain payloads. What it receives is checked in that order, each failure dropped,
-counted and logged (once per kind, reason and sender): on Zenoh's thread, before the
-payload is queued, its size (`max_message`) and the cheap checks (`Identity.admit`: its
-tag for us, a copy, its signer's budget; tokens' proofs there too); then on the node's
-thread its signature (`decode`, `reply_body`), the message itself (`zuav.mesh.codec`),
-and whether its episode and tick fit the run (`absurd`). The inbox is bounded
-(`zuav.nodes.inbox.Inbox`): when it is full the oldest item goes, and is counted.
+puts plain payloads. What it receives is checked (`zuav.nodes.intake.Intake`): on
+Zenoh's thread, before the payload is queued, its size (`max_message`) and the cheap
+checks (tokens' proofs there too); then, on the node's thread, its signature, the
+message and whether it fits the run. The inbox is bounded (`zuav.nodes.inbox.Inbox`):
+when it is full the oldest item goes, and is counted.
 """
 
 from __future__ import annotations
@@ -38,7 +36,6 @@ from typing import Any
 
 import zenoh
 
-from zuav.config import Settings
 from zuav.errors import ZuavError
 from zuav.interrupt import on_stop_signals
 from zuav.mesh import codec, keys
@@ -55,6 +52,7 @@ from zuav.mesh.identity import (
 from zuav.mesh.session import close_session, on_zenoh_thread  # noqa: F401 - re-exported
 from zuav.nodes import sole
 from zuav.nodes.inbox import Inbox, payload_size
+from zuav.nodes.intake import MAX_MESSAGE, MAX_REPLY, Intake, kind_of
 from zuav.nodes.stall import StallWatch
 from zuav.nodes.supervisor_asks import (  # noqa: F401 - the settings' waits, re-exported
     SETTINGS_GET_S,
@@ -71,24 +69,8 @@ CLOCK_REPLY_EVERY_S = 5.0
 """How often at most a queryable tells one asker that its clock is off."""
 
 
-def other_version_line(expect: type, version: str, key: str) -> str:
-    """What a message of another schema version means, and what to do, in one line."""
-    from zuav.version import __version__
-
-    sender = "/".join(expect.SENDER) if isinstance(expect.SENDER, tuple) else expect.SENDER
-    return (f"the {sender}'s {expect.KIND} messages on {key} are of message schema "
-            f"{version}, and this zuav ({__version__}) speaks {codec.SCHEMA_VERSION}: "
-            "run one zuav version on every host of a run")
-
 CLOSE_S = 3.0
 """The longest a node waits for its session to close (a frozen peer can hold it ~10 s)."""
-
-MAX_MESSAGE = 4 * 1024 * 1024
-"""The largest publication a node takes, bytes (4 MiB: a world state of some 170 000
-users); a larger one is refused on arrival, before it is queued or decoded."""
-MAX_REPLY = 256 * 1024 * 1024
-"""The largest query reply a node takes, bytes (a checkpoint with its replay buffer:
-2.3 MiB with the paper's settings)."""
 
 Handler = Callable[[Any], None]
 """What handles one inbox item (a sample, a query, a reply) on the node's thread."""
@@ -97,13 +79,6 @@ Handler = Callable[[Any], None]
 def STOP(reason: Any) -> None:  # noqa: N802 - a sentinel, named as one
     """The inbox's stop request (a signal, or `request_stop`): `pump` returns on it,
     never calls it."""
-
-
-def _kind_of(key: str) -> str:
-    try:
-        return keys.parse_key(key).kind
-    except ValueError:
-        return "unknown"
 
 
 def query_kind(key: str) -> str:
@@ -115,7 +90,7 @@ def query_kind(key: str) -> str:
         return "?"
 
 
-class Node(SupervisorAsks):
+class Node(Intake, SupervisorAsks):
     """A mesh process. Subclasses implement `on_start`, `main`, and the handlers."""
 
     role = "node"
@@ -257,46 +232,12 @@ class Node(SupervisorAsks):
                 put((handler, item), size)
                 return
             if size > limit:
-                drop(_kind_of(key), "too_large", key)
+                drop(kind_of(key), "too_large", key)
                 return
             if not admit(key, payload.to_bytes(), size):
                 return
             put((handler, item), size)
         return queue_it
-
-    def identity_admit(self, key: str, payload: bytes, size: int) -> bool:
-        """The cheap checks of a payload on `key` (`Identity.admit`), on Zenoh's thread:
-        True if it may be queued; a refusal is counted (an ignored one is not). A
-        payload sealed for another key (`misrouted`) is queued: its handler's `decode`
-        sorts it, as it does what comes straight from Zenoh."""
-        ident = self.identity
-        if ident is None:
-            return True
-        try:
-            ident.admit(key, payload)
-        except Refused as e:
-            if self.misrouted(key, e, payload) is not None:
-                return True  # its handler's `decode` takes it, or drops it as lost
-            self.refused(_kind_of(key), key, e, size)
-            return False
-        return True
-
-    def refused(self, kind: str, key: str, e: Refused, size: int) -> None:
-        """Count a refusal of a `kind` payload: a bad message, or one meant for others
-        (`on_unaddressed`), or a copy of one already taken (ignored)."""
-        if e.reason == NOT_ADDRESSED:
-            self.on_unaddressed(kind, size)
-        elif e.reason != DUPLICATE:
-            self.drops.drop(kind, e.reason, key, sender=e.signer)
-
-    def misrouted(self, key: str, e: Refused, payload: bytes,
-                  cell_size: float | None = None) -> str | None:
-        """The key a payload refused on `key` was sealed for, if it is another one
-        (`Identity.misrouted`: Zenoh delivered it under a key it was not put on); None
-        for any other refusal."""
-        if e.reason != "bad_tag" or self.identity is None:
-            return None
-        return self.identity.misrouted(key, payload, cell_size)
 
     def subscribe(self, key: str, handler: Handler) -> Any:
         """Samples on `key` go to the inbox and are handled by `handler`."""
@@ -324,56 +265,6 @@ class Node(SupervisorAsks):
                                     **options)
         return self.session.get(key, on_zenoh_thread(self.later(handler)), timeout=timeout,
                                 consolidation=cons, payload=payload, **options)
-
-    def reply_body(self, reply: Any, key: str, kind: str) -> bytes | None:
-        """The checked body of a reply to a query on `key` (None for an error reply;
-        one on another key, unsigned, or not its sender's to give is dropped and
-        counted as `kind`)."""
-        if reply.ok is None:
-            skew = self.clock_skew_of(reply, key)
-            if skew is not None and self.clock_off is None:
-                self.clock_off = skew
-                log.error("%s: this host's clock is %+.0f s off the clock of the node that "
-                          "answers on %s (more than %.0f s): its answers are refused; the "
-                          "hosts' clocks must agree (NTP)", self.role, skew, key,
-                          QUERY_WINDOW_S)
-            return None
-        got = str(reply.ok.key_expr)
-        if got != key:
-            self.drops.drop(kind, "wrong_key", got)
-            return None
-        payload = reply.ok.payload
-        if len(payload) > MAX_REPLY:
-            self.drops.drop(kind, "too_large", key)
-            return None
-        try:
-            assert self.identity is not None
-            return self.identity.open_reply(key, payload.to_bytes())
-        except Refused as e:
-            self.refused(kind, key, e, len(payload))
-            return None
-
-    def reply_message(self, reply: Any, key: str, expect: type) -> Any | None:
-        """One reply to a query on `key` (the queryable's sender's, signed), decoded as
-        `expect` and fitting the run (`absurd`); None for a bad one, dropped, counted and
-        logged."""
-        body = self.reply_body(reply, key, expect.KIND)
-        if body is None:
-            return None
-        try:
-            msg = codec.decode(body, expect, run=self.run)
-        except codec.BadMessage as err:
-            self.drops.drop(expect.KIND, err.reason, key)
-            return None
-        return self._fitting(msg, expect, key)
-
-    def _fitting(self, msg: Any, expect: type, key: str) -> Any | None:
-        """`msg` if it fits the run (`absurd`); else None, dropped and counted."""
-        why = self.absurd(msg)
-        if why is not None:
-            self.drops.drop(expect.KIND, why, key)
-            return None
-        return msg
 
     def fetch(self, key: str, expect: type, *, timeout: float) -> list[Any]:
         """Every reply to a query on `key`, as `reply_message` takes it (the bad ones
@@ -462,20 +353,6 @@ class Node(SupervisorAsks):
         except (Refused, zenoh.ZError):
             pass  # no pair key with it, or the query timed out meanwhile
 
-    def clock_skew_of(self, reply: Any, key: str) -> float | None:
-        """From an error reply to our query on `key`, sealed by the queryable's node:
-        how far (s) our clock is ahead of its (`_tell_the_time`), or None."""
-        err = getattr(reply, "err", None)
-        if err is None or self.identity is None:
-            return None
-        try:
-            body = self.identity.open_reply(key, err.payload.to_bytes())
-        except Refused:
-            return None
-        if len(body) != len(CLOCK_REPLY) + 8 or not body.startswith(CLOCK_REPLY):
-            return None
-        return (time.time_ns() - struct.unpack(">Q", body[len(CLOCK_REPLY):])[0]) / 1e9
-
     def alive_key(self) -> str:
         """This node's liveliness token key (without its proof chunk)."""
         return keys.alive(self.run, self.role, getattr(self, "uav", None))  # type: ignore[arg-type]
@@ -551,67 +428,3 @@ class Node(SupervisorAsks):
             if handler is STOP:
                 return False
             handler(item)
-
-    def decode(self, sample: Any, expect: type, **checks: Any) -> Any | None:
-        """Check and decode a sample: its size, its signature and signer, the message,
-        and that it fits the run (`absurd`); a bad one is dropped, counted and logged."""
-        key = str(sample.key_expr)
-        payload = sample.payload
-        if len(payload) > self.max_message:
-            self.drops.drop(expect.KIND, "too_large", key)
-            return None
-        raw = payload.to_bytes()
-        assert self.identity is not None
-        try:
-            try:
-                body = self.identity.open(key, raw)
-            except Refused as e:
-                own = self.misrouted(key, e, raw, checks.get("cell_size"))
-                if own is None:
-                    raise
-                # Under another key of its own kind (a beacon of another cell, the
-                # action of another UAV), it is taken under the key it was made for;
-                # of another kind, it is lost, as with a link.
-                taken = _kind_of(own) == expect.KIND
-                self.drops.misrouted(_kind_of(own), key, own, taken=taken)
-                if not taken:
-                    return None
-                key, body = own, self.identity.open(own, raw)
-            msg = codec.decode(body, expect, key, run=self.run, **checks)
-        except Refused as e:
-            self.refused(expect.KIND, key, e, len(payload))
-            return None
-        except codec.BadMessage as e:
-            self.drops.drop(expect.KIND, e.reason, key)
-            if e.reason == "wrong_version":
-                self.other_version(expect, e.detail, key)
-            return None
-        return self._fitting(msg, expect, key)
-
-    def other_version(self, expect: type, version: str, key: str) -> None:
-        """A message whose sender passed every check of its identity (the seal comes
-        before the codec) but speaks another message schema: another zuav on its host.
-        Said once per kind, in words, beside the drop's count; a node that cannot go on
-        without that sender stops here (`AgentNode`)."""
-        if expect.KIND in self._other_versions:
-            return
-        self._other_versions.add(expect.KIND)
-        log.error("%s: %s", self.role, other_version_line(expect, version, key))
-
-    def on_unaddressed(self, kind: str, size: int) -> None:
-        """A `kind` message of `size` bytes with a MAC for other receivers only (a
-        beacon of a UAV out of reach): ignored; a node that counts its traffic counts it
-        here."""
-
-    def absurd(self, msg: Any) -> str | None:
-        """Why a valid message cannot belong to this run (an episode past the run's
-        last, a tick past an episode's last), or None. Checked once the node knows the
-        run's settings."""
-        s: Settings | None = getattr(self, "settings", None)
-        if s is None:
-            return None
-        if getattr(msg, "episode", -1) >= s.run.episodes:
-            return "absurd_episode"
-        if getattr(msg, "tick", 0) > s.run.steps:
-            return "absurd_tick"
-        return None

@@ -39,8 +39,9 @@ from zuav.mesh.messages import Action, AgentStats, Control, Obs
 from zuav.model.neighbours import link_drops
 from zuav.model.world import Border
 from zuav.nodes import wire
-from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node, other_version_line
+from zuav.nodes.actor import SETTINGS_SUPERVISED_S, SETTINGS_WAIT_S, Node
 from zuav.nodes.agent_end import DONE_POLL_S, AgentEnd
+from zuav.nodes.intake import other_version_line
 from zuav.nodes.peer_round import PeerRound
 from zuav.nodes.procgroup import lifeline_fd
 from zuav.progress import say
