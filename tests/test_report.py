@@ -361,6 +361,38 @@ def test_a_learning_run_cut_short_is_said(runs: dict[str, Path], tmp_path: Path)
     assert f"- {notes[0][len('note: '):]}" in (tmp_path / "rep" / "report.md").read_text()
 
 
+def test_a_folder_of_runs_is_reported_as_its_runs(runs: dict[str, Path],
+                                                  tmp_path: Path) -> None:
+    # `zuav report runs/` or a study's directory: every run directory below it (a
+    # study's are two levels down, ROOT/runs/<name>), not an eval/ inside one; one with
+    # no finished episode yet (a study under way) is left out, and said.
+    import shutil
+
+    study = tmp_path / "study"
+    for name, p in runs.items():
+        shutil.copytree(p, study / "runs" / name)
+    RunDir.create(study / "runs" / "zz-started", make_settings(), "started").close("running")
+    (study / "runs" / "zz-started.log").write_text("")
+    named = sorted(str(study / "runs" / n) for n in runs)
+    a = invoke("report", *named, "--out", str(tmp_path / "named"))
+    b = invoke("report", str(study), "--out", str(tmp_path / "folder"))
+    assert a.exit_code == 0 and b.exit_code == 0, (a.output, b.output)
+    assert b.stdout.split(": ", 1)[1] == a.stdout.split(": ", 1)[1]
+    assert f"report.md for {len(runs)} run(s) in " in b.stdout, b.stdout
+    said = f"{study}: 1 of its {len(runs) + 1} runs has no finished episode yet and is left " \
+           "out (zz-started)"
+    assert f"note: {said}" in b.stderr.splitlines(), b.stderr
+    folder = (tmp_path / "folder" / "report.md").read_text()
+    assert f"**Caveats.**\n\n- {said}\n\n" in folder
+    assert folder.replace(f"**Caveats.**\n\n- {said}\n\n", "") == \
+        (tmp_path / "named" / "report.md").read_text().replace("named", "folder")
+    # Any other command says which run directories a folder holds.
+    r = invoke("inspect", str(study / "runs"))
+    assert_one_line_error(r)
+    assert f"it holds {len(runs) + 1} run directories ({study / 'runs' / sorted(runs)[0]}, " \
+        in r.stderr and r.stderr.rstrip().endswith(", ...): name one of them"), r.stderr
+
+
 def test_a_report_made_again_in_its_folder_leaves_no_figure_of_the_old(
         runs: dict[str, Path], tmp_path: Path) -> None:
     # The report of four runs, then of one, into the same folder: before, the other
@@ -405,7 +437,8 @@ def test_report_after_a_range_of_training_episodes(runs: dict[str, Path],
 
 
 @pytest.mark.parametrize("args, message", [
-    (["{tmp}"], "is not a run directory"),
+    (["{none}"], "is not a run directory"),
+    (["{tmp}"], "holds 1 run directory, none with a finished episode yet"),
     (["{run}", "--after", "eval"], "has no eval/ run"),
     (["{run}", "--after", "20-30"], "no episodes in that range"),
     (["{run}", "--after", "8-2"], "expected auto, eval or episodes A-B"),
@@ -416,9 +449,10 @@ def test_report_after_a_range_of_training_episodes(runs: dict[str, Path],
 ])
 def test_report_bad_input(args: list[str], message: str, runs: dict[str, Path],
                           tmp_path: Path) -> None:
-    empty = tmp_path / "empty"
+    empty, none = tmp_path / "empty", tmp_path / "o" / "none"
     RunDir.create(empty, make_settings(), "empty-run").close("complete")
-    args = [a.format(tmp=tmp_path, run=runs["hover-s0"], empty=empty) for a in args]
+    none.mkdir(parents=True)
+    args = [a.format(tmp=tmp_path, run=runs["hover-s0"], empty=empty, none=none) for a in args]
     r = invoke("report", *args, "--out", str(tmp_path / "out"))
     assert_one_line_error(r)
     assert message in r.stderr

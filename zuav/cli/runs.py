@@ -390,7 +390,8 @@ def eval_cmd(run_dir: str, episodes: int, out: str | None, quiet: bool,
 @user_errors
 def report(run_dirs: tuple[str, ...], out: str, episodes_shown: str | None,
            after: str) -> None:
-    """Compare runs as the paper does: CDR (mean over the steps and last step), EE and
+    """Compare runs as the paper does (each RUN_DIR a run directory, or a folder of
+    them: a study's directory, runs/): CDR (mean over the steps and last step), EE and
     energy over the episodes, the approaches after training (see --after), UAV
     trajectories, and report.md with the numbers next to the paper's claims, as relative
     gains and as absolute differences."""

@@ -23,6 +23,7 @@ from zuav.report.runs import (
     percent_vs,
     points_vs,
     reference,
+    run_dirs_named,
     trajectory_size,
 )
 
@@ -147,7 +148,8 @@ def make_report(run_dirs: Iterable[str | Path], out: str | Path,
     """Write the figures and report.md of the runs into `out` (created if needed; an
     earlier report's files there are replaced, its trajectory figures of other runs
     removed, any other file left); `after` as `parse_after` returns it."""
-    runs = load_runs(run_dirs, after)
+    dirs, left_out = run_dirs_named(run_dirs)
+    runs = load_runs(dirs, after)
     for r in runs:
         n = len(r.episodes)
         for k in episodes_shown or []:
@@ -176,6 +178,6 @@ def make_report(run_dirs: Iterable[str | Path], out: str | Path,
         if old.name not in figures:
             old.unlink(missing_ok=True)
     md = out / "report.md"
-    notes = caveats(runs, groups)
+    notes = left_out + caveats(runs, groups)
     md.write_text(markdown(runs, groups, [out / n for n in figures], notes), encoding="utf-8")
     return Report(md, figures, runs, groups, notes)

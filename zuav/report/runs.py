@@ -14,7 +14,7 @@ import numpy as np
 from zuav import registry
 from zuav.config import Settings
 from zuav.errors import InputError, ZuavError
-from zuav.run.runlog import read_episodes, read_run
+from zuav.run.runlog import is_run_dir, read_episodes, read_run, runs_below
 
 DPI = 100
 CURVE_SIZE = (9.0, 5.0)
@@ -163,8 +163,37 @@ def load_run(path: str | Path, after: str | tuple[int, int] = "auto") -> Run:
     return run
 
 
+def run_dirs_named(paths: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
+    """The run directories `paths` name, and what was left out: each path a run
+    directory, or a folder of runs (a study's directory, ``runs/``: every run directory
+    below it, `runs_below`), whose runs with no finished episode yet are left out and
+    said. A path that is neither is given as it is (`load_run` says why it is not one)."""
+    dirs: list[Path] = []
+    left_out: list[str] = []
+    for path in map(Path, paths):
+        below = [] if is_run_dir(path) else runs_below(path)
+        if not below:
+            dirs.append(path)
+            continue
+        unfinished = [r for r in below if not _episodes(r)]
+        if len(unfinished) == len(below):
+            raise InputError(f"{path} holds {len(below)} run director"
+                             f"{'y' if len(below) == 1 else 'ies'}, none with a finished "
+                             "episode yet")
+        dirs += [r for r in below if r not in unfinished]
+        if unfinished:
+            one = len(unfinished) == 1
+            left_out.append(f"{path}: {len(unfinished)} of its {len(below)} runs "
+                            f"{'has' if one else 'have'} no finished episode yet and "
+                            f"{'is' if one else 'are'} left out "
+                            f"({', '.join(r.name for r in unfinished)})")
+    return dirs, left_out
+
+
 def load_runs(paths: Iterable[str | Path],
               after: str | tuple[int, int] = "auto") -> list[Run]:
+    """The runs of `paths` (run directories; `run_dirs_named` expands folders of runs
+    first), their labels made unique."""
     runs = [load_run(p, after) for p in paths]
     if not runs:
         raise InputError("no run directories given")

@@ -329,11 +329,46 @@ def prepare_mesh_run(path: str | Path, settings: Settings, run_id: str, **meta: 
     return p
 
 
+RUNS_DEPTH = 2
+"""How deep below a folder `runs_below` looks for run directories: a study's
+``ROOT/runs/<name>/`` (`zuav.study`), or a folder of runs such as ``runs/``."""
+
+
+def is_run_dir(path: Path) -> bool:
+    """Whether `path` holds a run's config.toml and run.json."""
+    return (path / "config.toml").is_file() and (path / "run.json").is_file()
+
+
+def runs_below(path: str | Path, depth: int = RUNS_DEPTH) -> list[Path]:
+    """The run directories below the folder `path` (not itself), at most `depth` levels
+    down, in name order; a run directory's own folders (its eval/) are not looked in."""
+    found: list[Path] = []
+    level = [Path(path)]
+    for _ in range(depth):
+        below = []
+        for d in level:
+            try:
+                children = sorted(c for c in d.iterdir() if c.is_dir())
+            except OSError:
+                continue
+            for c in children:
+                (found if is_run_dir(c) else below).append(c)
+        level = below
+    return sorted(found)
+
+
 def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
-    """The settings and run.json of a run directory; InputError if it is not one."""
+    """The settings and run.json of a run directory; InputError if it is not one (the
+    message names the run directories below it, if it is a folder of runs)."""
     p = Path(path)
-    if not (p / "config.toml").is_file() or not (p / "run.json").is_file():
-        raise InputError(f"{p} is not a run directory (no config.toml and run.json)")
+    if not is_run_dir(p):
+        why = f"{p} is not a run directory (no config.toml and run.json)"
+        below = runs_below(p)
+        if below:
+            names = ", ".join(str(r) for r in below[:3]) + (", ..." if len(below) > 3 else "")
+            why += (f"; it holds {len(below)} run director{'y' if len(below) == 1 else 'ies'} "
+                    f"({names}): name {'it' if len(below) == 1 else 'one of them'}")
+        raise InputError(why)
     try:
         meta = json.loads((p / "run.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
