@@ -1051,23 +1051,15 @@ def test_an_agent_stopped_before_the_runs_end_says_why_and_fails(tmp_path: Path,
                         "leaving"], err[-3000:]
 
 
-@pytest.mark.slow
-def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_runs) -> None:
-    # A host upgraded and the others not: UAV 1's agent speaks message schema 9 (as a
-    # later zuav would). Before, it joined, dropped every Obs as `wrong_version` (a
-    # warning each, then every 1000th) and never acted, for as long as the run went on.
+def _patched_agent_1(run: Any, out: Path, patch: str) -> tuple[int, str]:
+    """UAV 1's agent of `run`, by hand, in an interpreter that first runs `patch` (a
+    later zuav, a host's clock off): its exit code and stderr, once it has left."""
     import signal
 
-    import zuav
-    from zuav.mesh import codec
-
-    run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0,2,3", "--greedy")
-    run_id = run.run_id()
-    later = ("import zuav.mesh.codec as c; c.SCHEMA_VERSION += 1; "
-             "from zuav.cli import main; main()")
     hand = subprocess.Popen(
-        [sys.executable, "-c", later, "agent", "--run", run_id, "--uav", "1",
-         "--key", str(tmp_path / "up" / "keys" / "uav-1.key"), *run.connect_args()],
+        [sys.executable, "-c", f"{patch}; from zuav.cli import main; main()", "agent",
+         "--run", run.run_id(), "--uav", "1", "--key", str(out / "keys" / "uav-1.key"),
+         *run.connect_args()],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         text=True, start_new_session=True)
     try:
@@ -1076,7 +1068,22 @@ def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_ru
         if hand.poll() is None:
             os.killpg(hand.pid, signal.SIGKILL)
             hand.wait()
-    assert hand.returncode == 2, err[-3000:]
+    return hand.returncode, err
+
+
+@pytest.mark.slow
+def test_an_agent_of_another_zuav_version_leaves_saying_so(tmp_path: Path, up_runs) -> None:
+    # A host upgraded and the others not: UAV 1's agent speaks message schema 9 (as a
+    # later zuav would). Before, it joined, dropped every Obs as `wrong_version` (a
+    # warning each, then every 1000th) and never acted, for as long as the run went on.
+    import zuav
+    from zuav.mesh import codec
+
+    run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0,2,3", "--greedy")
+    run_id = run.run_id()
+    rc, err = _patched_agent_1(run, tmp_path / "up",
+                               "import zuav.mesh.codec as c; c.SCHEMA_VERSION += 1")
+    assert rc == 2, err[-3000:]
     said = [x for x in err.splitlines() if x.startswith("zuav agent 1:")]
     assert said[:2] == [
         f"zuav agent 1: joining run {run_id} through {', '.join(run.endpoints())}",
@@ -1092,26 +1099,14 @@ def test_an_agent_whose_clock_is_off_is_told_and_leaves(tmp_path: Path, up_runs)
     # A host whose clock is 400 s ahead (no NTP): the supervisor refuses its queries as
     # stale (a replay looks the same). Before, the agent heard nothing back and waited
     # ten minutes, saying the supervisor was "up, and slow to answer".
-    import signal
-
     from meshrun import wait_for
 
     run = up_runs(tmp_path / "up", *TINY, "--local-agents", "0,2,3", "--greedy")
     run_id = run.run_id()
-    ahead = ("import time; real = time.time_ns; time.time_ns = lambda: real() + 400 * 10**9; "
-             "from zuav.cli import main; main()")
-    hand = subprocess.Popen(
-        [sys.executable, "-c", ahead, "agent", "--run", run_id, "--uav", "1",
-         "--key", str(tmp_path / "up" / "keys" / "uav-1.key"), *run.connect_args()],
-        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        text=True, start_new_session=True)
-    try:
-        _, err = hand.communicate(timeout=240)
-    finally:
-        if hand.poll() is None:
-            os.killpg(hand.pid, signal.SIGKILL)
-            hand.wait()
-    assert hand.returncode == 2, err[-3000:]
+    rc, err = _patched_agent_1(
+        run, tmp_path / "up",
+        "import time; real = time.time_ns; time.time_ns = lambda: real() + 400 * 10**9")
+    assert rc == 2, err[-3000:]
     last = err.strip().splitlines()[-1]
     assert last.startswith("zuav: error: this host's clock is +40"), err[-3000:]
     assert last.endswith(f" s off the clock of the supervisor of run '{run_id}', and a query "
