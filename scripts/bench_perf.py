@@ -3,21 +3,29 @@
 
 `scripts/bench_mesh.py --greedy-only` gives a tick's CPU per kind of process (from
 /proc); this script says what that CPU is made of. It starts a greedy 10-UAV `zuav up`
-(the `clusters` scenario), waits until it has flown `--warm` ticks, then for `--seconds`
-samples every process of the run with perf(1) (`perf record -F 997`, user and kernel
-code) and counts their context switches (`perf stat`), and stops the run. It prints:
+(the `clusters` scenario), lets it fly `--warm` seconds, then for `--seconds` samples
+every process of the run with perf(1) (`perf record -F 997`, user and kernel code) and
+counts their context switches (`perf stat`), and stops the run. The ticks of that window
+are counted afterwards from the run's recording, not by a session of the script's own:
+one more session in the run (a subscriber of the world states) changes what is measured
+(docs/performance.md section 7). It prints:
 - the share of the samples in each library: the Python interpreter (libpython), the
   kernel, Zenoh's Rust, numpy, libc, libsodium (Ed25519), the hashes, msgpack, the rest;
 - the share of each kind of thread (the agents' Python threads, their Zenoh receiving
   threads, the env's, ...) and, in it, the interpreter's, the kernel's and Zenoh's;
 - CPU ms per tick (user and system, /proc, every thread of the run) and context
-  switches per tick over the same window, the ticks counted from the world states.
+  switches per tick over the same window.
 
 Needs perf(1) allowed to sample the user's own processes (`perf_event_paranoid` 2 or
 lower). It measures the tree `python -m zuav` imports (PYTHONPATH first).
 
     python scripts/bench_perf.py                  # 10 UAVs, 5 s sampled
     python scripts/bench_perf.py --uavs 25 --seconds 10
+    python scripts/bench_perf.py --no-profile --runs 4   # only CPU and switches a tick
+
+With `--no-profile` nothing samples the run (perf's sampling costs CPU of its own): each
+of `--runs` runs prints one line, its ticks/s, CPU and context switches a tick, for an
+A/B of two trees (PYTHONPATH=TREE picks the code the run uses).
 """
 
 from __future__ import annotations
@@ -37,11 +45,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import zenoh  # noqa: E402
 from bench_mesh import CLK_TCK, ZENOH_THREAD, cmdline, role  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
 
-from zuav.mesh import keys  # noqa: E402
-from zuav.mesh.session import make_config  # noqa: E402
 from zuav.nodes.launcher import free_port  # noqa: E402
 from zuav.nodes.procgroup import group_members  # noqa: E402
 
@@ -96,7 +102,7 @@ def cpu_of(tids: dict[int, tuple[str, str]], pids: list[int]) -> tuple[float, fl
     return user, system
 
 
-def profile(uavs: int, seconds: float, warm: int) -> None:
+def profile(uavs: int, seconds: float, warm_s: float, sampled: bool = True) -> None:
     if shutil.which("perf") is None:
         raise SystemExit("bench_perf: perf(1) is not installed")
     with tempfile.TemporaryDirectory() as tmp:
@@ -107,7 +113,8 @@ def profile(uavs: int, seconds: float, warm: int) -> None:
         up = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True, cwd=tmp)
         try:
-            measured = sample(up, out, seconds, warm, Path(tmp) / "perf.data")
+            tids, window, user, system, switches = sample(
+                up, out, seconds, warm_s, Path(tmp) / "perf.data", sampled)
         finally:
             os.killpg(up.pid, signal.SIGINT)
             try:
@@ -115,49 +122,55 @@ def profile(uavs: int, seconds: float, warm: int) -> None:
             except subprocess.TimeoutExpired:
                 os.killpg(up.pid, signal.SIGKILL)
                 up.wait()
-        report(*measured, Path(tmp) / "perf.data")
+        with open(out / "recording.mcap", "rb") as f:
+            ticks = sum(1 for _, _, m in make_reader(f).iter_messages(topics=["/world"])
+                        if window[0] <= m.log_time <= window[1])
+        if ticks == 0:
+            raise SystemExit("bench_perf: no tick in the window (raise --warm)")
+        if sampled:
+            report(tids, ticks, user, system, switches, Path(tmp) / "perf.data")
+        else:
+            print(f"| {ticks / seconds:.1f} | {1000 * (user + system) / ticks:.2f} | "
+                  f"{1000 * system / ticks:.2f} | {switches / ticks:.0f} | "
+                  f"{os.getloadavg()[0]:.1f} |", flush=True)
 
 
-def sample(up: subprocess.Popen, out: Path, seconds: float, warm: int,
-           data: Path) -> tuple[dict[int, tuple[str, str]], int, float, float, int]:
-    """Sample the run's processes once it has flown `warm` ticks: (threads, ticks in the
-    window, user s, system s, context switches)."""
+def sample(up: subprocess.Popen, out: Path, seconds: float, warm_s: float, data: Path,
+           sampled: bool = True
+           ) -> tuple[dict[int, tuple[str, str]], tuple[int, int], float, float, int]:
+    """Sample the run's processes `warm_s` after the env has joined (with perf record
+    unless not `sampled`): (threads, the window in Unix ns, user s, system s, context
+    switches)."""
     deadline = time.monotonic() + 300
-    meta: dict = {}
-    while not meta.get("endpoints"):
+    while True:
         if up.poll() is not None or time.monotonic() > deadline:
             raise SystemExit("bench_perf: zuav up did not start")
-        time.sleep(0.2)
         try:
-            meta = json.loads((out / "run.json").read_text())
+            if json.loads((out / "run.json").read_text()).get("endpoints"):
+                break
         except (OSError, ValueError):
             pass
-    ticks = [0]
-    conf = make_config("peer", connect=[meta["endpoints"]["router"], meta["endpoints"]["env"]],
-                       listen=["tcp/127.0.0.1:0"], scouting_delay_ms=0)
-    with zenoh.open(conf) as s:
-        sub = s.declare_subscriber(keys.world(meta["run"]),
-                                   lambda _: ticks.__setitem__(0, ticks[0] + 1))
-        while ticks[0] < warm:
-            if up.poll() is not None or time.monotonic() > deadline:
-                raise SystemExit("bench_perf: the run did not fly")
-            time.sleep(0.1)
-        pids = {p: cmdline(p) for p in [up.pid, *group_members(up.pid)]}
-        pids = {p: "up (launcher)" if p == up.pid else n for p, n in pids.items()}
-        tids = threads_of(pids)
-        which = ",".join(map(str, pids))
-        stat = subprocess.Popen(["perf", "stat", "-x,", "-e", "context-switches", "-p", which,
-                                 "--", "sleep", str(seconds)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        u0, s0, t0 = *cpu_of(tids, list(pids)), ticks[0]
+        time.sleep(0.2)
+    time.sleep(warm_s)
+    if up.poll() is not None:
+        raise SystemExit("bench_perf: the run ended before the window")
+    pids = {p: cmdline(p) for p in [up.pid, *group_members(up.pid)]}
+    pids = {p: "up (launcher)" if p == up.pid else n for p, n in pids.items()}
+    tids = threads_of(pids)
+    which = ",".join(map(str, pids))
+    stat = subprocess.Popen(["perf", "stat", "-x,", "-e", "context-switches", "-p", which,
+                             "--", "sleep", str(seconds)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    (u0, s0), t0 = cpu_of(tids, list(pids)), time.time_ns()
+    if sampled:
         subprocess.run(["perf", "record", "-q", "-F", "997", "-o", str(data), "-p", which,
                         "--", "sleep", str(seconds)], stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL, check=True)
-        u1, s1, t1 = *cpu_of(tids, list(pids)), ticks[0]
-        switches = sum(int(line.split(",")[0]) for line in stat.communicate()[1].splitlines()
-                       if line.split(",")[0].isdigit())
-        sub.undeclare()
-    return tids, t1 - t0, u1 - u0, s1 - s0, switches
+    _, err = stat.communicate()
+    (u1, s1), t1 = cpu_of(tids, list(pids)), time.time_ns()
+    switches = sum(int(line.split(",")[0]) for line in err.splitlines()
+                   if line.split(",")[0].isdigit())
+    return tids, (t0, t1), u1 - u0, s1 - s0, switches
 
 
 def report(tids: dict[int, tuple[str, str]], ticks: int, user: float, system: float,
@@ -175,8 +188,6 @@ def report(tids: dict[int, tuple[str, str]], ticks: int, user: float, system: fl
         share, tid, lib = float(m.group(1)), int(m.group(2)), library(m.group(3))
         by_lib[lib] += share
         by_thread[tids.get(tid, ("other", "?"))][lib] += share
-    if ticks == 0:
-        raise SystemExit("bench_perf: no tick in the window")
     print(f"# {ticks} ticks sampled; load {os.getloadavg()[0]:.1f}\n")
     print(f"CPU {1000 * (user + system) / ticks:.2f} ms a tick (user {1000 * user / ticks:.2f}, "
           f"system {1000 * system / ticks:.2f}); {switches / ticks:.0f} context switches a "
@@ -198,8 +209,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--uavs", type=int, default=10)
     ap.add_argument("--seconds", type=float, default=5.0, help="how long perf samples")
-    ap.add_argument("--warm", type=int, default=300, help="ticks flown before it samples")
+    ap.add_argument("--warm", type=float, default=5.0,
+                    help="seconds the run flies, once the env is up, before the window")
+    ap.add_argument("--no-profile", action="store_true",
+                    help="only ticks/s, CPU and context switches a tick (no perf record)")
+    ap.add_argument("--runs", type=int, default=1, help="with --no-profile: how many runs")
     a = ap.parse_args()
+    if a.no_profile:
+        print(f"# greedy zuav up, {a.uavs} UAVs, {a.seconds:g} s after {a.warm:g} s; code: "
+              + subprocess.run([sys.executable, "-c", "import zuav; print(zuav.__file__)"],
+                               capture_output=True, text=True,
+                               cwd=tempfile.gettempdir()).stdout.strip() + "\n")
+        print("| ticks/s | CPU ms / tick | of which system | context switches / tick | load |\n"
+              "|---:|---:|---:|---:|---:|")
+        for _ in range(a.runs):
+            profile(a.uavs, a.seconds, a.warm, sampled=False)
+        return
     profile(a.uavs, a.seconds, a.warm)
 
 
