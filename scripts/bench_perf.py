@@ -41,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -64,41 +65,42 @@ def library(dso: str) -> str:
     return next((name for name, pattern in LIBRARIES if re.search(pattern, dso)), "other")
 
 
-def threads_of(pids: dict[int, str]) -> dict[int, tuple[str, str]]:
-    """Thread id -> (kind of process, kind of thread: a Zenoh runtime's name, or
-    "Python" for the process's own threads) of every thread of `pids` now."""
-    out = {}
-    for pid, name in pids.items():
+def tasks(pids: Iterable[int]) -> Iterator[tuple[int, str]]:
+    """(process, thread id) of every thread of `pids` now."""
+    for pid in pids:
         try:
             tids = os.listdir(f"/proc/{pid}/task")
         except OSError:
             continue
         for tid in tids:
-            try:
-                with open(f"/proc/{pid}/task/{tid}/comm") as f:
-                    comm = f.read().strip()
-            except OSError:
-                continue
-            zenoh_rt = ZENOH_THREAD.fullmatch(comm)
-            out[int(tid)] = (role(name), f"Zenoh {zenoh_rt.group(1)}" if zenoh_rt else "Python")
+            yield pid, tid
+
+
+def threads_of(pids: dict[int, str]) -> dict[int, tuple[str, str]]:
+    """Thread id -> (kind of process, kind of thread: a Zenoh runtime's name, or
+    "Python" for the process's own threads) of every thread of `pids` now."""
+    out = {}
+    for pid, tid in tasks(pids):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                comm = f.read().strip()
+        except OSError:
+            continue
+        zenoh_rt = ZENOH_THREAD.fullmatch(comm)
+        out[int(tid)] = (role(pids[pid]), f"Zenoh {zenoh_rt.group(1)}" if zenoh_rt else "Python")
     return out
 
 
-def cpu_of(tids: dict[int, tuple[str, str]], pids: list[int]) -> tuple[float, float]:
+def cpu_of(pids: Iterable[int]) -> tuple[float, float]:
     """(user, system) seconds of every thread of `pids`."""
     user = system = 0.0
-    for pid in pids:
+    for pid, tid in tasks(pids):
         try:
-            tasks = os.listdir(f"/proc/{pid}/task")
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                rest = f.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        for tid in tasks:
-            try:
-                with open(f"/proc/{pid}/task/{tid}/stat") as f:
-                    rest = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            user, system = user + int(rest[11]) / CLK_TCK, system + int(rest[12]) / CLK_TCK
+        user, system = user + int(rest[11]) / CLK_TCK, system + int(rest[12]) / CLK_TCK
     return user, system
 
 
@@ -161,13 +163,13 @@ def sample(up: subprocess.Popen, out: Path, seconds: float, warm_s: float, data:
     stat = subprocess.Popen(["perf", "stat", "-x,", "-e", "context-switches", "-p", which,
                              "--", "sleep", str(seconds)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    (u0, s0), t0 = cpu_of(tids, list(pids)), time.time_ns()
+    (u0, s0), t0 = cpu_of(pids), time.time_ns()
     if sampled:
         subprocess.run(["perf", "record", "-q", "-F", "997", "-o", str(data), "-p", which,
                         "--", "sleep", str(seconds)], stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL, check=True)
     _, err = stat.communicate()
-    (u1, s1), t1 = cpu_of(tids, list(pids)), time.time_ns()
+    (u1, s1), t1 = cpu_of(pids), time.time_ns()
     switches = sum(int(line.split(",")[0]) for line in err.splitlines()
                    if line.split(",")[0].isdigit())
     return tids, (t0, t1), u1 - u0, s1 - s0, switches
