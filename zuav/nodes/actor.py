@@ -367,7 +367,9 @@ class Node(Intake, SupervisorAsks):
             self.session, self.conf, self.identity.token_key(self.alive_key()),
             keys.alive_all(self.run), self.stop_requested,
             sole.refusal(self.run, self.role, getattr(self, "uav", None)),
-            last=self.sole_due and self.sole_looked)
+            last=self.sole_due and self.sole_looked,
+            whole_with=None if self.role == "supervisor"
+            else keys.alive(self.run, "supervisor") + "/")
         self.sole_looked = True
 
     def declaring(self) -> zenoh.Session:

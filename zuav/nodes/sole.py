@@ -6,7 +6,9 @@ first; two envs would each step the world. So a node started by hand (no lifelin
 a `zuav up`: `zuav.nodes.supervisor_asks.by_hand`) first looks, once it has a link, for
 its own liveliness token, and refuses to start while it is up (`check`); with no link
 yet (its router not reached in time: a loaded machine, a router started later), it
-looks again before its first declaration, so it never acts unchecked. A token of a
+looks again before its first declaration, so it never acts unchecked. What it sees
+counts once it sees the supervisor's token too: a view without it is one whose routes
+are not all made yet, in which a token that is up can be missing. A token of a
 process that has just ended goes within a lease: it is waited for, up to `SOLE_WAIT_S`
 (or two leases). The nodes `zuav up` starts are one per identity by construction and
 are not checked, so that a token replayed by a process that saw it cannot stop their
@@ -34,6 +36,11 @@ SOLE_SYNC_S = 1.5
 its first declaration (none seen: the routes not made yet, or the run's first node)."""
 SOLE_LOOK_S = 0.5
 """How often it looks again while the token is up."""
+SOLE_WHOLE_S = 30.0
+"""How long its last look waits to see the token that shows its view of the run's
+tokens is whole (the supervisor's, for a node that had its settings from it: seeing
+none, the routes to the tokens are not made yet, a loaded machine) before it takes no
+token seen as none there."""
 LINK_LOOK_S = 0.05
 """How often it looks for a first link before it asks."""
 
@@ -55,16 +62,24 @@ def _lease_s(conf: zenoh.Config) -> float:
 
 
 def check(session: Any, conf: zenoh.Config, token_key: str, run_tokens: str,
-          stop: threading.Event, why: str, last: bool = False) -> bool:
+          stop: threading.Event, why: str, last: bool = False,
+          whole_with: str | None = None) -> bool:
     """True once no other process holds `token_key` (the node's token key with its
     proof) as far as the run's tokens (`run_tokens`, ``alive/**``) show; raise
-    ZuavError(`why`) if it stays up. A node that has just linked may get no token back
-    (the routes still being made, on a loaded machine), which proves nothing: without a
-    link, or with no token of the run seen within `SOLE_SYNC_S`, False (not known yet:
-    the node looks again before it declares anything, `Node.declaring`, with `last`:
-    then no token seen is taken as none there, a node of a run not started yet)."""
+    ZuavError(`why`) if it stays up.
+
+    What the tokens show counts only once the view is whole: a token under `whole_with`
+    seen (the supervisor's, which every node but the supervisor has talked to before it
+    declares anything), or, with no `whole_with`, any token of the run. A node that has
+    just linked may see none, or only some (the routes still being made, on a loaded
+    machine), which proves nothing: without a link, or with the view not whole within
+    `SOLE_SYNC_S`, False (not known yet: the node looks again before it declares
+    anything, `Node.declaring`, with `last`). That last look waits for the view to be
+    whole up to `SOLE_WHOLE_S`, and only then takes no token seen as none there (a
+    node of a run not started yet)."""
     now = time.monotonic()
     end, sync = now + max(SOLE_WAIT_S, 2 * _lease_s(conf)), now + SOLE_SYNC_S
+    patience = now + (SOLE_WHOLE_S if whole_with is not None else 0.0)
     info = session.info
     while not (list(info.routers_zid()) or list(info.peers_zid())):
         if time.monotonic() >= end or stop.wait(LINK_LOOK_S):
@@ -72,12 +87,20 @@ def check(session: Any, conf: zenoh.Config, token_key: str, run_tokens: str,
     while True:
         seen = {str(r.ok.key_expr) for r in session.liveliness().get(
             run_tokens, timeout=SOLE_GET_S) if r.ok is not None}
-        if token_key not in seen and (seen or last):
-            return True
-        if not seen and time.monotonic() >= sync:
-            return False
-        if time.monotonic() >= end or stop.wait(SOLE_LOOK_S if seen else LINK_LOOK_S):
+        mine = token_key in seen
+        whole = any(k.startswith(whole_with) for k in seen) if whole_with else bool(seen)
+        t = time.monotonic()
+        if not mine:
+            if whole:
+                return True
+            if not last and t >= sync:
+                return False
+            if last and t >= patience:
+                return True  # (nothing more to be seen: none there)
+        elif t >= end:
             break
-    if token_key in seen:
+        if stop.wait(SOLE_LOOK_S if mine else LINK_LOOK_S):
+            break
+    if mine:
         raise ZuavError(why)
     return False
