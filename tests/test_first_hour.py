@@ -399,7 +399,8 @@ def captured(monkeypatch) -> list:
 def test_report_tells_identical_curves_apart(twin_runs, monkeypatch, tmp_path) -> None:
     from zuav import report
 
-    runs = report.load_runs(twin_runs)
+    runs, left_out = report.load_runs(twin_runs)
+    assert left_out == []
     assert report.identical_to(runs, "cdr") == [None, 0, None]
     figures = captured(monkeypatch)
     report.curve_figure(runs, "cdr", tmp_path / "cdr.png")

@@ -23,7 +23,6 @@ from zuav.report.runs import (
     percent_vs,
     points_vs,
     reference,
-    run_dirs_named,
     trajectory_size,
 )
 
@@ -148,8 +147,7 @@ def make_report(run_dirs: Iterable[str | Path], out: str | Path,
     """Write the figures and report.md of the runs into `out` (created if needed; an
     earlier report's files there are replaced, its trajectory figures of other runs
     removed, any other file left); `after` as `parse_after` returns it."""
-    dirs, left_out = run_dirs_named(run_dirs)
-    runs = load_runs(dirs, after)
+    runs, left_out = load_runs(run_dirs, after)
     for r in runs:
         n = len(r.episodes)
         for k in episodes_shown or []:

@@ -14,6 +14,7 @@ import numpy as np
 from zuav import registry
 from zuav.config import Settings
 from zuav.errors import InputError, ZuavError
+from zuav.progress import plural
 from zuav.run.runlog import is_run_dir, read_episodes, read_run, runs_below
 
 DPI = 100
@@ -124,12 +125,14 @@ def parse_after(text: str | None) -> str | tuple[int, int]:
     return (a, b)
 
 
-def load_run(path: str | Path, after: str | tuple[int, int] = "auto") -> Run:
-    """A run directory with its episodes; InputError if it is not one or has none.
-    `after` is what `parse_after` returns."""
+def load_run(path: str | Path, after: str | tuple[int, int] = "auto",
+             episodes: list[dict[str, Any]] | None = None) -> Run:
+    """A run directory with its episodes (`episodes`, if they are read already);
+    InputError if it is not one or has none. `after` is what `parse_after` returns."""
     p = Path(path)
     settings, meta = read_run(p)
-    episodes = _episodes(p)
+    if episodes is None:
+        episodes = _episodes(p)
     if not episodes:
         raise InputError(f"{p} has no finished episodes (its episodes.jsonl is empty or "
                          "was never made)")
@@ -163,38 +166,30 @@ def load_run(path: str | Path, after: str | tuple[int, int] = "auto") -> Run:
     return run
 
 
-def run_dirs_named(paths: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
-    """The run directories `paths` name, and what was left out: each path a run
-    directory, or a folder of runs (a study's directory, ``runs/``: every run directory
-    below it, `runs_below`), whose runs with no finished episode yet are left out and
-    said. A path that is neither is given as it is (`load_run` says why it is not one)."""
-    dirs: list[Path] = []
+def load_runs(paths: Iterable[str | Path], after: str | tuple[int, int] = "auto"
+              ) -> tuple[list[Run], list[str]]:
+    """The runs `paths` name, their labels made unique, and what was left out. Each path
+    is a run directory, or a folder of runs (a study's directory, ``runs/``: every run
+    directory below it, `runs_below`), whose runs with no finished episode yet are left
+    out and said; a path that is neither is refused (`load_run` says why)."""
+    runs: list[Run] = []
     left_out: list[str] = []
     for path in map(Path, paths):
         below = [] if is_run_dir(path) else runs_below(path)
         if not below:
-            dirs.append(path)
+            runs.append(load_run(path, after))
             continue
-        unfinished = [r for r in below if not _episodes(r)]
+        read = [(r, _episodes(r)) for r in below]
+        unfinished = [r.name for r, lines in read if not lines]
         if len(unfinished) == len(below):
-            raise InputError(f"{path} holds {len(below)} run director"
-                             f"{'y' if len(below) == 1 else 'ies'}, none with a finished "
-                             "episode yet")
-        dirs += [r for r in below if r not in unfinished]
+            held = plural(len(below), "run directory", "run directories")
+            raise InputError(f"{path} holds {held}, none with a finished episode yet")
+        runs += [load_run(r, after, lines) for r, lines in read if lines]
         if unfinished:
             one = len(unfinished) == 1
             left_out.append(f"{path}: {len(unfinished)} of its {len(below)} runs "
                             f"{'has' if one else 'have'} no finished episode yet and "
-                            f"{'is' if one else 'are'} left out "
-                            f"({', '.join(r.name for r in unfinished)})")
-    return dirs, left_out
-
-
-def load_runs(paths: Iterable[str | Path],
-              after: str | tuple[int, int] = "auto") -> list[Run]:
-    """The runs of `paths` (run directories; `run_dirs_named` expands folders of runs
-    first), their labels made unique."""
-    runs = [load_run(p, after) for p in paths]
+                            f"{'is' if one else 'are'} left out ({', '.join(unfinished)})")
     if not runs:
         raise InputError("no run directories given")
     seen: dict[str, int] = {}
@@ -203,7 +198,7 @@ def load_runs(paths: Iterable[str | Path],
     for r in runs:
         if seen[r.label] > 1:
             r.label += f" [{r.path.name}]"
-    return runs
+    return runs, left_out
 
 
 # -- the numbers -------------------------------------------------------------------------

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 from zuav.config import Settings
 from zuav.errors import InputError
+from zuav.progress import plural
 from zuav.run.files import RunDirGone, write_atomic, write_new
 
 STEPS_HEADER = "episode,tick,users,connected,cdr,bits,energy_j\n"
@@ -366,7 +367,7 @@ def read_run(path: str | Path) -> tuple[Settings, dict[str, Any]]:
         below = runs_below(p)
         if below:
             names = ", ".join(str(r) for r in below[:3]) + (", ..." if len(below) > 3 else "")
-            why += (f"; it holds {len(below)} run director{'y' if len(below) == 1 else 'ies'} "
+            why += (f"; it holds {plural(len(below), 'run directory', 'run directories')} "
                     f"({names}): name {'it' if len(below) == 1 else 'one of them'}")
         raise InputError(why)
     try:
