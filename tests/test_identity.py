@@ -994,14 +994,14 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
              ("env.key", ("env",)))
     first, last = tmp_path / "first.err", tmp_path / "last.err"
 
-    def up(watcher: zenoh.Session) -> set[str]:
-        return {str(r.ok.key_expr).rsplit("/", 1)[0].split("/alive/", 1)[1]
+    def up(watcher: zenoh.Session) -> set[tuple[str, int | None]]:
+        return {keys.parse_alive(str(r.ok.key_expr))
                 for r in watcher.liveliness().get(keys.alive_all(run_id), timeout=2.0)
                 if r.ok is not None}
     with by_hand(run, "agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key"),
                  stderr=first.open("w")) as hand:
         with _bare(*run.endpoints()) as watcher:
-            wait_for(lambda: {"env", "agent/0", "agent/3"} <= up(watcher), 240,
+            wait_for(lambda: {("env", None), ("agent", 0), ("agent", 3)} <= up(watcher), 240,
                      "the env's, UAV 0's and UAV 3's tokens")
         with ExitStack() as stack:
             seconds = [stack.enter_context(by_hand(
