@@ -979,30 +979,26 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
     # command typed twice, or on two hosts), starts UAV 0's too (which `zuav up` runs),
     # and an env by hand: each would fly that UAV, or step the world, beside the one
     # there (before: they all ran on silently to the run's end). Each leaves at once
-    # with one line, exit code 2, and the run is `zuav sim`'s. They come while the env
-    # waits for UAV 2 (by hand too, started last), so that the run cannot have ended
-    # before they look, however long a loaded machine takes to start them.
+    # with one line, exit code 2, and the run is `zuav sim`'s. (Greedy, and long enough
+    # to be flying still when they come.)
     from contextlib import ExitStack
 
     from meshrun import SMALL, by_hand, sim, wait_for
 
-    args = [*SMALL, "--greedy"]
+    args = [*SMALL, "--greedy", "--episodes", "1", "--steps", "4000"]
     out = tmp_path / "up"
-    run = up_runs(out, *args, "--local-agents", "0,1", "--set", "mesh.start_timeout_s=900")
+    run = up_runs(out, *args, "--local-agents", "0,1,2")
     run_id = run.run_id()
     again = (("uav-3.key", ("agent", "--uav", "3")), ("uav-0.key", ("agent", "--uav", "0")),
              ("env.key", ("env",)))
-    first, last = tmp_path / "first.err", tmp_path / "last.err"
-
-    def up(watcher: zenoh.Session) -> set[tuple[str, int | None]]:
-        return {keys.parse_alive(str(r.ok.key_expr))
-                for r in watcher.liveliness().get(keys.alive_all(run_id), timeout=2.0)
-                if r.ok is not None}
+    ticks: list[int] = []
+    first = tmp_path / "first.err"
     with by_hand(run, "agent", "--uav", "3", "--key", str(out / "keys" / "uav-3.key"),
                  stderr=first.open("w")) as hand:
         with _bare(*run.endpoints()) as watcher:
-            wait_for(lambda: {("env", None), ("agent", 0), ("agent", 3)} <= up(watcher), 240,
-                     "the env's, UAV 0's and UAV 3's tokens")
+            world = watcher.declare_subscriber(keys.world(run_id), lambda s: ticks.append(1))
+            wait_for(lambda: len(ticks) > 3, 240, "the run to fly")
+            world.undeclare()
         with ExitStack() as stack:
             seconds = [stack.enter_context(by_hand(
                 run, *argv, "--key", str(out / "keys" / key), stderr=subprocess.PIPE))
@@ -1011,11 +1007,8 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
             for p in seconds:
                 _, err = p.communicate(timeout=120)
                 said.append((p.returncode, err.strip().splitlines()[-1:]))
-        waiting = run.proc.poll() is None
-        with by_hand(run, "agent", "--uav", "2", "--key", str(out / "keys" / "uav-2.key"),
-                     stderr=last.open("w")) as gate:
-            rc, _, err = run.wait(timeout=300)
-            assert gate.wait(timeout=60) == 0, last.read_text()
+        flying = run.proc.poll() is None
+        rc, _, err = run.wait(timeout=300)
         assert hand.wait(timeout=60) == 0
     tail = ("its liveliness token is up (`{}` runs on this host or another, or the run's "
             "`zuav up` runs it); only one may, so this one leaves")
@@ -1025,7 +1018,7 @@ def test_a_second_node_of_one_identity_is_refused_and_the_run_is_zuav_sims(
         (2, [f"zuav: error: UAV 0 of run {run_id} already has an agent: "
              + tail.format("zuav agent --uav 0")]),
         (2, [f"zuav: error: run {run_id} already has an env: " + tail.format("zuav env")])]
-    assert rc == 0 and waiting, err[-3000:]
+    assert rc == 0 and flying, err[-3000:]
     # The first one, by hand, said what it joined, and that it left with the run.
     where = ", ".join(run.endpoints())
     assert first.read_text().splitlines() == [
